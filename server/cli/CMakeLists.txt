@@ -1,0 +1,2 @@
+add_executable(rendasunder-render render_main.cpp)
+target_link_libraries(rendasunder-render PRIVATE rendasunder_core nlohmann_json::nlohmann_json)

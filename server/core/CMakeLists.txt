@@ -1,0 +1,32 @@
+# The rendering core: no ZeroMQ and no protobuf here.
+add_library(rendasunder_core
+  bricks.cpp
+  camera.cpp
+  dynamic_resolution.cpp
+  flight_path.cpp
+  image.cpp
+  renderer.cpp
+  transfer_function.cpp
+  volume.cpp
+)
+target_include_directories(rendasunder_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(rendasunder_core PRIVATE
+  RENDASUNDER_FLIGHTPATH_DIR="${PROJECT_SOURCE_DIR}/flightpaths")
+target_link_libraries(rendasunder_core
+  PUBLIC OpenMP::OpenMP_CXX
+  PRIVATE PNG::PNG PkgConfig::TURBOJPEG nlohmann_json::nlohmann_json)
+
+add_executable(rendasunder_core_tests
+  bricks_test.cpp
+  camera_test.cpp
+  dynamic_resolution_test.cpp
+  image_test.cpp
+  renderer_test.cpp
+  transfer_function_test.cpp
+  volume_test.cpp
+)
+target_link_libraries(rendasunder_core_tests PRIVATE rendasunder_core GTest::gtest_main)
+target_compile_definitions(rendasunder_core_tests PRIVATE
+  RENDASUNDER_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+include(GoogleTest)
+gtest_discover_tests(rendasunder_core_tests DISCOVERY_TIMEOUT 60)

@@ -1,0 +1,44 @@
+// Camera in world units: perspective with a vertical field of view, or orthographic; a near
+// clipping plane. The eye may be anywhere, inside the volume included.
+#pragma once
+
+#include "status.h"
+#include "vec.h"
+#include "volume.h"
+
+namespace ra {
+
+struct Camera {
+  Vec3 eye{0, 0, 1}, center{0, 0, 0}, up{0, 1, 0};
+  float fov_deg = 30;       // vertical field of view (perspective)
+  float ortho_height = 0;   // > 0: orthographic, with this visible height in world units
+  float near = 0;           // distance from the eye along the view direction
+
+  bool orthographic() const { return ortho_height > 0; }
+};
+
+// NaN, infinite, degenerate (eye at centre, up along the view) and out-of-range cameras.
+Status validate(const Camera& c);
+
+// The eye on a sphere around the volume centre: azimuth about +Y from +Z, elevation towards +Y,
+// distance in multiples of the volume's half diagonal.
+Camera orbit_camera(const VolumeBox& box, float azimuth_deg, float elevation_deg, float distance,
+                    float fov_deg = 30);
+
+// Per-frame ray set-up: pixel (x, y), y down, maps to a ray from `origin` along unit `direction`.
+struct View {
+  Vec3 eye, forward, right, up;
+  float half_w = 0, half_h = 0;  // image-plane half extents: tangents (perspective) or world units
+  bool ortho = false;
+  float near = 0;
+  int width = 0, height = 0;
+
+  View(const Camera& c, int width, int height);
+  void ray(float px, float py, Vec3& origin, Vec3& direction) const;
+  // Parameter along the ray at which the near plane is crossed.
+  float near_t(Vec3 direction) const;
+  // Screen position (pixels, y down) of a world point; false if it is not in front of the eye.
+  bool project(Vec3 p, float& sx, float& sy) const;
+};
+
+}  // namespace ra

@@ -1,0 +1,31 @@
+// Dynamic resolution (thesis Fig. 2.7): full ray density in the centre of the screen, 1/2 and 1/4
+// density in outer bands while the user moves, refined in steps when motion stops.
+//
+// The screen has three rectangular bands by distance from the centre (centre half, next quarter,
+// the rest). At level L a pixel of band b is on a lattice of stride 2^clamp(b + L - 2, 0, 2), so
+//   level 0: full resolution everywhere
+//   level 1: centre and middle band full, outer band 1/2
+//   level 2: centre full, middle 1/2, outer 1/4
+//   level 3: centre 1/2, the rest 1/4.
+// Rays are cast at lattice points only; other pixels are interpolated bilinearly from the four
+// lattice points around them, which the ray mask always includes.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "image.h"
+
+namespace ra {
+
+constexpr int kMaxResolutionLevel = 3;
+
+int resolution_stride(int x, int y, int width, int height, int level);
+
+// cast[y * width + x] = 1 where a ray is cast.
+void build_ray_mask(int width, int height, int level, std::vector<uint8_t>& cast);
+
+// Fills the pixels without a ray from the lattice around them.
+void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast);
+
+}  // namespace ra

@@ -1,0 +1,46 @@
+// Images: the renderer's premultiplied float RGBA and 8-bit RGB for output, with PNG, PPM and JPEG
+// (libjpeg-turbo's TurboJPEG) encoders and the comparisons the image tests use.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "status.h"
+#include "transfer_function.h"
+#include "vec.h"
+
+namespace ra {
+
+// Premultiplied RGBA, row-major, y down.
+struct ImageRGBA {
+  int width = 0, height = 0;
+  std::vector<Rgba> pixels;
+  void resize(int w, int h) { width = w; height = h; pixels.assign(size_t(w) * h, Rgba{0, 0, 0, 0}); }
+  Rgba& at(int x, int y) { return pixels[size_t(y) * width + x]; }
+  const Rgba& at(int x, int y) const { return pixels[size_t(y) * width + x]; }
+};
+
+struct Image8 {
+  int width = 0, height = 0;
+  std::vector<uint8_t> rgb;  // 3 bytes per pixel
+};
+
+// Composites over an opaque background colour (components in [0, 1]) and rounds to 8 bits.
+Image8 to_rgb8(const ImageRGBA& image, Vec3 background);
+
+Status write_png(const std::string& path, const Image8& image);
+Result<Image8> read_png(const std::string& path);
+Status write_ppm(const std::string& path, const Image8& image);
+Result<std::vector<uint8_t>> encode_jpeg(const Image8& image, int quality);
+// Picks the format from the extension: .png, .ppm, .jpg/.jpeg.
+Status write_image(const std::string& path, const Image8& image, int jpeg_quality = 90);
+
+// Largest difference of any channel of any pixel (0..255); images must have equal sizes.
+int max_channel_difference(const Image8& a, const Image8& b);
+// Peak signal-to-noise ratio in dB over RGB; infinity for identical images.
+double psnr(const Image8& a, const Image8& b);
+// |a - b| per channel, amplified 8x, for looking at failures.
+Image8 difference_image(const Image8& a, const Image8& b);
+
+}  // namespace ra

@@ -1,0 +1,184 @@
+// The ray-casting kernel: one ray through one brick. Everything here is per sample or per ray, so it
+// is all inline templates with no allocation and no virtual call; the partitions in renderer.cpp
+// decide which rays meet which bricks.
+//
+// A ray is parametrised by world distance t from its origin. Sample k sits at t = k * step for every
+// brick and every partition, and a brick takes exactly the samples whose t falls in its half-open
+// interval [t0, t1) along the ray. The interval comes from the brick-grid planes with the same
+// floating-point expression everywhere, so neighbouring bricks' intervals meet exactly and each
+// sample is taken once, by one brick, whichever partition runs.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "bricks.h"
+#include "transfer_function.h"
+
+namespace ra {
+
+enum class Mode { composite, mip };
+
+// A ray in voxel coordinates (voxel (i,j,k) at (i,j,k)); t stays world distance.
+struct Ray {
+  Vec3 o, d, inv_d;  // origin, direction and 1/direction in voxel units per world unit
+  Vec3 world_dir;    // unit world direction, for shading
+  float t_min = 0;   // near plane
+};
+
+inline Ray make_ray(Vec3 origin_world, Vec3 dir_world, Vec3 inv_spacing, float t_min) {
+  Ray r;
+  r.o = mul(origin_world, inv_spacing);
+  r.d = mul(dir_world, inv_spacing);
+  for (int a = 0; a < 3; ++a) r.inv_d[a] = r.d[a] != 0 ? 1.f / r.d[a] : 0.f;
+  r.world_dir = dir_world;
+  r.t_min = std::max(0.f, t_min);
+  return r;
+}
+
+constexpr float kFar = 1e30f;
+
+// The ray's t-range inside the slab [lo, hi) of axis a (half-open in t as well).
+inline void slab(const Ray& r, int a, float lo, float hi, float& t0, float& t1) {
+  float d = r.d[a], o = r.o[a], inv = r.inv_d[a];
+  if (d > 0) {
+    t0 = (lo - o) * inv;
+    t1 = (hi - o) * inv;
+  } else if (d < 0) {
+    t0 = (hi - o) * inv;
+    t1 = (lo - o) * inv;
+  } else if (o >= lo && o < hi) {
+    t0 = -kFar;
+    t1 = kFar;
+  } else {
+    t0 = kFar;
+    t1 = -kFar;
+  }
+}
+
+// Sample indices [k0, k1) a box of slabs takes, given per-axis slab rows (index into planes).
+struct SampleRange { int k0 = 0, k1 = 0; };
+
+inline SampleRange sample_range(float t0, float t1, float t_min, float step) {
+  t0 = std::max(t0, t_min);
+  if (!(t0 < t1)) return {};
+  // Clamp before converting: an axis-parallel ray's slabs are infinite.
+  double k0 = std::ceil(double(t0) / step), k1 = std::ceil(double(t1) / step);
+  k0 = std::clamp(k0, -1e9, 1e9);
+  k1 = std::clamp(k1, -1e9, 1e9);
+  return {int(k0), int(k1)};
+}
+
+inline void brick_interval(const BrickedVolume& v, const Brick& b, const Ray& r, float& t0,
+                           float& t1) {
+  t0 = -kFar;
+  t1 = kFar;
+  for (int a = 0; a < 3; ++a) {
+    const std::vector<float>& p = v.planes(a);
+    float s0, s1;
+    slab(r, a, p[b.index[a]], p[b.index[a] + 1], s0, s1);
+    t0 = std::max(t0, s0);
+    t1 = std::min(t1, s1);
+  }
+}
+
+// Reads one brick's stored voxels.
+template <class T>
+struct BrickSampler {
+  const T* base;
+  int sx, sxy;       // strides
+  Vec3 origin;       // voxel coordinates of stored element 0 (lo - 1)
+  int max_i[3];      // largest valid lower corner per axis: stored - 2
+
+  BrickSampler(const BrickedVolume& v, const Brick& b) : base(v.voxels<T>(b)) {
+    sx = b.stored[0];
+    sxy = b.stored[0] * b.stored[1];
+    origin = {float(b.lo[0] - 1), float(b.lo[1] - 1), float(b.lo[2] - 1)};
+    for (int a = 0; a < 3; ++a) max_i[a] = b.stored[a] - 2;
+  }
+
+  // Trilinear value at a position in local coordinates (relative to origin).
+  float sample(Vec3 p) const {
+    int ix = std::clamp(int(p.x), 0, max_i[0]);
+    int iy = std::clamp(int(p.y), 0, max_i[1]);
+    int iz = std::clamp(int(p.z), 0, max_i[2]);
+    float wx = p.x - float(ix), wy = p.y - float(iy), wz = p.z - float(iz);
+    const T* c = base + ix + sx * iy + sxy * iz;
+    float c00 = float(c[0]) + wx * (float(c[1]) - float(c[0]));
+    float c10 = float(c[sx]) + wx * (float(c[sx + 1]) - float(c[sx]));
+    float c01 = float(c[sxy]) + wx * (float(c[sxy + 1]) - float(c[sxy]));
+    float c11 = float(c[sxy + sx]) + wx * (float(c[sxy + sx + 1]) - float(c[sxy + sx]));
+    float c0 = c00 + wy * (c10 - c00);
+    float c1 = c01 + wy * (c11 - c01);
+    return c0 + wz * (c1 - c0);
+  }
+
+  // Central-difference gradient of the trilinear field, in value per voxel.
+  Vec3 gradient(Vec3 p) const {
+    return {0.5f * (sample({p.x + 1, p.y, p.z}) - sample({p.x - 1, p.y, p.z})),
+            0.5f * (sample({p.x, p.y + 1, p.z}) - sample({p.x, p.y - 1, p.z})),
+            0.5f * (sample({p.x, p.y, p.z + 1}) - sample({p.x, p.y, p.z - 1}))};
+  }
+};
+
+// Constants of one frame that the kernel reads.
+struct KernelParams {
+  const Rgba* table = nullptr;
+  float scale = 1;       // value -> table index
+  float step = 1;        // world distance between samples
+  float ert = 1;         // stop a ray at this opacity; >= 1 never stops
+  Vec3 inv_spacing{1, 1, 1};
+};
+
+// Phong with a headlight: two-sided diffuse and specular, light along the view ray.
+inline Rgba shade(Rgba c, Vec3 grad_voxel, const KernelParams& k, Vec3 ray_dir) {
+  constexpr float ka = 0.3f, kd = 0.7f, ks = 0.3f;
+  Vec3 g = mul(grad_voxel, k.inv_spacing);
+  float len2 = dot(g, g);
+  if (len2 < 1e-6f) return {c.r * (ka + kd), c.g * (ka + kd), c.b * (ka + kd), c.a};
+  float cosine = std::abs(dot(g, ray_dir)) / std::sqrt(len2);
+  float diffuse = ka + kd * cosine;
+  float s2 = cosine * cosine, s4 = s2 * s2, s8 = s4 * s4, s16 = s8 * s8;  // shininess 24
+  float specular = ks * s16 * s8 * c.a;
+  return {std::min(c.r * diffuse + specular, c.a), std::min(c.g * diffuse + specular, c.a),
+          std::min(c.b * diffuse + specular, c.a), c.a};
+}
+
+// Front-to-back compositing of samples [k0, k1) of a ray through one brick onto acc.
+// Returns the samples taken.
+template <class T, bool Shade>
+inline int march_composite(const BrickSampler<T>& s, const Ray& r, SampleRange range,
+                           const KernelParams& k, Rgba& acc) {
+  Vec3 p = r.o + r.d * (float(range.k0) * k.step) - s.origin;
+  const Vec3 dp = r.d * k.step;
+  int taken = 0;
+  for (int i = range.k0; i < range.k1; ++i, p = p + dp) {
+    ++taken;
+    float value = s.sample(p);
+    Rgba c = k.table[int(value * k.scale + 0.5f)];
+    if (c.a <= 0) continue;
+    if constexpr (Shade) c = shade(c, s.gradient(p), k, r.world_dir);
+    float t = 1 - acc.a;
+    acc.r += t * c.r;
+    acc.g += t * c.g;
+    acc.b += t * c.b;
+    acc.a += t * c.a;
+    if (acc.a >= k.ert) break;
+  }
+  return taken;
+}
+
+// Maximum intensity along samples [k0, k1); acc.r holds the maximum value, acc.a = 1 once hit.
+template <class T>
+inline int march_mip(const BrickSampler<T>& s, const Ray& r, SampleRange range,
+                     const KernelParams& k, Rgba& acc) {
+  Vec3 p = r.o + r.d * (float(range.k0) * k.step) - s.origin;
+  const Vec3 dp = r.d * k.step;
+  float m = acc.a > 0 ? acc.r : -1.f;
+  for (int i = range.k0; i < range.k1; ++i, p = p + dp) m = std::max(m, s.sample(p));
+  if (range.k1 > range.k0) acc = {m, 0, 0, 1};
+  return std::max(0, range.k1 - range.k0);
+}
+
+}  // namespace ra

@@ -1,0 +1,467 @@
+#include "renderer.h"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <numeric>
+
+#include "dynamic_resolution.h"
+
+namespace ra {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+inline double ns_since(Clock::time_point t0) {
+  return double(std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now() - t0).count());
+}
+
+// What one thread counts; padded so threads never share a cache line.
+struct alignas(64) ThreadTally {
+  int64_t samples = 0;
+  double busy_ns = 0;
+  std::vector<int64_t> brick_samples;  // image-order partitions attribute cost by samples
+};
+
+}  // namespace
+
+const char* partition_name(Partition p) {
+  switch (p) {
+    case Partition::image_tiled: return "image-tiled";
+    case Partition::object_blocked: return "object-blocked";
+    case Partition::bisection: return "bisection";
+  }
+  return "?";
+}
+
+bool parse_partition(const std::string& name, Partition& p) {
+  for (Partition q : {Partition::image_tiled, Partition::object_blocked, Partition::bisection})
+    if (name == partition_name(q)) {
+      p = q;
+      return true;
+    }
+  return false;
+}
+
+Status validate(const RenderSettings& s) {
+  constexpr int kMaxSide = 16384;
+  if (s.width < 1 || s.height < 1 || s.width > kMaxSide || s.height > kMaxSide)
+    return Status::error("image size " + std::to_string(s.width) + "x" + std::to_string(s.height) +
+                         " must be between 1x1 and " + std::to_string(kMaxSide) + "x" +
+                         std::to_string(kMaxSide));
+  if (!std::isfinite(s.step) || s.step < 0.01f || s.step > 100)
+    return Status::error("sample step must be between 0.01 and 100 voxels");
+  if (!std::isfinite(s.ert) || s.ert <= 0 || s.ert > 1)
+    return Status::error("early termination opacity must be in (0, 1]");
+  if (s.resolution_level < 0 || s.resolution_level > kMaxResolutionLevel)
+    return Status::error("resolution level must be between 0 and " +
+                         std::to_string(kMaxResolutionLevel));
+  if (s.threads < 0 || s.threads > 1024) return Status::error("thread count must be 0..1024");
+  if (s.tile_size < 1 || s.tile_size > 1024) return Status::error("tile size must be 1..1024");
+  return {};
+}
+
+struct Renderer::Frame {
+  const RenderSettings& s;
+  View view;
+  SampleTable table;
+  KernelParams k;
+  Vec3 inv_spacing;
+  std::vector<uint8_t> visible;  // per brick: may contribute under this transfer function
+  int threads = 1;
+  const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
+
+  Frame(const RenderSettings& settings, const Camera& c) : s(settings), view(c, s.width, s.height) {}
+
+  Ray ray(int x, int y) const {
+    Vec3 o, d;
+    view.ray(float(x), float(y), o, d);
+    return make_ray(o, d, inv_spacing, view.near_t(d));
+  }
+};
+
+// A ray from pixel to pixel of the image, crossing bricks in order along it (image partitions).
+template <class T, bool Shade, Mode M>
+static Rgba trace(const BrickedVolume& v, const Ray& r, const KernelParams& k,
+                  const std::vector<uint8_t>& visible, ThreadTally& tally) {
+  Rgba acc{0, 0, 0, 0};
+  const Dims& g = v.grid();
+  float t_in = -kFar, t_out = kFar;
+  for (int a = 0; a < 3; ++a) {
+    float s0, s1;
+    slab(r, a, v.planes(a)[0], v.planes(a)[g[a]], s0, s1);
+    t_in = std::max(t_in, s0);
+    t_out = std::min(t_out, s1);
+  }
+  const float t_start = std::max(t_in, r.t_min);
+  if (!(t_start < t_out)) return acc;
+  // The brick holding t_start: per axis the slab whose t-range contains it, by the same slab
+  // expressions brick_interval uses, so the walk agrees exactly with the object partition.
+  Dims i{}, dir{};
+  for (int a = 0; a < 3; ++a) {
+    const std::vector<float>& p = v.planes(a);
+    if (r.d[a] == 0) {
+      i[a] = int(std::upper_bound(p.begin(), p.end() - 1, r.o[a]) - p.begin()) - 1;
+      i[a] = std::clamp(i[a], 0, g[a] - 1);
+      continue;
+    }
+    dir[a] = r.d[a] > 0 ? 1 : -1;
+    float pos = r.o[a] + r.d[a] * t_start;
+    i[a] = std::clamp(int(pos / float(v.edge())), 0, g[a] - 1);
+    float s0, s1;
+    for (;;) {
+      slab(r, a, p[i[a]], p[i[a] + 1], s0, s1);
+      if (s0 > t_start && i[a] - dir[a] >= 0 && i[a] - dir[a] < g[a]) i[a] -= dir[a];
+      else if (s1 <= t_start && i[a] + dir[a] >= 0 && i[a] + dir[a] < g[a]) i[a] += dir[a];
+      else break;
+    }
+  }
+  const auto& bricks = v.bricks();
+  for (;;) {
+    int b = i[0] + g[0] * (i[1] + g[1] * i[2]);
+    const Brick& brick = bricks[b];
+    float t0, t1;
+    brick_interval(v, brick, r, t0, t1);
+    if (visible[b]) {
+      SampleRange range = sample_range(t0, t1, r.t_min, k.step);
+      if (range.k0 < range.k1) {
+        BrickSampler<T> sampler(v, brick);
+        int n = M == Mode::mip ? march_mip(sampler, r, range, k, acc)
+                               : march_composite<T, Shade>(sampler, r, range, k, acc);
+        tally.samples += n;
+        tally.brick_samples[b] += n;
+        if (M == Mode::composite && acc.a >= k.ert) break;
+      }
+    }
+    // Step to the neighbour across the nearest exit plane.
+    int axis = -1;
+    float nearest = kFar;
+    for (int a = 0; a < 3; ++a) {
+      if (dir[a] == 0) continue;
+      float s0, s1;
+      slab(r, a, v.planes(a)[i[a]], v.planes(a)[i[a] + 1], s0, s1);
+      if (s1 < nearest) {
+        nearest = s1;
+        axis = a;
+      }
+    }
+    if (axis < 0 || nearest >= t_out) break;
+    i[axis] += dir[axis];
+    if (i[axis] < 0 || i[axis] >= g[axis]) break;
+  }
+  return acc;
+}
+
+template <class T, bool Shade, Mode M>
+void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& stats) {
+  const int ts = f.s.tile_size, W = f.s.width, H = f.s.height;
+  const int cx = (W + ts - 1) / ts, cy = (H + ts - 1) / ts;
+  if (cx != cells_x_ || cy != cells_y_) {
+    cells_x_ = cx;
+    cells_y_ = cy;
+    cell_cost_.assign(size_t(cx) * cy, 0);
+  }
+  std::vector<ThreadTally> tally(f.threads);
+  for (auto& t : tally) t.brick_samples.assign(volume_.bricks().size(), 0);
+  std::vector<double> new_cost(cell_cost_.size(), 0);
+
+  auto render_cell = [&](int cell, ThreadTally& t) {
+    auto t0 = Clock::now();
+    int x0 = (cell % cx) * ts, y0 = (cell / cx) * ts;
+    for (int y = y0; y < std::min(y0 + ts, H); ++y)
+      for (int x = x0; x < std::min(x0 + ts, W); ++x) {
+        if (!f.cast[size_t(y) * W + x]) continue;
+        image.at(x, y) = trace<T, Shade, M>(volume_, f.ray(x, y), f.k, f.visible, t);
+      }
+    double ns = ns_since(t0);
+    new_cost[cell] = ns;
+    t.busy_ns += ns;
+  };
+
+  if (f.s.partition == Partition::image_tiled) {
+    // Most expensive tiles first, by last frame's cost, so the queue's tail is cheap (§5.1.1).
+    std::vector<int> order(cell_cost_.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(),
+                     [&](int a, int b) { return cell_cost_[a] > cell_cost_[b]; });
+    std::atomic<size_t> next{0};
+#pragma omp parallel num_threads(f.threads)
+    {
+      ThreadTally& t = tally[omp_get_thread_num()];
+      for (size_t n; (n = next.fetch_add(1, std::memory_order_relaxed)) < order.size();)
+        render_cell(order[n], t);
+    }
+  } else {
+    std::vector<Rect> regions;
+    bisect({0, 0, cx, cy}, f.threads, regions);
+#pragma omp parallel num_threads(f.threads)
+    {
+      int id = omp_get_thread_num();
+      const Rect& r = regions[id];
+      for (int y = r.y0; y < r.y1; ++y)
+        for (int x = r.x0; x < r.x1; ++x) render_cell(y * cx + x, tally[id]);
+    }
+  }
+  cell_cost_ = std::move(new_cost);
+
+  std::vector<int64_t> brick_samples(volume_.bricks().size(), 0);
+  double busy = 0;
+  for (const auto& t : tally) {
+    stats.samples += t.samples;
+    stats.thread_busy_ms.push_back(t.busy_ns * 1e-6);
+    busy += t.busy_ns;
+    for (size_t b = 0; b < brick_samples.size(); ++b) brick_samples[b] += t.brick_samples[b];
+  }
+  double ns_per = stats.samples ? busy / double(stats.samples) : 0;
+  stats.brick_cost_ns.resize(brick_samples.size());
+  for (size_t b = 0; b < brick_samples.size(); ++b) {
+    stats.brick_cost_ns[b] = double(brick_samples[b]) * ns_per;
+    if (brick_samples[b] > 0) ++stats.bricks_rendered;
+  }
+}
+
+// Splits a rectangle of cells into `parts` regions of about equal last-frame cost, cutting the
+// longer side each time (Fig. 6.2). With no measured cost every cell counts the same.
+void Renderer::bisect(Rect r, int parts, std::vector<Rect>& out) const {
+  int w = r.x1 - r.x0, h = r.y1 - r.y0;
+  if (parts == 1 || (w <= 1 && h <= 1)) {
+    out.push_back(r);
+    for (int i = 1; i < parts; ++i) out.push_back({r.x0, r.y0, r.x0, r.y0});
+    return;
+  }
+  bool vertical = w >= h;  // a vertical cut splits x
+  int len = vertical ? w : h;
+  std::vector<double> line(len, 0);
+  bool measured = false;
+  for (int y = r.y0; y < r.y1; ++y)
+    for (int x = r.x0; x < r.x1; ++x) {
+      double c = cell_cost_[size_t(y) * cells_x_ + x];
+      measured |= c > 0;
+      line[vertical ? x - r.x0 : y - r.y0] += c;
+    }
+  if (!measured) std::fill(line.begin(), line.end(), 1.0);
+  int left_parts = parts / 2;
+  double total = std::accumulate(line.begin(), line.end(), 0.0);
+  double target = total * left_parts / parts;
+  int cut = 1;
+  double best = 1e300, run = 0;
+  for (int c = 1; c < len; ++c) {
+    run += line[c - 1];
+    if (std::abs(run - target) < best) {
+      best = std::abs(run - target);
+      cut = c;
+    }
+  }
+  Rect a = r, b = r;
+  if (vertical) a.x1 = b.x0 = r.x0 + cut;
+  else a.y1 = b.y0 = r.y0 + cut;
+  bisect(a, left_parts, out);
+  bisect(b, parts - left_parts, out);
+}
+
+template <class T, bool Shade, Mode M>
+void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats) {
+  const auto& bricks = volume_.bricks();
+  const int W = f.s.width, H = f.s.height;
+  tiles_.resize(bricks.size());
+  if (brick_cost_.size() != bricks.size()) brick_cost_.assign(bricks.size(), 0);
+
+  // Screen footprint of each brick that may contribute: the box around its projected corners, or
+  // the whole screen when a corner is behind the eye.
+  std::vector<int> queue;
+  for (size_t b = 0; b < bricks.size(); ++b) {
+    Tile& tile = tiles_[b];
+    tile.w = tile.h = 0;
+    if (!f.visible[b]) continue;
+    Vec3 lo = volume_.brick_lo_world(bricks[b]), hi = volume_.brick_hi_world(bricks[b]);
+    float x0 = 1e30f, y0 = 1e30f, x1 = -1e30f, y1 = -1e30f;
+    bool behind = false;
+    for (int c = 0; c < 8; ++c) {
+      Vec3 p{c & 1 ? hi.x : lo.x, c & 2 ? hi.y : lo.y, c & 4 ? hi.z : lo.z};
+      float sx, sy;
+      if (!f.view.project(p, sx, sy)) {
+        behind = true;
+        break;
+      }
+      x0 = std::min(x0, sx), x1 = std::max(x1, sx), y0 = std::min(y0, sy), y1 = std::max(y1, sy);
+    }
+    int ix0 = behind ? 0 : std::max(0, int(std::floor(x0)) - 1);
+    int iy0 = behind ? 0 : std::max(0, int(std::floor(y0)) - 1);
+    int ix1 = behind ? W : std::min(W, int(std::ceil(x1)) + 2);
+    int iy1 = behind ? H : std::min(H, int(std::ceil(y1)) + 2);
+    if (ix0 >= ix1 || iy0 >= iy1) continue;
+    tile.x0 = ix0, tile.y0 = iy0, tile.w = ix1 - ix0, tile.h = iy1 - iy0;
+    queue.push_back(int(b));
+  }
+  // Most expensive bricks first by last frame's cost (§5.1.2).
+  std::stable_sort(queue.begin(), queue.end(),
+                   [&](int a, int b) { return brick_cost_[a] > brick_cost_[b]; });
+
+  std::vector<ThreadTally> tally(f.threads);
+  std::vector<int64_t> brick_samples(bricks.size(), 0);
+  stats.brick_cost_ns.assign(bricks.size(), 0);
+  std::atomic<size_t> next{0};
+#pragma omp parallel num_threads(f.threads)
+  {
+    ThreadTally& t = tally[omp_get_thread_num()];
+    for (size_t n; (n = next.fetch_add(1, std::memory_order_relaxed)) < queue.size();) {
+      auto t0 = Clock::now();
+      int b = queue[n];
+      Tile& tile = tiles_[b];
+      tile.pixels.assign(size_t(tile.w) * tile.h, Rgba{0, 0, 0, 0});
+      BrickSampler<T> sampler(volume_, bricks[b]);
+      int64_t taken = 0;
+      for (int y = tile.y0; y < tile.y0 + tile.h; ++y)
+        for (int x = tile.x0; x < tile.x0 + tile.w; ++x) {
+          if (!f.cast[size_t(y) * W + x]) continue;
+          Ray r = f.ray(x, y);
+          float t0r, t1r;
+          brick_interval(volume_, bricks[b], r, t0r, t1r);
+          SampleRange range = sample_range(t0r, t1r, r.t_min, f.k.step);
+          if (range.k0 >= range.k1) continue;
+          Rgba& acc = tile.pixels[size_t(y - tile.y0) * tile.w + (x - tile.x0)];
+          taken += M == Mode::mip ? march_mip(sampler, r, range, f.k, acc)
+                                  : march_composite<T, Shade>(sampler, r, range, f.k, acc);
+        }
+      brick_samples[b] = taken;
+      t.samples += taken;
+      double ns = ns_since(t0);
+      stats.brick_cost_ns[b] = ns;
+      t.busy_ns += ns;
+    }
+  }
+
+  // Composition in visibility order. Along any ray the brick index moves away from the eye's slab
+  // on every axis, so the sum over axes of |index - eye slab| grows along every ray: sorting by it
+  // orders the bricks front to back for all rays at once.
+  Dims eye{};
+  Vec3 eye_v = mul(f.view.eye, f.inv_spacing);
+  for (int a = 0; a < 3; ++a) {
+    const auto& p = volume_.planes(a);
+    int g = volume_.grid()[a];
+    if (f.view.ortho) {
+      float d = f.view.forward[a];
+      eye[a] = d > 0 ? -1 : (d < 0 ? g : -2);  // -2: no movement along this axis
+    } else if (eye_v[a] < p[0]) {
+      eye[a] = -1;
+    } else if (eye_v[a] >= p[g]) {
+      eye[a] = g;
+    } else {
+      eye[a] = int(std::upper_bound(p.begin(), p.end() - 1, eye_v[a]) - p.begin()) - 1;
+    }
+  }
+  auto depth = [&](int b) {
+    int d = 0;
+    for (int a = 0; a < 3; ++a)
+      if (eye[a] != -2) d += std::abs(bricks[b].index[a] - eye[a]);
+    return d;
+  };
+  std::vector<int> order;
+  for (int b : queue)
+    if (brick_samples[b] > 0) order.push_back(b);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return depth(a) < depth(b); });
+  stats.bricks_rendered = int(order.size());
+
+  // Each thread composites a band of rows through all tiles.
+#pragma omp parallel num_threads(f.threads)
+  {
+    auto t0 = Clock::now();
+    int id = omp_get_thread_num(), n = omp_get_num_threads();
+    int ya = H * id / n, yb = H * (id + 1) / n;
+    for (int b : order) {
+      const Tile& tile = tiles_[b];
+      int y0 = std::max(ya, tile.y0), y1 = std::min(yb, tile.y0 + tile.h);
+      for (int y = y0; y < y1; ++y) {
+        const Rgba* src = &tile.pixels[size_t(y - tile.y0) * tile.w];
+        Rgba* dst = &image.at(tile.x0, y);
+        for (int x = 0; x < tile.w; ++x) {
+          const Rgba& c = src[x];
+          Rgba& a = dst[x];
+          if constexpr (M == Mode::mip) {
+            if (c.a > 0 && (a.a == 0 || c.r > a.r)) a = c;
+          } else {
+            float t = 1 - a.a;
+            a.r += t * c.r, a.g += t * c.g, a.b += t * c.b, a.a += t * c.a;
+          }
+        }
+      }
+    }
+    tally[id].busy_ns += ns_since(t0);
+  }
+  for (const auto& t : tally) {
+    stats.samples += t.samples;
+    stats.thread_busy_ms.push_back(t.busy_ns * 1e-6);
+  }
+  brick_cost_ = stats.brick_cost_ns;
+}
+
+template <class T, bool Shade, Mode M>
+void Renderer::dispatch(const Frame& f, ImageRGBA& image, FrameStats& stats) {
+  if (f.s.partition == Partition::object_blocked) render_object_blocked<T, Shade, M>(f, image, stats);
+  else render_image_order<T, Shade, M>(f, image, stats);
+}
+
+Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction& tf,
+                                    const RenderSettings& s, ImageRGBA& image) {
+  if (Status st = validate(camera); !st.ok()) return st;
+  if (Status st = validate(s); !st.ok()) return st;
+  auto start = Clock::now();
+  Frame f(s, camera);
+  Vec3 sp = volume_.spacing();
+  float voxel = std::min({sp.x, sp.y, sp.z});
+  f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
+  f.table = build_sample_table(tf, volume_.bits(), volume_.value_max(), s.step * voxel, voxel);
+  f.k = {f.table.entries.data(), f.table.scale, s.step * voxel, s.ert >= 1 ? 2.f : s.ert,
+         f.inv_spacing};
+  f.threads = s.threads > 0 ? s.threads : omp_get_max_threads();
+  build_ray_mask(s.width, s.height, s.resolution_level, cast_);
+  f.cast = cast_.data();
+
+  FrameStats stats;
+  stats.threads = f.threads;
+  const auto& bricks = volume_.bricks();
+  f.visible.assign(bricks.size(), 1);
+  if (s.skip_empty && s.mode == Mode::composite)
+    for (size_t b = 0; b < bricks.size(); ++b)
+      if (!f.table.visible(bricks[b].min, bricks[b].max)) {
+        f.visible[b] = 0;
+        ++stats.bricks_skipped;
+      }
+
+  image.resize(s.width, s.height);
+  bool shade = s.shading && s.mode == Mode::composite;
+  if (volume_.bits() == 8) {
+    if (s.mode == Mode::mip) dispatch<uint8_t, false, Mode::mip>(f, image, stats);
+    else if (shade) dispatch<uint8_t, true, Mode::composite>(f, image, stats);
+    else dispatch<uint8_t, false, Mode::composite>(f, image, stats);
+  } else {
+    if (s.mode == Mode::mip) dispatch<uint16_t, false, Mode::mip>(f, image, stats);
+    else if (shade) dispatch<uint16_t, true, Mode::composite>(f, image, stats);
+    else dispatch<uint16_t, false, Mode::composite>(f, image, stats);
+  }
+
+  if (s.mode == Mode::mip) {
+    // The maximum value found along each ray, shown with the transfer function's colour and
+    // opacity at that value.
+    const int n = int(f.table.raw.size());
+    for (Rgba& p : image.pixels) {
+      if (p.a <= 0) continue;
+      const Rgba& c = f.table.raw[std::clamp(int(p.r * f.table.scale + 0.5f), 0, n - 1)];
+      p = {c.r * c.a, c.g * c.a, c.b * c.a, c.a};
+    }
+  }
+  upsample(image, s.resolution_level, cast_);
+
+  stats.ms = ns_since(start) * 1e-6;
+  stats.rays = std::count(cast_.begin(), cast_.end(), uint8_t(1));
+  stats.ns_per_sample = stats.samples ? stats.ms * 1e6 * f.threads / double(stats.samples) : 0;
+  stats.bricks_culled = int(bricks.size()) - stats.bricks_rendered - stats.bricks_skipped;
+  double mx = *std::max_element(stats.thread_busy_ms.begin(), stats.thread_busy_ms.end());
+  double mean = std::accumulate(stats.thread_busy_ms.begin(), stats.thread_busy_ms.end(), 0.0) /
+                double(stats.thread_busy_ms.size());
+  stats.load_balance = mx > 0 ? mean / mx : 1;
+  return stats;
+}
+
+}  // namespace ra

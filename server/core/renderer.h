@@ -1,0 +1,90 @@
+// The renderer: one frame of a bricked volume from a camera, with a choice of parallel partition
+// (thesis chapter 5) and per-frame statistics. It keeps last frame's measured costs (frame
+// coherence, §2.1.5) to order this frame's work queues and to place the bisection cuts.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "bricks.h"
+#include "camera.h"
+#include "image.h"
+#include "raycast.h"
+#include "transfer_function.h"
+
+namespace ra {
+
+enum class Partition {
+  image_tiled,     // screen tiles on a queue sorted by last frame's cost; a ray crosses all bricks
+  object_blocked,  // bricks on a cost-sorted queue, each projected into a tile, tiles composited
+  bisection,       // one screen region per thread from recursive cuts balanced by measured cost
+};
+const char* partition_name(Partition p);
+bool parse_partition(const std::string& name, Partition& p);
+
+struct RenderSettings {
+  int width = 800, height = 600;
+  float step = 1;          // sample distance in voxels (of the smallest spacing)
+  float ert = 0.98f;       // early ray termination opacity; 1 turns it off
+  bool shading = false;
+  Mode mode = Mode::composite;
+  Partition partition = Partition::object_blocked;
+  int resolution_level = 0;  // dynamic resolution, 0 = full everywhere
+  int threads = 0;           // 0: all OpenMP threads
+  int tile_size = 16;        // pixels per side of an image tile (image-tiled and bisection cells)
+  bool skip_empty = true;    // skip bricks the transfer function makes fully transparent
+};
+
+Status validate(const RenderSettings& s);
+
+struct FrameStats {
+  double ms = 0;              // wall time of the frame
+  int64_t rays = 0;           // rays cast (pixels with a ray, after dynamic resolution)
+  int64_t samples = 0;        // samples taken
+  double ns_per_sample = 0;   // thread time per sample: ms * threads / samples
+  int bricks_rendered = 0;    // bricks that took at least one sample
+  int bricks_skipped = 0;     // bricks skipped because the transfer function hides them
+  int bricks_culled = 0;      // the rest: outside the view
+  double load_balance = 1;    // mean / max of thread busy time (§5.5)
+  int threads = 1;
+  std::vector<double> thread_busy_ms;
+  std::vector<double> brick_cost_ns;  // measured cost of each brick this frame
+};
+
+class Renderer {
+ public:
+  explicit Renderer(const BrickedVolume& volume) : volume_(volume) {}
+
+  // Renders premultiplied RGBA (before any background) into image; bad cameras and settings get
+  // an error naming the problem.
+  Result<FrameStats> render(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
+                    ImageRGBA& image);
+
+  const BrickedVolume& volume() const { return volume_; }
+
+ private:
+  struct Frame;  // per-frame constants, see renderer.cpp
+  struct Tile {
+    int x0 = 0, y0 = 0, w = 0, h = 0;
+    std::vector<Rgba> pixels;
+  };
+  struct Rect { int x0, y0, x1, y1; };  // in cells, half-open
+
+  template <class T, bool Shade, Mode M>
+  void render_image_order(const Frame& f, ImageRGBA& image, FrameStats& stats);
+  template <class T, bool Shade, Mode M>
+  void render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats);
+  template <class T, bool Shade, Mode M>
+  void dispatch(const Frame& f, ImageRGBA& image, FrameStats& stats);
+  void bisect(Rect r, int parts, std::vector<Rect>& out) const;
+
+  const BrickedVolume& volume_;
+  std::vector<double> brick_cost_;  // last frame's measured cost per brick, ns
+  std::vector<double> cell_cost_;   // last frame's measured cost per screen cell, ns
+  int cells_x_ = 0, cells_y_ = 0;
+  std::vector<Tile> tiles_;         // one per brick, reused across frames
+  std::vector<uint8_t> cast_;       // dynamic-resolution ray mask
+};
+
+}  // namespace ra

@@ -1,0 +1,396 @@
+#include "renderer.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <random>
+
+#include "dynamic_resolution.h"
+#include "test_util.h"
+
+namespace ra {
+namespace {
+
+constexpr Partition kPartitions[] = {Partition::image_tiled, Partition::object_blocked,
+                                     Partition::bisection};
+
+Volume filled(Dims d, uint8_t value) {
+  Volume v;
+  v.dims = d;
+  v.bytes.assign(size_t(d[0]) * d[1] * d[2], value);
+  return v;
+}
+
+TransferFunction constant_tf(float alpha) {
+  TransferFunction tf;
+  tf.opacity = {{0, alpha}, {255, alpha}};
+  tf.color = {{0, 1, 1, 1}, {255, 1, 1, 1}};
+  tf.unit_distance = 1;
+  return tf;
+}
+
+TransferFunction blob_tf() {
+  auto tf = transfer_function_preset("viridis", 255);
+  RA_CHECK(tf.ok());
+  tf->opacity = {{0, 0}, {30, 0}, {160, 0.15f}, {255, 0.4f}};
+  return *tf;
+}
+
+// A homogeneous slab seen head-on in orthographic projection: each ray crosses exactly L = 32
+// world units of material, so the accumulated opacity is 1 - (1 - alpha)^(L / unit_distance).
+TEST(Renderer, HomogeneousCubeGivesClosedFormOpacity) {
+  Volume v = filled({33, 33, 33}, 200);
+  const float alpha = 0.05f;
+  const float expected = 1 - std::pow(1 - alpha, 32.f);
+  Camera c;
+  c.eye = {16, 16, 42};
+  c.center = {16, 16, 0};
+  c.ortho_height = 40;
+  for (int edge : {0, 8, 5}) {
+    BrickedVolume b(v, edge);
+    for (Partition p : kPartitions)
+      for (float step : {1.f, 0.5f, 0.25f}) {
+        RenderSettings s;
+        s.width = s.height = 41;
+        s.ert = 1;
+        s.step = step;
+        s.partition = p;
+        s.threads = 2;
+        Renderer r(b);
+        ImageRGBA img;
+        ASSERT_TRUE(r.render(c, constant_tf(alpha), s, img).ok());
+        // Pixels whose rays run through the interior of the slab (world x, y in (1, 31)).
+        for (int y = 12; y <= 28; ++y)
+          for (int x = 12; x <= 28; ++x) {
+            ASSERT_NEAR(img.at(x, y).a, expected, 1e-3)
+                << "edge " << edge << " " << partition_name(p) << " step " << step;
+            ASSERT_NEAR(img.at(x, y).r, expected, 1e-3);
+          }
+        // Rays that miss the volume stay clear.
+        EXPECT_EQ(img.at(0, 0).a, 0);
+      }
+  }
+}
+
+TEST(Renderer, EmptyVolumeGivesTheBackground) {
+  Volume v = filled({16, 16, 16}, 0);
+  BrickedVolume b(v, 4);
+  auto tf = transfer_function_preset("grayscale", 255);
+  Camera c = orbit_camera(volume_box(v.dims, v.spacing), 20, 30, 1.5f);
+  Renderer r(b);
+  RenderSettings s;
+  s.width = 32;
+  s.height = 24;
+  for (Partition p : kPartitions) {
+    s.partition = p;
+    ImageRGBA img;
+    auto st = r.render(c, *tf, s, img);
+    ASSERT_TRUE(st.ok());
+    EXPECT_EQ(st->bricks_skipped, 64);
+    Image8 out = to_rgb8(img, {0.2f, 0.4f, 0.6f});
+    for (size_t i = 0; i < out.rgb.size(); i += 3) {
+      ASSERT_EQ(out.rgb[i], 51);
+      ASSERT_EQ(out.rgb[i + 1], 102);
+      ASSERT_EQ(out.rgb[i + 2], 153);
+    }
+  }
+}
+
+// Random cameras around, inside, on brick boundaries of and looking out of a 64^3 volume.
+std::vector<Camera> random_cameras(int n) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> u(0, 1);
+  auto dir = [&] {
+    Vec3 d;
+    do d = {2 * u(rng) - 1, 2 * u(rng) - 1, 2 * u(rng) - 1};
+    while (length(d) < 0.1f || length(d) > 1);
+    return normalize(d);
+  };
+  const Vec3 centre{31.5f, 31.5f, 31.5f};
+  std::vector<Camera> cams;
+  for (int i = 0; i < n; ++i) {
+    Camera c;
+    int kind = i % 5;
+    if (kind == 0 || kind == 1) {  // outside, looking in
+      c.eye = centre + dir() * (60 + 60 * u(rng));
+      c.center = centre + dir() * (8 * u(rng));
+    } else if (kind == 2) {  // inside, any direction
+      c.eye = {63 * u(rng), 63 * u(rng), 63 * u(rng)};
+      c.center = c.eye + dir();
+    } else if (kind == 3) {  // inside, exactly on brick planes, looking back out at a corner
+      c.eye = {32, 16, 8 + 24 * u(rng)};
+      c.center = c.eye + normalize(c.eye - centre) + dir() * 0.3f;
+    } else {  // orthographic through the volume, sometimes axis-aligned
+      c.eye = centre + (i % 2 ? Vec3{0, 0, 80} : dir() * 80);
+      c.center = centre;
+      c.ortho_height = 50 + 40 * u(rng);
+    }
+    c.up = dir();
+    c.fov_deg = 25 + 50 * u(rng);
+    if (validate(c).ok()) cams.push_back(c);
+    else --i;
+  }
+  return cams;
+}
+
+// The three partitions give the same picture, and so do 1, 8, 64 and 512 bricks (no seams).
+TEST(Renderer, PartitionsAndBrickCountsAgree) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  TransferFunction tf = blob_tf();
+  std::vector<Camera> cams = random_cameras(20);
+  std::vector<Image8> reference(cams.size());
+  int64_t lit = 0;
+  for (int edge : {64, 32, 16, 8}) {
+    BrickedVolume b(*v, edge);
+    ASSERT_EQ(b.bricks().size(), size_t(64 * 64 * 64 / (edge * edge * edge)));
+    for (size_t i = 0; i < cams.size(); ++i) {
+      for (bool shading : {false, true}) {
+        if (shading && i % 4) continue;
+        RenderSettings s;
+        s.width = 72;
+        s.height = 56;
+        s.ert = 1;
+        s.threads = 2;
+        s.shading = shading;
+        s.tile_size = 8;
+        Image8 first;
+        for (Partition p : kPartitions) {
+          s.partition = p;
+          Image8 im = test::render8(b, cams[i], tf, s);
+          if (p == kPartitions[0]) first = im;
+          ASSERT_LE(max_channel_difference(first, im), 1)
+              << "camera " << i << " bricks " << b.bricks().size() << " " << partition_name(p)
+              << (shading ? " shaded" : "");
+        }
+        if (shading) continue;
+        if (edge == 64) {
+          reference[i] = first;
+          for (uint8_t c : first.rgb) lit += c > 0;
+        }
+        ASSERT_LE(max_channel_difference(reference[i], first), 1)
+            << "seams: camera " << i << " bricks " << b.bricks().size();
+      }
+    }
+  }
+  EXPECT_GT(lit, 20 * 72 * 56);  // the pictures are not empty
+}
+
+TEST(Renderer, SkippingEmptyBricksChangesNothing) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 8);
+  TransferFunction tf = blob_tf();
+  tf.opacity = {{0, 0}, {120, 0}, {121, 0.2f}, {255, 0.5f}};
+  for (Partition p : kPartitions)
+    for (const Camera& c : random_cameras(5)) {
+      RenderSettings s;
+      s.width = 64;
+      s.height = 48;
+      s.partition = p;
+      FrameStats with, without;
+      Image8 a = test::render8(b, c, tf, s, &with);
+      s.skip_empty = false;
+      Image8 im = test::render8(b, c, tf, s, &without);
+      EXPECT_GT(with.bricks_skipped, 100);
+      EXPECT_EQ(without.bricks_skipped, 0);
+      EXPECT_LE(with.samples, without.samples);
+      ASSERT_EQ(max_channel_difference(a, im), 0) << partition_name(p);
+    }
+}
+
+// Early termination at 0.95 leaves at most 5% of a ray's light out: no channel moves by more than
+// ceil(0.05 * 255) = 13 levels. At 1.0 it is off, which the tests above use.
+TEST(Renderer, EarlyTerminationStaysWithinItsBound) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  TransferFunction tf = blob_tf();
+  tf.opacity = {{0, 0}, {30, 0}, {100, 0.6f}, {255, 0.9f}};
+  for (Partition p : kPartitions) {
+    RenderSettings s;
+    s.width = 80;
+    s.height = 60;
+    s.partition = p;
+    s.ert = 1;
+    Camera c = orbit_camera(volume_box(v->dims, v->spacing), 35, 25, 1.6f);
+    FrameStats off, on;
+    Image8 a = test::render8(b, c, tf, s, &off);
+    s.ert = 0.95f;
+    Image8 e = test::render8(b, c, tf, s, &on);
+    EXPECT_LE(max_channel_difference(a, e), 13) << partition_name(p);
+    EXPECT_LT(on.samples, off.samples) << partition_name(p);
+  }
+}
+
+TEST(Renderer, MaximumIntensityProjection) {
+  auto v = make_synthetic("sphere:33");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 8);
+  auto tf = transfer_function_preset("grayscale", 255);
+  tf->opacity = {{0, 1}, {255, 1}};
+  Camera c = orbit_camera(volume_box(v->dims, v->spacing), 10, 10, 2);
+  RenderSettings s;
+  s.width = s.height = 33;
+  s.mode = Mode::mip;
+  Image8 first;
+  for (Partition p : kPartitions) {
+    s.partition = p;
+    Image8 im = test::render8(b, c, *tf, s);
+    if (p == kPartitions[0]) first = im;
+    EXPECT_EQ(max_channel_difference(first, im), 0);
+  }
+  // The ray through the centre passes the sphere's peak (255 at the centre, within a voxel).
+  EXPECT_GE(first.rgb[3 * (16 * 33 + 16)], 245);
+  EXPECT_EQ(first.rgb[0], 0);
+}
+
+TEST(Renderer, StatisticsAddUp) {
+  auto v = make_synthetic("blobs:48");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 12);
+  Camera c = orbit_camera(volume_box(v->dims, v->spacing), 0, 0, 2);
+  for (Partition p : kPartitions) {
+    RenderSettings s;
+    s.width = 64;
+    s.height = 40;
+    s.partition = p;
+    s.threads = 2;
+    FrameStats st;
+    test::render8(b, c, blob_tf(), s, &st);
+    EXPECT_EQ(st.rays, 64 * 40);
+    EXPECT_GT(st.samples, 0);
+    EXPECT_EQ(st.threads, 2);
+    EXPECT_EQ(st.thread_busy_ms.size(), 2u);
+    EXPECT_GT(st.load_balance, 0);
+    EXPECT_LE(st.load_balance, 1);
+    EXPECT_EQ(st.brick_cost_ns.size(), b.bricks().size());
+    EXPECT_EQ(st.bricks_rendered + st.bricks_skipped + st.bricks_culled, int(b.bricks().size()));
+    EXPECT_GT(st.bricks_rendered, 0);
+    EXPECT_GT(st.ns_per_sample, 0);
+  }
+}
+
+TEST(Renderer, RejectsBadSettingsAndCameras) {
+  auto v = make_synthetic("blobs:8");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 0);
+  Renderer r(b);
+  ImageRGBA img;
+  Camera c = orbit_camera(volume_box(v->dims, v->spacing), 0, 0, 2);
+  RenderSettings s;
+  s.width = 100000;
+  EXPECT_NE(r.render(c, blob_tf(), s, img).message().find("image size"), std::string::npos);
+  s = {};
+  s.step = 0;
+  EXPECT_FALSE(r.render(c, blob_tf(), s, img).ok());
+  s = {};
+  c.eye.y = std::nanf("");
+  EXPECT_NE(r.render(c, blob_tf(), s, img).message().find("NaN"), std::string::npos);
+}
+
+TEST(Renderer, AnisotropicSpacingStretchesThePicture) {
+  // A cube of voxels with spacing (1, 1, 2) is twice as deep as wide: seen from the side in
+  // orthographic projection it covers twice the width it covers seen from the front.
+  Volume v = filled({17, 17, 17}, 200);
+  v.spacing = {1, 1, 2};
+  BrickedVolume b(v, 8);
+  auto width_seen = [&](Vec3 eye, Vec3 center) {
+    Camera c;
+    c.eye = eye;
+    c.center = center;
+    c.ortho_height = 64;
+    RenderSettings s;
+    s.width = s.height = 64;
+    Image8 im = test::render8(b, c, constant_tf(0.2f), s);
+    int n = 0;
+    for (int x = 0; x < 64; ++x) n += im.rgb[3 * (32 * 64 + x)] > 0;
+    return n;
+  };
+  int front = width_seen({8, 8, 100}, {8, 8, 16});
+  int side = width_seen({100, 8, 16}, {8, 8, 16});
+  EXPECT_NEAR(front, 16, 1);
+  EXPECT_NEAR(side, 32, 1);
+}
+
+TEST(Renderer, DynamicResolutionCastsFewerRaysAndStaysClose) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  Camera c = orbit_camera(volume_box(v->dims, v->spacing), 40, 20, 1.8f);
+  RenderSettings s;
+  s.width = 160;
+  s.height = 120;
+  FrameStats full, low;
+  Image8 a = test::render8(b, c, blob_tf(), s, &full);
+  s.resolution_level = 2;
+  Image8 d = test::render8(b, c, blob_tf(), s, &low);
+  EXPECT_LT(low.rays, full.rays / 2);
+  EXPECT_GT(psnr(a, d), 28);
+  // The centre of the screen is rendered at full resolution: identical there.
+  for (int y = 50; y < 70; ++y)
+    for (int x = 60; x < 100; ++x)
+      for (int k = 0; k < 3; ++k)
+        ASSERT_EQ(a.rgb[3 * (y * 160 + x) + k], d.rgb[3 * (y * 160 + x) + k]);
+}
+
+// Golden images of the real CT head. Regenerate with `make golden` after a deliberate change.
+struct GoldenCase {
+  const char* name;
+  const char* preset;
+  float azimuth, elevation, distance;
+  Partition partition;
+  bool shading;
+  Mode mode;
+  int level;
+};
+
+TEST(Renderer, GoldenImagesOfTheCtHead) {
+  std::string meta = test::ct_head_meta();
+  if (meta.empty()) GTEST_SKIP() << "no CT head dataset (run scripts/setup.sh)";
+  auto v = load_meta(meta);
+  ASSERT_TRUE(v.ok()) << v.message();
+  BrickedVolume b(*v, 32);
+  const GoldenCase cases[] = {
+      {"ct_bone", "bone", 30, 15, 2.2f, Partition::object_blocked, false, Mode::composite, 0},
+      {"ct_bone_shaded", "bone", -60, 25, 2.2f, Partition::image_tiled, true, Mode::composite, 0},
+      {"ct_mip", "grayscale", 90, 0, 2.2f, Partition::bisection, false, Mode::mip, 0},
+      {"ct_dynamic_resolution", "bone", 30, 15, 2.2f, Partition::object_blocked, true,
+       Mode::composite, 2},
+      {"ct_inside", "bone", 0, 0, 0.3f, Partition::object_blocked, true, Mode::composite, 0},
+  };
+  const bool update = std::getenv("RENDASUNDER_UPDATE_GOLDEN") != nullptr;
+  const std::string dir = std::string(RENDASUNDER_SOURCE_DIR) + "/tests/golden/";
+  for (const GoldenCase& g : cases) {
+    auto tf = transfer_function_preset(g.preset, 255);
+    Camera c = orbit_camera(volume_box(v->dims, v->spacing), g.azimuth, g.elevation, g.distance,
+                            g.distance < 1 ? 70.f : 30.f);
+    RenderSettings s;
+    s.width = 256;
+    s.height = 192;
+    s.partition = g.partition;
+    s.shading = g.shading;
+    s.mode = g.mode;
+    s.resolution_level = g.level;
+    Image8 actual = test::render8(b, c, *tf, s);
+    std::string path = dir + g.name + ".png";
+    if (update) {
+      ASSERT_TRUE(write_png(path, actual).ok());
+      continue;
+    }
+    auto expected = read_png(path);
+    ASSERT_TRUE(expected.ok()) << expected.message() << " (make golden writes it)";
+    double p = psnr(actual, *expected);
+    if (p < 40) {
+      std::string out = test::output_dir() + "/" + g.name;
+      (void)write_png(out + "_actual.png", actual);
+      (void)write_png(out + "_expected.png", *expected);
+      (void)write_png(out + "_diff.png", difference_image(actual, *expected));
+    }
+    EXPECT_GE(p, 40) << g.name << ": see build/test-output/" << g.name << "_*.png";
+  }
+}
+
+}  // namespace
+}  // namespace ra

@@ -1,0 +1,180 @@
+#include "transfer_function.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+namespace ra {
+namespace {
+
+// Colour maps as control points on [0, 1].
+using Stops = std::vector<std::array<float, 4>>;
+
+const Stops& preset_colors(const std::string& name) {
+  static const Stops grayscale{{0, 0, 0, 0}, {1, 1, 1, 1}};
+  static const Stops bone{{0, 0.0f, 0.0f, 0.0f},
+                          {0.25f, 0.55f, 0.25f, 0.15f},
+                          {0.40f, 0.88f, 0.60f, 0.45f},
+                          {0.65f, 1.00f, 0.95f, 0.85f},
+                          {1, 1, 1, 1}};
+  static const Stops hot{{0, 0, 0, 0}, {0.35f, 0.9f, 0, 0}, {0.7f, 1, 0.85f, 0}, {1, 1, 1, 1}};
+  // matplotlib's viridis at 0, 0.25, 0.5, 0.75, 1
+  static const Stops viridis{{0, 0.267f, 0.005f, 0.329f},
+                             {0.25f, 0.229f, 0.322f, 0.546f},
+                             {0.5f, 0.128f, 0.567f, 0.551f},
+                             {0.75f, 0.369f, 0.789f, 0.383f},
+                             {1, 0.993f, 0.906f, 0.144f}};
+  // Moreland's diverging cool-warm
+  static const Stops cool_warm{{0, 0.230f, 0.299f, 0.754f},
+                               {0.5f, 0.865f, 0.865f, 0.865f},
+                               {1, 0.706f, 0.016f, 0.150f}};
+  static const Stops none;
+  if (name == "grayscale") return grayscale;
+  if (name == "bone") return bone;
+  if (name == "hot") return hot;
+  if (name == "viridis") return viridis;
+  if (name == "cool-warm") return cool_warm;
+  return none;
+}
+
+template <class P, class Get>
+float interpolate(const std::vector<P>& pts, float v, Get get) {
+  if (pts.empty()) return 0;
+  if (v <= pts.front().value) return get(pts.front());
+  if (v >= pts.back().value) return get(pts.back());
+  auto hi = std::upper_bound(pts.begin(), pts.end(), v,
+                             [](float x, const P& p) { return x < p.value; });
+  auto lo = hi - 1;
+  float span = hi->value - lo->value;
+  float w = span > 0 ? (v - lo->value) / span : 1;
+  return get(*lo) + w * (get(*hi) - get(*lo));
+}
+
+Status check_points(const TransferFunction& tf) {
+  auto sorted = [](const auto& pts) {
+    return std::is_sorted(pts.begin(), pts.end(),
+                          [](const auto& a, const auto& b) { return a.value < b.value; });
+  };
+  if (tf.opacity.empty()) return Status::error("transfer function has no opacity points");
+  if (tf.color.empty()) return Status::error("transfer function has no color points");
+  if (!sorted(tf.opacity) || !sorted(tf.color))
+    return Status::error("transfer function points must be sorted by value");
+  for (const auto& p : tf.opacity)
+    if (!std::isfinite(p.value) || !(p.alpha >= 0 && p.alpha <= 1))
+      return Status::error("transfer function opacity must be finite and within [0, 1]");
+  for (const auto& p : tf.color)
+    if (!std::isfinite(p.value) || !(p.r >= 0 && p.r <= 1 && p.g >= 0 && p.g <= 1 && p.b >= 0 &&
+                                     p.b <= 1))
+      return Status::error("transfer function colours must be within [0, 1]");
+  if (!std::isfinite(tf.unit_distance))
+    return Status::error("transfer function unit_distance must be finite");
+  return {};
+}
+
+}  // namespace
+
+const std::vector<std::string>& transfer_function_presets() {
+  static const std::vector<std::string> names{"grayscale", "bone", "hot", "viridis", "cool-warm"};
+  return names;
+}
+
+Result<TransferFunction> transfer_function_preset(const std::string& name, int value_max) {
+  const Stops& stops = preset_colors(name);
+  if (stops.empty()) {
+    std::string known;
+    for (const auto& n : transfer_function_presets()) known += (known.empty() ? "" : ", ") + n;
+    return Status::error("unknown transfer function preset '" + name + "' (" + known + ")");
+  }
+  const float m = float(value_max);
+  TransferFunction tf;
+  for (const auto& s : stops) tf.color.push_back({s[0] * m, s[1], s[2], s[3]});
+  if (name == "bone") {
+    // Air and soft tissue clear, bone opaque: tuned for CT windowed to 8 bits ((HU+1024)/16).
+    tf.opacity = {{0, 0}, {0.30f * m, 0}, {0.42f * m, 0.15f}, {0.65f * m, 0.8f}, {m, 0.9f}};
+  } else {
+    // The lowest tenth (background, air) clear, then a ramp.
+    tf.opacity = {{0, 0}, {0.1f * m, 0}, {m, 0.5f}};
+  }
+  return tf;
+}
+
+Result<TransferFunction> transfer_function_from_json(const std::string& text) {
+  nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) return Status::error("transfer function is not a JSON object");
+  TransferFunction tf;
+  auto numbers = [](const nlohmann::json& row, size_t n, float* out) {
+    if (!row.is_array() || row.size() != n) return false;
+    for (size_t i = 0; i < n; ++i) {
+      if (!row[i].is_number()) return false;
+      out[i] = row[i].get<float>();
+    }
+    return true;
+  };
+  if (!j.contains("opacity") || !j["opacity"].is_array())
+    return Status::error("transfer function needs \"opacity\": [[value, alpha], ...]");
+  for (const auto& row : j["opacity"]) {
+    float v[2];
+    if (!numbers(row, 2, v)) return Status::error("opacity points must be [value, alpha]");
+    tf.opacity.push_back({v[0], v[1]});
+  }
+  if (!j.contains("color") || !j["color"].is_array())
+    return Status::error("transfer function needs \"color\": [[value, r, g, b], ...]");
+  for (const auto& row : j["color"]) {
+    float v[4];
+    if (!numbers(row, 4, v)) return Status::error("color points must be [value, r, g, b]");
+    tf.color.push_back({v[0], v[1], v[2], v[3]});
+  }
+  if (j.contains("unit_distance")) {
+    if (!j["unit_distance"].is_number()) return Status::error("unit_distance must be a number");
+    tf.unit_distance = j["unit_distance"].get<float>();
+  }
+  if (Status s = check_points(tf); !s.ok()) return s;
+  return tf;
+}
+
+Result<TransferFunction> load_transfer_function(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return Status::error("cannot open transfer function file '" + path + "'");
+  std::stringstream text;
+  text << in.rdbuf();
+  auto tf = transfer_function_from_json(text.str());
+  if (!tf.ok()) return Status::error("transfer function file '" + path + "': " + tf.message());
+  return tf;
+}
+
+SampleTable build_sample_table(const TransferFunction& tf, int bits, int value_max,
+                               float step_world, float voxel_world) {
+  const int n = bits == 8 ? 256 : 4096;
+  const float top = bits == 8 ? 255.f : float(std::max(value_max, 1));
+  const float unit = tf.unit_distance > 0 ? tf.unit_distance : voxel_world;
+  const float exponent = step_world / unit;
+  SampleTable t;
+  t.scale = float(n - 1) / top;
+  t.entries.resize(n);
+  t.raw.resize(n);
+  t.visible_prefix.assign(n + 1, 0);
+  for (int i = 0; i < n; ++i) {
+    float v = float(i) / t.scale;
+    float a = std::clamp(interpolate(tf.opacity, v, [](const auto& p) { return p.alpha; }), 0.f, 1.f);
+    // Opacity correction: alpha holds over `unit`; over a step it is 1 - (1 - alpha)^(step/unit).
+    float a_step = a >= 1 ? 1.f : 1.f - std::pow(1.f - a, exponent);
+    float r = interpolate(tf.color, v, [](const auto& p) { return p.r; });
+    float g = interpolate(tf.color, v, [](const auto& p) { return p.g; });
+    float b = interpolate(tf.color, v, [](const auto& p) { return p.b; });
+    t.entries[i] = {r * a_step, g * a_step, b * a_step, a_step};
+    t.raw[i] = {r, g, b, a};
+    t.visible_prefix[i + 1] = t.visible_prefix[i] + (a_step > 0 ? 1 : 0);
+  }
+  return t;
+}
+
+bool SampleTable::visible(int lo, int hi) const {
+  int n = int(entries.size());
+  int a = std::clamp(int(float(lo) * scale), 0, n - 1);
+  int b = std::clamp(int(std::ceil(float(hi) * scale)), 0, n - 1);
+  return visible_prefix[b + 1] - visible_prefix[a] > 0;
+}
+
+}  // namespace ra

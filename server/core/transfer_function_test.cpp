@@ -1,0 +1,57 @@
+#include "transfer_function.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace ra {
+namespace {
+
+TEST(TransferFunction, PresetsExistAndUnknownIsNamed) {
+  for (const auto& name : transfer_function_presets())
+    EXPECT_TRUE(transfer_function_preset(name, 255).ok()) << name;
+  auto bad = transfer_function_preset("rainbow", 255);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.message().find("rainbow"), std::string::npos);
+  EXPECT_NE(bad.message().find("viridis"), std::string::npos);
+}
+
+TEST(TransferFunction, OpacityCorrectedForTheStep) {
+  TransferFunction tf;
+  tf.opacity = {{0, 0.2f}, {255, 0.2f}};
+  tf.color = {{0, 1, 0.5f, 0}, {255, 1, 0.5f, 0}};
+  tf.unit_distance = 2;
+  SampleTable t = build_sample_table(tf, 8, 255, 0.5f, 1);
+  ASSERT_EQ(t.entries.size(), 256u);
+  float a = 1 - std::pow(0.8f, 0.25f);
+  EXPECT_NEAR(t.entries[100].a, a, 1e-6);
+  EXPECT_NEAR(t.entries[100].g, 0.5f * a, 1e-6);  // premultiplied
+  // Four samples of half a unit... eight of a quarter: the same opacity as one unit distance.
+  EXPECT_NEAR(1 - std::pow(1 - t.entries[7].a, 4.f), 0.2f, 1e-5);
+}
+
+TEST(TransferFunction, SixteenBitTableSpansTheData) {
+  TransferFunction tf;
+  tf.opacity = {{0, 0}, {1000, 0}, {1001, 0.5f}};
+  tf.color = {{0, 1, 1, 1}};
+  SampleTable t = build_sample_table(tf, 16, 4000, 1, 1);
+  EXPECT_EQ(t.entries.size(), 4096u);
+  EXPECT_FALSE(t.visible(0, 990));
+  EXPECT_TRUE(t.visible(0, 1100));
+  EXPECT_TRUE(t.visible(3900, 4000));
+}
+
+TEST(TransferFunction, Json) {
+  auto tf = transfer_function_from_json(
+      R"({"opacity": [[0, 0], [128, 0.5]], "color": [[0, 1, 0, 0], [255, 0, 0, 1]], "unit_distance": 3})");
+  ASSERT_TRUE(tf.ok()) << tf.message();
+  EXPECT_EQ(tf->opacity.size(), 2u);
+  EXPECT_EQ(tf->unit_distance, 3);
+  EXPECT_FALSE(transfer_function_from_json("[]").ok());
+  EXPECT_FALSE(transfer_function_from_json(R"({"opacity": [[0, 2]], "color": [[0, 1, 1, 1]]})").ok());
+  EXPECT_FALSE(transfer_function_from_json(R"({"opacity": [[5, 0], [1, 0]], "color": [[0, 1, 1, 1]]})").ok());
+  EXPECT_FALSE(transfer_function_from_json(R"({"opacity": [[0, 0]]})").ok());
+}
+
+}  // namespace
+}  // namespace ra
