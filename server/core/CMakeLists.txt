@@ -20,6 +20,7 @@ add_executable(rendasunder_core_tests
   bricks_test.cpp
   camera_test.cpp
   dynamic_resolution_test.cpp
+  flight_path_test.cpp
   image_test.cpp
   renderer_test.cpp
   transfer_function_test.cpp

@@ -394,3 +394,31 @@ TEST(Renderer, GoldenImagesOfTheCtHead) {
 
 }  // namespace
 }  // namespace ra
+
+namespace ra {
+namespace {
+
+// A 16-bit volume holding the 8-bit values times 257 renders the same picture as the 8-bit one
+// with the transfer function scaled alike (the 16-bit table has 4096 entries over 0..max).
+TEST(Renderer, SixteenBitVolumesRenderLikeEightBit) {
+  auto v8 = make_synthetic("blobs:40");
+  ASSERT_TRUE(v8.ok());
+  Volume v16 = *v8;
+  v16.bits = 16;
+  v16.bytes.resize(v8->bytes.size() * 2);
+  for (int64_t i = 0; i < v8->voxel_count(); ++i)
+    v16.voxels<uint16_t>()[i] = uint16_t(v8->voxels<uint8_t>()[i] * 257);
+  TransferFunction tf8 = blob_tf(), tf16 = tf8;
+  for (auto& p : tf16.opacity) p.value *= 257;
+  for (auto& p : tf16.color) p.value *= 257;
+  BrickedVolume b8(*v8, 16), b16(v16, 16);
+  Camera c = orbit_camera(volume_box(v8->dims, v8->spacing), 20, 30, 1.7f);
+  RenderSettings s;
+  s.width = 80;
+  s.height = 60;
+  Image8 a = test::render8(b8, c, tf8, s), b = test::render8(b16, c, tf16, s);
+  EXPECT_GT(psnr(a, b), 35);
+}
+
+}  // namespace
+}  // namespace ra
