@@ -31,6 +31,7 @@ rendering:
   --size WxH (800x600)  --step VOXELS (1)  --threads N (all)  --ert OPACITY (0.98; 1 = off)
   --partition image-tiled|object-blocked|bisection (object-blocked)
   --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (16)  --no-skip-empty
+  --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)
   --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm (grayscale)
 output:
@@ -135,6 +136,7 @@ Options parse(int argc, char** argv) {
     else if (f == "--ert") o.render.ert = a.number(f);
     else if (f == "--tile-size") o.render.tile_size = a.integer(f);
     else if (f == "--no-skip-empty") o.render.skip_empty = false;
+    else if (f == "--no-packets") o.render.packets = false;
     else if (f == "--shading") o.render.shading = true;
     else if (f == "--resolution-level") o.render.resolution_level = a.integer(f);
     else if (f == "--partition") {

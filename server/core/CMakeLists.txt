@@ -5,10 +5,15 @@ add_library(rendasunder_core
   dynamic_resolution.cpp
   flight_path.cpp
   image.cpp
+  packet_avx512.cpp
   renderer.cpp
   transfer_function.cpp
   volume.cpp
 )
+# The packet kernel is compiled for AVX-512 alone and picked at run time (packets_supported()).
+set_source_files_properties(packet_avx512.cpp PROPERTIES
+  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mfma;-Wno-maybe-uninitialized")
+# (g++ 12 warns falsely inside its own AVX-512 headers, which use deliberately undefined values.)
 target_include_directories(rendasunder_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(rendasunder_core PRIVATE
   RENDASUNDER_FLIGHTPATH_DIR="${PROJECT_SOURCE_DIR}/flightpaths")

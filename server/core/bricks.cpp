@@ -34,8 +34,9 @@ BrickedVolume::BrickedVolume(const Volume& v, int edge)
         bricks_.push_back(b);
       }
   size_t bytes = voxels_ * size_t(bits_ / 8);
-  // 64-byte aligned so every brick's first voxel starts a cache line when sizes allow.
-  void* p = std::aligned_alloc(64, (bytes + 63) / 64 * 64);
+  // 64-byte aligned, with a cache line of slack after the last voxel: the packet kernel's 32-bit
+  // gathers read up to 3 bytes past a voxel.
+  void* p = std::aligned_alloc(64, (bytes + 127) / 64 * 64);
   RA_CHECK(p != nullptr);
   storage_ = {static_cast<uint8_t*>(p), [](uint8_t* q) { std::free(q); }};
   if (bits_ == 8) copy_bricks<uint8_t>(v);

@@ -8,6 +8,7 @@
 #include <numeric>
 
 #include "dynamic_resolution.h"
+#include "packet.h"
 
 namespace ra {
 namespace {
@@ -260,6 +261,44 @@ void Renderer::bisect(Rect r, int parts, std::vector<Rect>& out) const {
   bisect(b, parts - left_parts, out);
 }
 
+// Casts a brick's tile in 4x4 pixel blocks, each block one packet of 16 rays.
+template <class T>
+int64_t Renderer::project_packets(const Frame& f, const Brick& brick,
+                                  const BrickSampler<T>& sampler, Tile& tile) const {
+  PacketBrick pb{reinterpret_cast<const uint8_t*>(sampler.base), int(sizeof(T) * 8), sampler.sx,
+                 sampler.sxy, {sampler.max_i[0], sampler.max_i[1], sampler.max_i[2]}};
+  int64_t taken = 0;
+  Packet p;
+  for (int by = 0; by < tile.h; by += 4)
+    for (int bx = 0; bx < tile.w; bx += 4) {
+      bool any = false;
+      for (int l = 0; l < kPacketWidth; ++l) {
+        int x = bx + (l & 3), y = by + (l >> 2);
+        p.k0[l] = p.k1[l] = 0;
+        p.r[l] = p.g[l] = p.b[l] = p.a[l] = 0;
+        if (x >= tile.w || y >= tile.h || !f.cast[size_t(tile.y0 + y) * f.s.width + tile.x0 + x])
+          continue;
+        Ray r = f.ray(tile.x0 + x, tile.y0 + y);
+        float t0, t1;
+        brick_interval(volume_, brick, r, t0, t1);
+        SampleRange range = sample_range(t0, t1, r.t_min, f.k.step);
+        if (range.k0 >= range.k1) continue;
+        Vec3 o = r.o - sampler.origin;
+        p.ox[l] = o.x, p.oy[l] = o.y, p.oz[l] = o.z;
+        p.dx[l] = r.d.x, p.dy[l] = r.d.y, p.dz[l] = r.d.z;
+        p.k0[l] = range.k0, p.k1[l] = range.k1;
+        any = true;
+      }
+      if (!any) continue;
+      taken += march_packet_composite(pb, f.k, p);
+      for (int l = 0; l < kPacketWidth; ++l) {
+        int x = bx + (l & 3), y = by + (l >> 2);
+        if (p.k0[l] < p.k1[l]) tile.pixels[size_t(y) * tile.w + x] = {p.r[l], p.g[l], p.b[l], p.a[l]};
+      }
+    }
+  return taken;
+}
+
 template <class T, bool Shade, Mode M>
 void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats) {
   const auto& bricks = volume_.bricks();
@@ -301,6 +340,8 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
   std::vector<ThreadTally> tally(f.threads);
   std::vector<int64_t> brick_samples(bricks.size(), 0);
   stats.brick_cost_ns.assign(bricks.size(), 0);
+  static const bool cpu_has_packets = packets_supported();
+  const bool use_packets = f.s.packets && cpu_has_packets && M == Mode::composite && !Shade;
   std::atomic<size_t> next{0};
 #pragma omp parallel num_threads(f.threads)
   {
@@ -312,6 +353,9 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
       tile.pixels.assign(size_t(tile.w) * tile.h, Rgba{0, 0, 0, 0});
       BrickSampler<T> sampler(volume_, bricks[b]);
       int64_t taken = 0;
+      if (use_packets) {
+        taken = project_packets(f, bricks[b], sampler, tile);
+      } else {
       for (int y = tile.y0; y < tile.y0 + tile.h; ++y)
         for (int x = tile.x0; x < tile.x0 + tile.w; ++x) {
           if (!f.cast[size_t(y) * W + x]) continue;
@@ -324,6 +368,7 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
           taken += M == Mode::mip ? march_mip(sampler, r, range, f.k, acc)
                                   : march_composite<T, Shade>(sampler, r, range, f.k, acc);
         }
+      }
       brick_samples[b] = taken;
       t.samples += taken;
       double ns = ns_since(t0);

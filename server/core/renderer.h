@@ -34,6 +34,7 @@ struct RenderSettings {
   int threads = 0;           // 0: all OpenMP threads
   int tile_size = 16;        // pixels per side of an image tile (image-tiled and bisection cells)
   bool skip_empty = true;    // skip bricks the transfer function makes fully transparent
+  bool packets = true;       // AVX-512 packets of 16 rays where the CPU has them (object-blocked)
 };
 
 Status validate(const RenderSettings& s);
@@ -77,6 +78,9 @@ class Renderer {
   void render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats);
   template <class T, bool Shade, Mode M>
   void dispatch(const Frame& f, ImageRGBA& image, FrameStats& stats);
+  template <class T>
+  int64_t project_packets(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
+                          Tile& tile) const;
   void bisect(Rect r, int parts, std::vector<Rect>& out) const;
 
   const BrickedVolume& volume_;

@@ -422,3 +422,42 @@ TEST(Renderer, SixteenBitVolumesRenderLikeEightBit) {
 
 }  // namespace
 }  // namespace ra
+
+namespace ra {
+namespace {
+
+// The AVX-512 packet kernel against the scalar reference: same samples, same picture.
+TEST(Renderer, PacketsMatchTheScalarKernel) {
+  auto v8 = make_synthetic("blobs:64");
+  ASSERT_TRUE(v8.ok());
+  Volume v16 = *v8;
+  v16.bits = 16;
+  v16.bytes.resize(v8->bytes.size() * 2);
+  for (int64_t i = 0; i < v8->voxel_count(); ++i)
+    v16.voxels<uint16_t>()[i] = uint16_t(v8->voxels<uint8_t>()[i] * 40);
+  TransferFunction tf16 = blob_tf();
+  for (auto& p : tf16.opacity) p.value *= 40;
+  for (auto& p : tf16.color) p.value *= 40;
+  for (const Volume* v : {&*v8, &v16}) {
+    BrickedVolume b(*v, 16);
+    const TransferFunction& tf = v->bits == 8 ? blob_tf() : tf16;
+    for (const Camera& c : random_cameras(10))
+      for (float ert : {1.f, 0.95f})
+        for (int level : {0, 2}) {
+          RenderSettings s;
+          s.width = 70;
+          s.height = 50;
+          s.ert = ert;
+          s.resolution_level = level;
+          FrameStats with, without;
+          Image8 a = test::render8(b, c, tf, s, &with);
+          s.packets = false;
+          Image8 im = test::render8(b, c, tf, s, &without);
+          ASSERT_LE(max_channel_difference(a, im), 1) << v->bits << " bits, ert " << ert;
+          EXPECT_NEAR(double(with.samples), double(without.samples), 0.01 * double(without.samples) + 16);
+        }
+  }
+}
+
+}  // namespace
+}  // namespace ra

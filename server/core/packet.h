@@ -1,0 +1,37 @@
+// Ray packets: 16 rays marched together through one brick with AVX-512 (thesis chapter 4's
+// locality, plus SIMD). The scalar kernel in raycast.h stays the reference; the packet kernel
+// takes the same samples at the same t and must give the same picture within 1/255.
+#pragma once
+
+#include <cstdint>
+
+#include "raycast.h"
+
+namespace ra {
+
+constexpr int kPacketWidth = 16;
+
+// 16 rays through one brick, structure of arrays. Origins are in the brick's local voxel
+// coordinates (relative to BrickSampler::origin); lanes with k0 >= k1 are idle.
+struct alignas(64) Packet {
+  float ox[kPacketWidth], oy[kPacketWidth], oz[kPacketWidth];
+  float dx[kPacketWidth], dy[kPacketWidth], dz[kPacketWidth];
+  int32_t k0[kPacketWidth], k1[kPacketWidth];
+  float r[kPacketWidth], g[kPacketWidth], b[kPacketWidth], a[kPacketWidth];
+};
+
+struct PacketBrick {
+  const uint8_t* base;  // stored voxels; readable 4 bytes past the last voxel
+  int bits;             // 8 or 16
+  int sx, sxy;
+  int max_i[3];
+};
+
+// True if this CPU runs the AVX-512 packet kernel.
+bool packets_supported();
+
+// Front-to-back compositing of each lane's samples [k0, k1) onto its accumulator, with early
+// termination per lane. Returns the samples taken.
+int64_t march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p);
+
+}  // namespace ra

@@ -1,0 +1,115 @@
+// The AVX-512 packet kernel. Built with AVX-512 code generation for this file only and chosen at
+// run time, so one binary runs everywhere and uses AVX-512 where the CPU has it.
+#include <immintrin.h>
+
+#include <algorithm>
+
+#include "packet.h"
+
+namespace ra {
+
+bool packets_supported() {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+         __builtin_cpu_supports("avx512dq");
+}
+
+namespace {
+
+template <int Bits>
+int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
+  const __m512i k0 = _mm512_load_si512(p.k0), k1 = _mm512_load_si512(p.k1);
+  __mmask16 live = _mm512_cmplt_epi32_mask(k0, k1);
+  if (!live) return 0;
+  const int first = _mm512_mask_reduce_min_epi32(live, k0);
+  const int last = _mm512_mask_reduce_max_epi32(live, k1);
+
+  const __m512 step = _mm512_set1_ps(k.step);
+  const __m512 dx = _mm512_mul_ps(_mm512_load_ps(p.dx), step);
+  const __m512 dy = _mm512_mul_ps(_mm512_load_ps(p.dy), step);
+  const __m512 dz = _mm512_mul_ps(_mm512_load_ps(p.dz), step);
+  const __m512 t0 = _mm512_set1_ps(float(first) * k.step);
+  __m512 px = _mm512_fmadd_ps(_mm512_load_ps(p.dx), t0, _mm512_load_ps(p.ox));
+  __m512 py = _mm512_fmadd_ps(_mm512_load_ps(p.dy), t0, _mm512_load_ps(p.oy));
+  __m512 pz = _mm512_fmadd_ps(_mm512_load_ps(p.dz), t0, _mm512_load_ps(p.oz));
+
+  __m512 ar = _mm512_load_ps(p.r), ag = _mm512_load_ps(p.g), ab = _mm512_load_ps(p.b),
+         aa = _mm512_load_ps(p.a);
+  const __m512 one = _mm512_set1_ps(1), ert = _mm512_set1_ps(k.ert);
+  const __m512 scale = _mm512_set1_ps(k.scale), half = _mm512_set1_ps(0.5f);
+  const __m512i zero = _mm512_setzero_si512();
+  const __m512i mx = _mm512_set1_epi32(br.max_i[0]), my = _mm512_set1_epi32(br.max_i[1]),
+                mz = _mm512_set1_epi32(br.max_i[2]);
+  const __m512i sx = _mm512_set1_epi32(br.sx), sxy = _mm512_set1_epi32(br.sxy);
+  const __m512i mask_v = _mm512_set1_epi32(Bits == 8 ? 0xFF : 0xFFFF);
+  const float* table = &k.table[0].r;
+  // Lanes still marching: inside their range and not yet opaque.
+  live &= _mm512_cmp_ps_mask(aa, ert, _CMP_LT_OQ);
+  int64_t taken = 0;
+  for (int i = first; i < last && live; ++i) {
+    const __m512i vi = _mm512_set1_epi32(i);
+    __mmask16 active = live & _mm512_cmple_epi32_mask(k0, vi) & _mm512_cmpgt_epi32_mask(k1, vi);
+    taken += __builtin_popcount(active);
+    __m512i ix = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(px), zero), mx);
+    __m512i iy = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(py), zero), my);
+    __m512i iz = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(pz), zero), mz);
+    __m512 wx = _mm512_sub_ps(px, _mm512_cvtepi32_ps(ix));
+    __m512 wy = _mm512_sub_ps(py, _mm512_cvtepi32_ps(iy));
+    __m512 wz = _mm512_sub_ps(pz, _mm512_cvtepi32_ps(iz));
+    __m512i idx = _mm512_add_epi32(
+        ix, _mm512_add_epi32(_mm512_mullo_epi32(iy, sx), _mm512_mullo_epi32(iz, sxy)));
+    // One 32-bit gather fetches a voxel and its +x neighbour (bytes or 16-bit words).
+    constexpr int kScale = Bits / 8;
+    const __m512i i01 = _mm512_add_epi32(idx, sx), i10 = _mm512_add_epi32(idx, sxy),
+                  i11 = _mm512_add_epi32(i10, sx);
+    __m512i g00 = _mm512_i32gather_epi32(idx, br.base, kScale);
+    __m512i g01 = _mm512_i32gather_epi32(i01, br.base, kScale);
+    __m512i g10 = _mm512_i32gather_epi32(i10, br.base, kScale);
+    __m512i g11 = _mm512_i32gather_epi32(i11, br.base, kScale);
+    auto lerp_x = [&](__m512i g) {
+      __m512 a = _mm512_cvtepi32_ps(_mm512_and_si512(g, mask_v));
+      __m512 b = _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(g, Bits), mask_v));
+      return _mm512_fmadd_ps(wx, _mm512_sub_ps(b, a), a);
+    };
+    __m512 c00 = lerp_x(g00), c01 = lerp_x(g01), c10 = lerp_x(g10), c11 = lerp_x(g11);
+    __m512 c0 = _mm512_fmadd_ps(wy, _mm512_sub_ps(c01, c00), c00);
+    __m512 c1 = _mm512_fmadd_ps(wy, _mm512_sub_ps(c11, c10), c10);
+    __m512 value = _mm512_fmadd_ps(wz, _mm512_sub_ps(c1, c0), c0);
+    __m512i entry = _mm512_cvttps_epi32(_mm512_fmadd_ps(value, scale, half));
+    entry = _mm512_slli_epi32(entry, 2);  // four floats per entry
+    __m512 sa = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), active,
+                                         _mm512_add_epi32(entry, _mm512_set1_epi32(3)), table, 4);
+    __mmask16 hit = active & _mm512_cmp_ps_mask(sa, _mm512_setzero_ps(), _CMP_GT_OQ);
+    if (hit) {
+      __m512 sr = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), hit, entry, table, 4);
+      __m512 sg = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), hit,
+                                           _mm512_add_epi32(entry, _mm512_set1_epi32(1)), table, 4);
+      __m512 sb = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), hit,
+                                           _mm512_add_epi32(entry, _mm512_set1_epi32(2)), table, 4);
+      __m512 t = _mm512_sub_ps(one, aa);
+      ar = _mm512_mask3_fmadd_ps(t, sr, ar, hit);
+      ag = _mm512_mask3_fmadd_ps(t, sg, ag, hit);
+      ab = _mm512_mask3_fmadd_ps(t, sb, ab, hit);
+      aa = _mm512_mask3_fmadd_ps(t, sa, aa, hit);
+      live &= _mm512_cmp_ps_mask(aa, ert, _CMP_LT_OQ);
+    }
+    // Lanes past their range stop too.
+    live &= _mm512_cmpgt_epi32_mask(k1, _mm512_add_epi32(vi, _mm512_set1_epi32(1)));
+    px = _mm512_add_ps(px, dx);
+    py = _mm512_add_ps(py, dy);
+    pz = _mm512_add_ps(pz, dz);
+  }
+  _mm512_store_ps(p.r, ar);
+  _mm512_store_ps(p.g, ag);
+  _mm512_store_ps(p.b, ab);
+  _mm512_store_ps(p.a, aa);
+  return taken;
+}
+
+}  // namespace
+
+int64_t march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p) {
+  return brick.bits == 8 ? march<8>(brick, k, p) : march<16>(brick, k, p);
+}
+
+}  // namespace ra
