@@ -27,11 +27,13 @@ How the peer is set up (see setup_vtk below for the code):
     fixed point, drops below 0xff, i.e. at opacity 1 - 255/32768 = 0.9922
     (VTKKWRCHelper_CompositeColorAndCheckEarlyTermination in vtkFixedPointVolumeRayCastHelper.h);
     ours gets --ert 0.9922.
-  - Timing: one warm-up Render() per camera (includes the volume upload, the min/max volume for
-    space leaping and the transfer-function tables), then --vtk-repeat timed Render() calls;
-    frame time = wall time of Render() (ray casting plus blitting the 800x600 image through GL).
-    The mapper's own GetTimeToDraw() is printed too. Ours: --repeat R+1 per frame, the first
-    render of each frame is dropped as the warm-up, frame time = the `ms` field of --stats.
+  - Timing: interleaved rounds (--rounds, 5). In each round our CLI renders the frames
+    (--suite axisorbit --repeat 2: the first render of each frame is its warm-up and is dropped;
+    frame time = the `ms` field of --stats), then the peer renders the same frames once each
+    (frame time = wall time of Render(): ray casting plus blitting the 800x600 image through
+    GL; the mapper's own GetTimeToDraw() is printed too). The peer is set up once per dataset
+    and renders each camera once as a warm-up in the first round (volume upload, min/max
+    volume for space leaping, transfer-function tables), not timed. Medians over all rounds.
 """
 
 import argparse
@@ -274,23 +276,39 @@ def vtk_grab(rw):
     return np.ascontiguousarray(a[::-1])  # VTK's first row is the bottom one
 
 
-def run_vtk(vol, spacing, tf, step_world, size, threads, cams, repeat, prefix):
-    rw, ren, mapper = setup_vtk(vol, spacing, tf, step_world, size, threads)
-    times, draw, images = [], [], []
-    for i, cam in enumerate(cams):
-        vtk_set_camera(ren, cam)
-        rw.Render()  # warm-up
-        images.append(vtk_grab(rw))
-        write_png(OUT / f"{prefix}_vtk_{i + 1:03d}.png", images[-1])
-        for _ in range(repeat):
-            ren.GetActiveCamera().Modified()
-            t0 = time.perf_counter()
-            rw.Render()
-            times.append((time.perf_counter() - t0) * 1000)
-            draw.append(mapper.GetTimeToDraw() * 1000)
-    info = {"window": rw.GetClassName(), "threads": mapper.GetNumberOfThreads()}
-    rw.Finalize()
-    return times, draw, images, info
+class VtkPeer:
+    """The peer set up once (the volume upload stays out of the timings); `render_all` renders
+    every camera once, timed, after a warm-up render per camera the first time."""
+
+    def __init__(self, vol, spacing, tf, step_world, size, threads, cams, prefix):
+        self.rw, self.ren, self.mapper = setup_vtk(vol, spacing, tf, step_world, size, threads)
+        self.cams, self.prefix = cams, prefix
+        self.times, self.draw, self.images = [], [], []
+        self.cpu = self.wall = 0.0
+
+    def render_all(self):
+        warm = not self.images
+        for i, cam in enumerate(self.cams):
+            vtk_set_camera(self.ren, cam)
+            if warm:
+                self.rw.Render()  # warm-up: upload, min/max volume, tables
+                self.images.append(vtk_grab(self.rw))
+                write_png(OUT / f"{self.prefix}_vtk_{i + 1:03d}.png", self.images[-1])
+            self.ren.GetActiveCamera().Modified()
+            c0, t0 = time.process_time(), time.perf_counter()
+            self.rw.Render()
+            t1 = time.perf_counter()
+            self.cpu += time.process_time() - c0
+            self.wall += t1 - t0
+            self.times.append((t1 - t0) * 1000)
+            self.draw.append(self.mapper.GetTimeToDraw() * 1000)
+
+    def info(self):
+        return {"window": self.rw.GetClassName(), "threads": self.mapper.GetNumberOfThreads(),
+                "cpu_per_wall": self.cpu / self.wall if self.wall else 0.0}
+
+    def close(self):
+        self.rw.Finalize()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -373,15 +391,30 @@ def bench_dataset(name, args, tmp):
         prefix = meta["name"]
     step_world = args.step * min(spacing)
     value_max = 255  # our 8-bit lookup table spans 0..255 whatever the data's maximum
-    tf = transfer_function(int(vol.max()) if args.tf_to_max else value_max, min(spacing))
+    if args.tf:
+        tf = json.loads(Path(args.tf).read_text())
+        if not tf.get("unit_distance", 0) > 0:
+            tf["unit_distance"] = min(spacing)  # ours: one voxel when left out or <= 0
+    else:
+        tf = transfer_function(int(vol.max()) if args.tf_to_max else value_max, min(spacing))
     tf_path = OUT / f"{prefix}_tf.json"
     tf_path.write_text(json.dumps(tf))
     cams = axisorbit_cameras(dims, spacing, args.frames)
 
-    cmd, ours_ms = run_ours(input_args, tf_path, size, args.step, args.threads, FP_ERT,
-                            args.frames, args.repeat, prefix)
-    vtk_ms, vtk_draw, vtk_imgs, info = run_vtk(vol, spacing, tf, step_world, size, args.threads,
-                                                cams, args.vtk_repeat, prefix)
+    # Interleaved rounds: each round runs our CLI over the frames (one warm-up render per frame,
+    # then one timed), then the peer over the same frames (one timed render each), so a change in
+    # the load of the shared machine during the run hits both sides alike.
+    peer = VtkPeer(vol, spacing, tf, step_world, size, args.threads, cams, prefix)
+    ours_ms, per_round = [], []
+    for _ in range(args.rounds):
+        cmd, t = run_ours(input_args, tf_path, size, args.step, args.threads, FP_ERT, args.frames,
+                          1, prefix)
+        n0 = len(peer.times)
+        peer.render_all()
+        ours_ms += t
+        per_round.append((statistics.median(t), statistics.median(peer.times[n0:])))
+    vtk_ms, vtk_draw, vtk_imgs, info = peer.times, peer.draw, peer.images, peer.info()
+    peer.close()
     psnrs = []
     for i, vimg in enumerate(vtk_imgs):
         ours = read_png(OUT / f"{prefix}_ours_{i + 1:03d}.png")
@@ -394,11 +427,13 @@ def bench_dataset(name, args, tmp):
           f"(VTK mapper threads {info['threads']}, window {info['window']})")
     print(f"  ours: median {mo:.1f} ms/frame over {len(ours_ms)} renders "
           f"(min {min(ours_ms):.1f}, max {max(ours_ms):.1f})")
-    print(f"    {shlex.join(cmd)}")
+    print(f"    {shlex.join(cmd)}   (once per round)")
     print(f"  VTK vtkFixedPointVolumeRayCastMapper: median {mv:.1f} ms/frame (Render() wall) over "
           f"{len(vtk_ms)} renders (min {min(vtk_ms):.1f}, max {max(vtk_ms):.1f}); "
-          f"mapper TimeToDraw median {statistics.median(vtk_draw):.1f} ms")
-    print(f"  ratio VTK/ours: {mv / mo:.2f}")
+          f"mapper TimeToDraw median {statistics.median(vtk_draw):.1f} ms; "
+          f"process CPU/wall during Render() {info['cpu_per_wall']:.2f}")
+    print(f"  ratio VTK/ours: {mv / mo:.2f}   (per round, median ms ours/VTK: "
+          + ", ".join(f"{a:.0f}/{b:.0f}" for a, b in per_round) + ")")
     print(f"  PSNR ours vs VTK per frame (dB): " + " ".join(f"{p:.1f}" for p in psnrs))
     print(f"  PSNR median {statistics.median(psnrs):.1f} dB, min {min(psnrs):.1f} dB")
     return {"dataset": name, "ours_ms": mo, "vtk_ms": mv, "ratio": mv / mo,
@@ -410,11 +445,12 @@ def main():
     ap.add_argument("datasets", nargs="*",
                     help=f"blobs:N or a meta.json (default: blobs:256 and {MRICRON})")
     ap.add_argument("--frames", type=int, default=12, help="axisorbit frames (12)")
-    ap.add_argument("--repeat", type=int, default=3, help="timed renders per frame, ours (3)")
-    ap.add_argument("--vtk-repeat", type=int, default=3, help="timed renders per frame, VTK (3)")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="interleaved rounds; each times every frame once on each side (5)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--size", default="800x600")
     ap.add_argument("--step", type=float, default=1.0, help="sample distance in voxels (1)")
+    ap.add_argument("--tf", help="transfer function JSON (ours format) instead of the default")
     ap.add_argument("--tf-to-max", action="store_true",
                     help="spread the transfer function over the data's maximum, not 0..255")
     args = ap.parse_args()

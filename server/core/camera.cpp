@@ -48,20 +48,6 @@ View::View(const Camera& c, int w, int h) : eye(c.eye), width(w), height(h) {
   near = c.near;
 }
 
-void View::ray(float px, float py, Vec3& origin, Vec3& direction) const {
-  float u = (2 * (px + 0.5f) / float(width) - 1) * half_w;
-  float v = (1 - 2 * (py + 0.5f) / float(height)) * half_h;
-  if (ortho) {
-    origin = eye + right * u + up * v;
-    direction = forward;
-  } else {
-    origin = eye;
-    direction = normalize(forward + right * u + up * v);
-  }
-}
-
-float View::near_t(Vec3 direction) const { return near / dot(direction, forward); }
-
 bool View::project(Vec3 p, float& sx, float& sy) const {
   Vec3 d = p - eye;
   float z = dot(d, forward);

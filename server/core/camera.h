@@ -34,9 +34,19 @@ struct View {
   int width = 0, height = 0;
 
   View(const Camera& c, int width, int height);
-  void ray(float px, float py, Vec3& origin, Vec3& direction) const;
+  void ray(float px, float py, Vec3& origin, Vec3& direction) const {
+    float u = (2 * (px + 0.5f) / float(width) - 1) * half_w;
+    float v = (1 - 2 * (py + 0.5f) / float(height)) * half_h;
+    if (ortho) {
+      origin = eye + right * u + up * v;
+      direction = forward;
+    } else {
+      origin = eye;
+      direction = normalize(forward + right * u + up * v);
+    }
+  }
   // Parameter along the ray at which the near plane is crossed.
-  float near_t(Vec3 direction) const;
+  float near_t(Vec3 direction) const { return near > 0 ? near / dot(direction, forward) : 0; }
   // Screen position (pixels, y down) of a world point; false if it is not in front of the eye.
   bool project(Vec3 p, float& sx, float& sy) const;
 };

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <vector>
 
 #include "raycast.h"
 
@@ -29,6 +30,9 @@ struct PacketBrick {
 
 // True if this CPU runs the AVX-512 packet kernel.
 bool packets_supported();
+
+// The sample table in half precision, four values per entry, as the packet kernel reads it.
+void half_table(const SampleTable& table, std::vector<uint16_t>& out);
 
 // Front-to-back compositing of each lane's samples [k0, k1) onto its accumulator, with early
 // termination per lane. Returns the samples taken.

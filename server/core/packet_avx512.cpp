@@ -42,7 +42,7 @@ int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
                 mz = _mm512_set1_epi32(br.max_i[2]);
   const __m512i sx = _mm512_set1_epi32(br.sx), sxy = _mm512_set1_epi32(br.sxy);
   const __m512i mask_v = _mm512_set1_epi32(Bits == 8 ? 0xFF : 0xFFFF);
-  const float* table = &k.table[0].r;
+  const uint16_t* table = k.half_table;
   // Lanes still marching: inside their range and not yet opaque.
   live &= _mm512_cmp_ps_mask(aa, ert, _CMP_LT_OQ);
   int64_t taken = 0;
@@ -76,16 +76,15 @@ int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
     __m512 c1 = _mm512_fmadd_ps(wy, _mm512_sub_ps(c11, c10), c10);
     __m512 value = _mm512_fmadd_ps(wz, _mm512_sub_ps(c1, c0), c0);
     __m512i entry = _mm512_cvttps_epi32(_mm512_fmadd_ps(value, scale, half));
-    entry = _mm512_slli_epi32(entry, 2);  // four floats per entry
-    __m512 sa = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), active,
-                                         _mm512_add_epi32(entry, _mm512_set1_epi32(3)), table, 4);
+    // Half-precision entries, (r, g) and (b, a) in one 32-bit word each: two gathers, not four.
+    __m512i ba = _mm512_mask_i32gather_epi32(zero, active, entry, table + 2, 8);
+    __m512 sa = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(_mm512_srli_epi32(ba, 16)));
     __mmask16 hit = active & _mm512_cmp_ps_mask(sa, _mm512_setzero_ps(), _CMP_GT_OQ);
     if (hit) {
-      __m512 sr = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), hit, entry, table, 4);
-      __m512 sg = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), hit,
-                                           _mm512_add_epi32(entry, _mm512_set1_epi32(1)), table, 4);
-      __m512 sb = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), hit,
-                                           _mm512_add_epi32(entry, _mm512_set1_epi32(2)), table, 4);
+      __m512i rg = _mm512_mask_i32gather_epi32(zero, hit, entry, table, 8);
+      __m512 sr = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(rg));
+      __m512 sg = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(_mm512_srli_epi32(rg, 16)));
+      __m512 sb = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(ba));
       __m512 t = _mm512_sub_ps(one, aa);
       ar = _mm512_mask3_fmadd_ps(t, sr, ar, hit);
       ag = _mm512_mask3_fmadd_ps(t, sg, ag, hit);
@@ -107,6 +106,17 @@ int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
 }
 
 }  // namespace
+
+void half_table(const SampleTable& table, std::vector<uint16_t>& out) {
+  out.resize(table.entries.size() * 4 + 16);
+  const float* src = &table.entries[0].r;
+  size_t n = table.entries.size() * 4;
+  for (size_t i = 0; i < n; i += 16) {
+    __mmask16 m = __mmask16(n - i >= 16 ? 0xFFFF : (1u << (n - i)) - 1);
+    __m512 v = _mm512_maskz_loadu_ps(m, src + i);
+    _mm256_mask_storeu_epi16(out.data() + i, m, _mm512_cvtps_ph(v, _MM_FROUND_TO_NEAREST_INT));
+  }
+}
 
 int64_t march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p) {
   return brick.bits == 8 ? march<8>(brick, k, p) : march<16>(brick, k, p);

@@ -60,13 +60,13 @@ inline void slab(const Ray& r, int a, float lo, float hi, float& t0, float& t1) 
 // Sample indices [k0, k1) a box of slabs takes, given per-axis slab rows (index into planes).
 struct SampleRange { int k0 = 0, k1 = 0; };
 
-inline SampleRange sample_range(float t0, float t1, float t_min, float step) {
+// inv_step = 1 / step, the same float everywhere, so every brick rounds alike.
+inline SampleRange sample_range(float t0, float t1, float t_min, float inv_step) {
   t0 = std::max(t0, t_min);
   if (!(t0 < t1)) return {};
   // Clamp before converting: an axis-parallel ray's slabs are infinite.
-  double k0 = std::ceil(double(t0) / step), k1 = std::ceil(double(t1) / step);
-  k0 = std::clamp(k0, -1e9, 1e9);
-  k1 = std::clamp(k1, -1e9, 1e9);
+  float k0 = std::ceil(std::clamp(t0 * inv_step, -1e9f, 1e9f));
+  float k1 = std::ceil(std::clamp(t1 * inv_step, -1e9f, 1e9f));
   return {int(k0), int(k1)};
 }
 
@@ -125,8 +125,10 @@ struct BrickSampler {
 // Constants of one frame that the kernel reads.
 struct KernelParams {
   const Rgba* table = nullptr;
+  const uint16_t* half_table = nullptr;  // the same in half precision, for the packet kernel
   float scale = 1;       // value -> table index
   float step = 1;        // world distance between samples
+  float inv_step = 1;
   float ert = 1;         // stop a ray at this opacity; >= 1 never stops
   Vec3 inv_spacing{1, 1, 1};
 };

@@ -72,6 +72,7 @@ struct Renderer::Frame {
   std::vector<uint8_t> visible;  // per brick: may contribute under this transfer function
   int threads = 1;
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
+  const Ray* rays = nullptr;      // every pixel's ray, for the object partition's many bricks
 
   Frame(const RenderSettings& settings, const Camera& c) : s(settings), view(c, s.width, s.height) {}
 
@@ -125,7 +126,7 @@ static Rgba trace(const BrickedVolume& v, const Ray& r, const KernelParams& k,
     float t0, t1;
     brick_interval(v, brick, r, t0, t1);
     if (visible[b]) {
-      SampleRange range = sample_range(t0, t1, r.t_min, k.step);
+      SampleRange range = sample_range(t0, t1, r.t_min, k.inv_step);
       if (range.k0 < range.k1) {
         BrickSampler<T> sampler(v, brick);
         int n = M == Mode::mip ? march_mip(sampler, r, range, k, acc)
@@ -278,10 +279,10 @@ int64_t Renderer::project_packets(const Frame& f, const Brick& brick,
         p.r[l] = p.g[l] = p.b[l] = p.a[l] = 0;
         if (x >= tile.w || y >= tile.h || !f.cast[size_t(tile.y0 + y) * f.s.width + tile.x0 + x])
           continue;
-        Ray r = f.ray(tile.x0 + x, tile.y0 + y);
+        const Ray& r = f.rays[size_t(tile.y0 + y) * f.s.width + tile.x0 + x];
         float t0, t1;
         brick_interval(volume_, brick, r, t0, t1);
-        SampleRange range = sample_range(t0, t1, r.t_min, f.k.step);
+        SampleRange range = sample_range(t0, t1, r.t_min, f.k.inv_step);
         if (range.k0 >= range.k1) continue;
         Vec3 o = r.o - sampler.origin;
         p.ox[l] = o.x, p.oy[l] = o.y, p.oz[l] = o.z;
@@ -340,8 +341,7 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
   std::vector<ThreadTally> tally(f.threads);
   std::vector<int64_t> brick_samples(bricks.size(), 0);
   stats.brick_cost_ns.assign(bricks.size(), 0);
-  static const bool cpu_has_packets = packets_supported();
-  const bool use_packets = f.s.packets && cpu_has_packets && M == Mode::composite && !Shade;
+  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite && !Shade;
   std::atomic<size_t> next{0};
 #pragma omp parallel num_threads(f.threads)
   {
@@ -359,10 +359,10 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
       for (int y = tile.y0; y < tile.y0 + tile.h; ++y)
         for (int x = tile.x0; x < tile.x0 + tile.w; ++x) {
           if (!f.cast[size_t(y) * W + x]) continue;
-          Ray r = f.ray(x, y);
+          const Ray& r = f.rays[size_t(y) * W + x];
           float t0r, t1r;
           brick_interval(volume_, bricks[b], r, t0r, t1r);
-          SampleRange range = sample_range(t0r, t1r, r.t_min, f.k.step);
+          SampleRange range = sample_range(t0r, t1r, r.t_min, f.k.inv_step);
           if (range.k0 >= range.k1) continue;
           Rgba& acc = tile.pixels[size_t(y - tile.y0) * tile.w + (x - tile.x0)];
           taken += M == Mode::mip ? march_mip(sampler, r, range, f.k, acc)
@@ -457,11 +457,29 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
   float voxel = std::min({sp.x, sp.y, sp.z});
   f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
   f.table = build_sample_table(tf, volume_.bits(), volume_.value_max(), s.step * voxel, voxel);
-  f.k = {f.table.entries.data(), f.table.scale, s.step * voxel, s.ert >= 1 ? 2.f : s.ert,
-         f.inv_spacing};
+  f.k.table = f.table.entries.data();
+  f.k.scale = f.table.scale;
+  f.k.step = s.step * voxel;
+  f.k.inv_step = 1 / f.k.step;
+  f.k.ert = s.ert >= 1 ? 2.f : s.ert;
+  f.k.inv_spacing = f.inv_spacing;
   f.threads = s.threads > 0 ? s.threads : omp_get_max_threads();
   build_ray_mask(s.width, s.height, s.resolution_level, cast_);
   f.cast = cast_.data();
+  static const bool cpu_has_packets = packets_supported();
+  if (s.packets && cpu_has_packets && s.partition == Partition::object_blocked) {
+    half_table(f.table, half_table_);
+    f.k.half_table = half_table_.data();
+  }
+  if (s.partition == Partition::object_blocked) {
+    // A pixel's ray meets many bricks: make it once.
+    rays_.resize(size_t(s.width) * s.height);
+#pragma omp parallel for num_threads(f.threads) schedule(static)
+    for (int y = 0; y < s.height; ++y)
+      for (int x = 0; x < s.width; ++x)
+        if (cast_[size_t(y) * s.width + x]) rays_[size_t(y) * s.width + x] = f.ray(x, y);
+    f.rays = rays_.data();
+  }
 
   FrameStats stats;
   stats.threads = f.threads;

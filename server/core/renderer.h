@@ -89,6 +89,8 @@ class Renderer {
   int cells_x_ = 0, cells_y_ = 0;
   std::vector<Tile> tiles_;         // one per brick, reused across frames
   std::vector<uint8_t> cast_;       // dynamic-resolution ray mask
+  std::vector<Ray> rays_;           // per-pixel rays of the object partition
+  std::vector<uint16_t> half_table_;  // the sample table as the packet kernel reads it
 };
 
 }  // namespace ra

@@ -1,0 +1,55 @@
+"""Chapter 4 reproduced: time per sample over the axisorbit suite versus brick size (Fig. 4.5).
+
+One thread, early termination off, 400x300, grayscale preset, object-blocked partition, on the
+largest real dataset and on a synthetic 1 GiB volume (blobs:1024, which fits in no cache). For
+each brick setting: median time per sample and the max/min ratio across the 132 views, the view
+dependence that bricking removes. Writes CSVs and a plot per dataset to build/bench/.
+"""
+
+import argparse
+import sys
+
+from common import OUT, command_text, largest_real_dataset, median, plot, render_suite, \
+    source_name, write_csv
+
+SWEEP = {"real": ["whole", "auto", "16", "32", "64", "128"],
+         "synthetic": ["whole", "auto", "32", "64", "128", "256"]}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--frames", type=int, default=132)
+    parser.add_argument("--synthetic", default="blobs:1024")
+    parser.add_argument("--skip-synthetic", action="store_true")
+    args = parser.parse_args()
+    sources = [("real", largest_real_dataset())]
+    if not args.skip_synthetic:
+        sources.append(("synthetic", args.synthetic))
+    for kind, source in sources:
+        name = source_name(source)
+        print(f"chapter 4: {name}, axisorbit {args.frames} frames, 400x300, 1 thread, ERT off")
+        series, rows = {}, []
+        for bricks in SWEEP[kind]:
+            cmd, frames = render_suite(source, "--suite", "axisorbit", "--frames", args.frames,
+                                       "--size", "400x300", "--threads", 1, "--ert", 1,
+                                       "--bricks", bricks, "--tf", "grayscale")
+            ns = [f["ns_per_sample"] for f in frames]
+            label = f"{bricks} ({frames[0]['bricks']} bricks, edge {frames[0]['brick_edge']})"
+            series[label] = ([f["frame"] for f in frames], ns)
+            for f in frames:
+                rows.append({"bricks": bricks, **f})
+            print(f"  {label:34s} median {median(frames, 'ns_per_sample'):6.2f} ns/sample  "
+                  f"max/min {max(ns) / min(ns):5.2f}  median frame {median(frames, 'ms'):7.1f} ms")
+            print(f"    {command_text(cmd)}")
+        csv_path = OUT / f"chapter4_{name}.csv"
+        write_csv(csv_path, rows, ["bricks", "frame", "ms", "samples", "ns_per_sample", "bricks",
+                                   "brick_edge"])
+        png = OUT / f"chapter4_{name}.png"
+        plot(png, f"Time per sample over axisorbit, {name} (cf. thesis Fig. 4.5)", "ns per sample",
+             series)
+        print(f"  -> {csv_path.name}, {png.name} in build/bench/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""Shared pieces of the benchmarks: finding datasets, running the renderer, writing CSVs and plots."""
+
+import csv
+import json
+import shlex
+import statistics
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RENDER = ROOT / "build" / "bin" / "rendasunder-render"
+OUT = ROOT / "build" / "bench"
+
+
+def largest_real_dataset():
+    """The largest volume in ../shared/data, else the bundled CT head (a user's clone)."""
+    shared = ROOT.parent / "shared" / "data"
+    metas = sorted(shared.glob("*/meta.json")) if shared.is_dir() else []
+    if metas:
+        return max(metas, key=lambda m: json.loads(m.read_text())["bytes"])
+    return ROOT / "data" / "invesalius_cranium_ct" / "meta.json"
+
+
+def input_args(source):
+    """Renderer arguments for a meta.json path or a synthetic spec such as 'blobs:1024'."""
+    return ["--meta", str(source)] if isinstance(source, Path) else ["--synthetic", source]
+
+
+def source_name(source):
+    return source.parent.name if isinstance(source, Path) else source.replace(":", "")
+
+
+def render_suite(source, *args):
+    """Runs rendasunder-render with --stats; returns (command, per-frame stats)."""
+    cmd = [str(RENDER), *input_args(source), *map(str, args), "--stats"]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return cmd, [json.loads(line) for line in out.splitlines()]
+
+
+def command_text(cmd):
+    return shlex.join([str(Path(c).relative_to(ROOT)) if c.startswith(str(ROOT)) else c
+                       for c in cmd])
+
+
+def median(frames, key):
+    return statistics.median(f[key] for f in frames)
+
+
+def write_csv(path, rows, fields):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def plot(path, title, ylabel, series, xlabel="frame"):
+    """Line plot of {label: (xs, ys)}; skipped with a note when matplotlib is missing."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print(f"  (matplotlib missing: no plot {path.name})")
+        return
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for label, (xs, ys) in series.items():
+        ax.plot(xs, ys, label=label, linewidth=1.2)
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
