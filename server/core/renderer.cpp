@@ -168,14 +168,44 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
   for (auto& t : tally) t.brick_samples.assign(volume_.bricks().size(), 0);
   std::vector<double> new_cost(cell_cost_.size(), 0);
 
+  // With packets a cell is rendered brick by brick in visibility order, its rays' accumulators
+  // carried from brick to brick, so early termination stays global to the ray.
+  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite && !Shade;
+  std::vector<int> front_to_back;
+  if (use_packets) {
+    find_footprints(f);
+    for (size_t b = 0; b < footprints_.size(); ++b)
+      if (!footprints_[b].empty()) front_to_back.push_back(int(b));
+    sort_front_to_back(f, front_to_back);
+  }
   auto render_cell = [&](int cell, ThreadTally& t) {
     auto t0 = Clock::now();
     int x0 = (cell % cx) * ts, y0 = (cell / cx) * ts;
-    for (int y = y0; y < std::min(y0 + ts, H); ++y)
-      for (int x = x0; x < std::min(x0 + ts, W); ++x) {
-        if (!f.cast[size_t(y) * W + x]) continue;
-        image.at(x, y) = trace<T, Shade, M>(volume_, f.ray(x, y), f.k, f.visible, t);
+    int x1 = std::min(x0 + ts, W), y1 = std::min(y0 + ts, H);
+    if (use_packets) {
+      thread_local std::vector<Rgba> acc;
+      acc.assign(size_t(ts) * ts, Rgba{0, 0, 0, 0});
+      for (int b : front_to_back) {
+        const PixelRect& fp = footprints_[b];
+        int ox0 = std::max(x0, fp.x0), oy0 = std::max(y0, fp.y0);
+        int ox1 = std::min(x1, fp.x1), oy1 = std::min(y1, fp.y1);
+        if (ox0 >= ox1 || oy0 >= oy1) continue;
+        BrickSampler<T> sampler(volume_, volume_.bricks()[b]);
+        int64_t n = march_region(f, volume_.bricks()[b], sampler, {ox0, oy0, ox1, oy1},
+                                 &acc[size_t(oy0 - y0) * ts + (ox0 - x0)], ts);
+        t.samples += n;
+        t.brick_samples[b] += n;
       }
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x)
+          if (f.cast[size_t(y) * W + x]) image.at(x, y) = acc[size_t(y - y0) * ts + (x - x0)];
+    } else {
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x) {
+          if (!f.cast[size_t(y) * W + x]) continue;
+          image.at(x, y) = trace<T, Shade, M>(volume_, f.ray(x, y), f.k, f.visible, t);
+        }
+    }
     double ns = ns_since(t0);
     new_cost[cell] = ns;
     t.busy_ns += ns;
@@ -262,57 +292,54 @@ void Renderer::bisect(Rect r, int parts, std::vector<Rect>& out) const {
   bisect(b, parts - left_parts, out);
 }
 
-// Casts a brick's tile in 4x4 pixel blocks, each block one packet of 16 rays.
+// Marches the rays of a screen rectangle through one brick, 4x4 pixels to a packet of 16 rays.
+// acc holds the rectangle's accumulators (row stride `stride`); rays already opaque stay idle.
 template <class T>
-int64_t Renderer::project_packets(const Frame& f, const Brick& brick,
-                                  const BrickSampler<T>& sampler, Tile& tile) const {
+int64_t Renderer::march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
+                               PixelRect r, Rgba* acc, int stride) const {
   PacketBrick pb{reinterpret_cast<const uint8_t*>(sampler.base), int(sizeof(T) * 8), sampler.sx,
                  sampler.sxy, {sampler.max_i[0], sampler.max_i[1], sampler.max_i[2]}};
+  const int w = r.x1 - r.x0, h = r.y1 - r.y0;
   int64_t taken = 0;
   Packet p;
-  for (int by = 0; by < tile.h; by += 4)
-    for (int bx = 0; bx < tile.w; bx += 4) {
+  for (int by = 0; by < h; by += 4)
+    for (int bx = 0; bx < w; bx += 4) {
       bool any = false;
       for (int l = 0; l < kPacketWidth; ++l) {
         int x = bx + (l & 3), y = by + (l >> 2);
         p.k0[l] = p.k1[l] = 0;
-        p.r[l] = p.g[l] = p.b[l] = p.a[l] = 0;
-        if (x >= tile.w || y >= tile.h || !f.cast[size_t(tile.y0 + y) * f.s.width + tile.x0 + x])
-          continue;
-        const Ray& r = f.rays[size_t(tile.y0 + y) * f.s.width + tile.x0 + x];
+        if (x >= w || y >= h) continue;
+        size_t pixel = size_t(r.y0 + y) * f.s.width + r.x0 + x;
+        const Rgba& a = acc[size_t(y) * stride + x];
+        if (!f.cast[pixel] || a.a >= f.k.ert) continue;
+        const Ray& ray = f.rays[pixel];
         float t0, t1;
-        brick_interval(volume_, brick, r, t0, t1);
-        SampleRange range = sample_range(t0, t1, r.t_min, f.k.inv_step);
+        brick_interval(volume_, brick, ray, t0, t1);
+        SampleRange range = sample_range(t0, t1, ray.t_min, f.k.inv_step);
         if (range.k0 >= range.k1) continue;
-        Vec3 o = r.o - sampler.origin;
+        Vec3 o = ray.o - sampler.origin;
         p.ox[l] = o.x, p.oy[l] = o.y, p.oz[l] = o.z;
-        p.dx[l] = r.d.x, p.dy[l] = r.d.y, p.dz[l] = r.d.z;
+        p.dx[l] = ray.d.x, p.dy[l] = ray.d.y, p.dz[l] = ray.d.z;
         p.k0[l] = range.k0, p.k1[l] = range.k1;
+        p.r[l] = a.r, p.g[l] = a.g, p.b[l] = a.b, p.a[l] = a.a;
         any = true;
       }
       if (!any) continue;
       taken += march_packet_composite(pb, f.k, p);
-      for (int l = 0; l < kPacketWidth; ++l) {
-        int x = bx + (l & 3), y = by + (l >> 2);
-        if (p.k0[l] < p.k1[l]) tile.pixels[size_t(y) * tile.w + x] = {p.r[l], p.g[l], p.b[l], p.a[l]};
-      }
+      for (int l = 0; l < kPacketWidth; ++l)
+        if (p.k0[l] < p.k1[l])
+          acc[size_t(by + (l >> 2)) * stride + bx + (l & 3)] = {p.r[l], p.g[l], p.b[l], p.a[l]};
     }
   return taken;
 }
 
-template <class T, bool Shade, Mode M>
-void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats) {
+// Screen footprint of each brick that may contribute: the box around its projected corners, or
+// the whole screen when a corner is behind the eye. Empty for hidden and culled bricks.
+void Renderer::find_footprints(const Frame& f) {
   const auto& bricks = volume_.bricks();
   const int W = f.s.width, H = f.s.height;
-  tiles_.resize(bricks.size());
-  if (brick_cost_.size() != bricks.size()) brick_cost_.assign(bricks.size(), 0);
-
-  // Screen footprint of each brick that may contribute: the box around its projected corners, or
-  // the whole screen when a corner is behind the eye.
-  std::vector<int> queue;
+  footprints_.assign(bricks.size(), PixelRect{});
   for (size_t b = 0; b < bricks.size(); ++b) {
-    Tile& tile = tiles_[b];
-    tile.w = tile.h = 0;
     if (!f.visible[b]) continue;
     Vec3 lo = volume_.brick_lo_world(bricks[b]), hi = volume_.brick_hi_world(bricks[b]);
     float x0 = 1e30f, y0 = 1e30f, x1 = -1e30f, y1 = -1e30f;
@@ -326,60 +353,24 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
       }
       x0 = std::min(x0, sx), x1 = std::max(x1, sx), y0 = std::min(y0, sy), y1 = std::max(y1, sy);
     }
-    int ix0 = behind ? 0 : std::max(0, int(std::floor(x0)) - 1);
-    int iy0 = behind ? 0 : std::max(0, int(std::floor(y0)) - 1);
-    int ix1 = behind ? W : std::min(W, int(std::ceil(x1)) + 2);
-    int iy1 = behind ? H : std::min(H, int(std::ceil(y1)) + 2);
-    if (ix0 >= ix1 || iy0 >= iy1) continue;
-    tile.x0 = ix0, tile.y0 = iy0, tile.w = ix1 - ix0, tile.h = iy1 - iy0;
-    queue.push_back(int(b));
-  }
-  // Most expensive bricks first by last frame's cost (§5.1.2).
-  std::stable_sort(queue.begin(), queue.end(),
-                   [&](int a, int b) { return brick_cost_[a] > brick_cost_[b]; });
-
-  std::vector<ThreadTally> tally(f.threads);
-  std::vector<int64_t> brick_samples(bricks.size(), 0);
-  stats.brick_cost_ns.assign(bricks.size(), 0);
-  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite && !Shade;
-  std::atomic<size_t> next{0};
-#pragma omp parallel num_threads(f.threads)
-  {
-    ThreadTally& t = tally[omp_get_thread_num()];
-    for (size_t n; (n = next.fetch_add(1, std::memory_order_relaxed)) < queue.size();) {
-      auto t0 = Clock::now();
-      int b = queue[n];
-      Tile& tile = tiles_[b];
-      tile.pixels.assign(size_t(tile.w) * tile.h, Rgba{0, 0, 0, 0});
-      BrickSampler<T> sampler(volume_, bricks[b]);
-      int64_t taken = 0;
-      if (use_packets) {
-        taken = project_packets(f, bricks[b], sampler, tile);
-      } else {
-      for (int y = tile.y0; y < tile.y0 + tile.h; ++y)
-        for (int x = tile.x0; x < tile.x0 + tile.w; ++x) {
-          if (!f.cast[size_t(y) * W + x]) continue;
-          const Ray& r = f.rays[size_t(y) * W + x];
-          float t0r, t1r;
-          brick_interval(volume_, bricks[b], r, t0r, t1r);
-          SampleRange range = sample_range(t0r, t1r, r.t_min, f.k.inv_step);
-          if (range.k0 >= range.k1) continue;
-          Rgba& acc = tile.pixels[size_t(y - tile.y0) * tile.w + (x - tile.x0)];
-          taken += M == Mode::mip ? march_mip(sampler, r, range, f.k, acc)
-                                  : march_composite<T, Shade>(sampler, r, range, f.k, acc);
-        }
-      }
-      brick_samples[b] = taken;
-      t.samples += taken;
-      double ns = ns_since(t0);
-      stats.brick_cost_ns[b] = ns;
-      t.busy_ns += ns;
+    PixelRect& r = footprints_[b];
+    if (behind) {
+      r = {0, 0, W, H};
+    } else {
+      // Clamp in float first: a brick just in front of the eye projects far off screen.
+      auto clampf = [](float v, int n) { return int(std::clamp(v, -1.f, float(n) + 1)); };
+      r = {std::max(0, clampf(std::floor(x0), W) - 1), std::max(0, clampf(std::floor(y0), H) - 1),
+           std::min(W, clampf(std::ceil(x1), W) + 2), std::min(H, clampf(std::ceil(y1), H) + 2)};
     }
+    if (r.empty()) r = {};
   }
+}
 
-  // Composition in visibility order. Along any ray the brick index moves away from the eye's slab
-  // on every axis, so the sum over axes of |index - eye slab| grows along every ray: sorting by it
-  // orders the bricks front to back for all rays at once.
+// Orders bricks front to back. Along any ray the brick index moves away from the eye's slab on
+// every axis, so the sum over axes of |index - eye slab| grows along every ray: sorting by it
+// orders the bricks front to back for all rays at once.
+void Renderer::sort_front_to_back(const Frame& f, std::vector<int>& order) const {
+  const auto& bricks = volume_.bricks();
   Dims eye{};
   Vec3 eye_v = mul(f.view.eye, f.inv_spacing);
   for (int a = 0; a < 3; ++a) {
@@ -402,10 +393,73 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
       if (eye[a] != -2) d += std::abs(bricks[b].index[a] - eye[a]);
     return d;
   };
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return depth(a) < depth(b); });
+}
+
+template <class T, bool Shade, Mode M>
+void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats) {
+  const auto& bricks = volume_.bricks();
+  const int W = f.s.width, H = f.s.height;
+  tiles_.resize(bricks.size());
+  if (brick_cost_.size() != bricks.size()) brick_cost_.assign(bricks.size(), 0);
+
+  find_footprints(f);
+  std::vector<int> queue;
+  for (size_t b = 0; b < bricks.size(); ++b) {
+    const PixelRect& r = footprints_[b];
+    Tile& tile = tiles_[b];
+    tile.x0 = r.x0, tile.y0 = r.y0, tile.w = r.x1 - r.x0, tile.h = r.y1 - r.y0;
+    if (!r.empty()) queue.push_back(int(b));
+  }
+  // Most expensive bricks first by last frame's cost (§5.1.2).
+  std::stable_sort(queue.begin(), queue.end(),
+                   [&](int a, int b) { return brick_cost_[a] > brick_cost_[b]; });
+
+  std::vector<ThreadTally> tally(f.threads);
+  std::vector<int64_t> brick_samples(bricks.size(), 0);
+  stats.brick_cost_ns.assign(bricks.size(), 0);
+  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite && !Shade;
+  std::atomic<size_t> next{0};
+#pragma omp parallel num_threads(f.threads)
+  {
+    ThreadTally& t = tally[omp_get_thread_num()];
+    for (size_t n; (n = next.fetch_add(1, std::memory_order_relaxed)) < queue.size();) {
+      auto t0 = Clock::now();
+      int b = queue[n];
+      Tile& tile = tiles_[b];
+      tile.pixels.assign(size_t(tile.w) * tile.h, Rgba{0, 0, 0, 0});
+      BrickSampler<T> sampler(volume_, bricks[b]);
+      int64_t taken = 0;
+      if (use_packets) {
+        taken = march_region(f, bricks[b], sampler,
+                             {tile.x0, tile.y0, tile.x0 + tile.w, tile.y0 + tile.h},
+                             tile.pixels.data(), tile.w);
+      } else {
+      for (int y = tile.y0; y < tile.y0 + tile.h; ++y)
+        for (int x = tile.x0; x < tile.x0 + tile.w; ++x) {
+          if (!f.cast[size_t(y) * W + x]) continue;
+          const Ray& r = f.rays[size_t(y) * W + x];
+          float t0r, t1r;
+          brick_interval(volume_, bricks[b], r, t0r, t1r);
+          SampleRange range = sample_range(t0r, t1r, r.t_min, f.k.inv_step);
+          if (range.k0 >= range.k1) continue;
+          Rgba& acc = tile.pixels[size_t(y - tile.y0) * tile.w + (x - tile.x0)];
+          taken += M == Mode::mip ? march_mip(sampler, r, range, f.k, acc)
+                                  : march_composite<T, Shade>(sampler, r, range, f.k, acc);
+        }
+      }
+      brick_samples[b] = taken;
+      t.samples += taken;
+      double ns = ns_since(t0);
+      stats.brick_cost_ns[b] = ns;
+      t.busy_ns += ns;
+    }
+  }
+
   std::vector<int> order;
   for (int b : queue)
     if (brick_samples[b] > 0) order.push_back(b);
-  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return depth(a) < depth(b); });
+  sort_front_to_back(f, order);
   stats.bricks_rendered = int(order.size());
 
   // Each thread composites a band of rows through all tiles.
@@ -467,11 +521,12 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
   build_ray_mask(s.width, s.height, s.resolution_level, cast_);
   f.cast = cast_.data();
   static const bool cpu_has_packets = packets_supported();
-  if (s.packets && cpu_has_packets && s.partition == Partition::object_blocked) {
+  const bool packets = s.packets && cpu_has_packets && s.mode == Mode::composite && !s.shading;
+  if (packets) {
     half_table(f.table, half_table_);
     f.k.half_table = half_table_.data();
   }
-  if (s.partition == Partition::object_blocked) {
+  if (packets || s.partition == Partition::object_blocked) {
     // A pixel's ray meets many bricks: make it once.
     rays_.resize(size_t(s.width) * s.height);
 #pragma omp parallel for num_threads(f.threads) schedule(static)

@@ -16,7 +16,7 @@
 namespace ra {
 
 enum class Partition {
-  image_tiled,     // screen tiles on a queue sorted by last frame's cost; a ray crosses all bricks
+  image_tiled,     // screen tiles on a queue sorted by last frame's cost; rays cross all bricks
   object_blocked,  // bricks on a cost-sorted queue, each projected into a tile, tiles composited
   bisection,       // one screen region per thread from recursive cuts balanced by measured cost
 };
@@ -78,9 +78,15 @@ class Renderer {
   void render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats);
   template <class T, bool Shade, Mode M>
   void dispatch(const Frame& f, ImageRGBA& image, FrameStats& stats);
+  struct PixelRect {
+    int x0 = 0, y0 = 0, x1 = 0, y1 = 0;  // half-open
+    bool empty() const { return x0 >= x1 || y0 >= y1; }
+  };
   template <class T>
-  int64_t project_packets(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
-                          Tile& tile) const;
+  int64_t march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
+                       PixelRect r, Rgba* acc, int stride) const;
+  void find_footprints(const Frame& f);
+  void sort_front_to_back(const Frame& f, std::vector<int>& order) const;
   void bisect(Rect r, int parts, std::vector<Rect>& out) const;
 
   const BrickedVolume& volume_;
@@ -88,6 +94,7 @@ class Renderer {
   std::vector<double> cell_cost_;   // last frame's measured cost per screen cell, ns
   int cells_x_ = 0, cells_y_ = 0;
   std::vector<Tile> tiles_;         // one per brick, reused across frames
+  std::vector<PixelRect> footprints_;  // this frame's screen footprint of each brick
   std::vector<uint8_t> cast_;       // dynamic-resolution ray mask
   std::vector<Ray> rays_;           // per-pixel rays of the object partition
   std::vector<uint16_t> half_table_;  // the sample table as the packet kernel reads it

@@ -443,17 +443,19 @@ TEST(Renderer, PacketsMatchTheScalarKernel) {
     const TransferFunction& tf = v->bits == 8 ? blob_tf() : tf16;
     for (const Camera& c : random_cameras(10))
       for (float ert : {1.f, 0.95f})
-        for (int level : {0, 2}) {
+        for (Partition partition : kPartitions) {
           RenderSettings s;
           s.width = 70;
           s.height = 50;
           s.ert = ert;
-          s.resolution_level = level;
+          s.partition = partition;
+          s.resolution_level = ert < 1 ? 2 : 0;
           FrameStats with, without;
           Image8 a = test::render8(b, c, tf, s, &with);
           s.packets = false;
           Image8 im = test::render8(b, c, tf, s, &without);
-          ASSERT_LE(max_channel_difference(a, im), 1) << v->bits << " bits, ert " << ert;
+          ASSERT_LE(max_channel_difference(a, im), 1)
+              << v->bits << " bits, ert " << ert << " " << partition_name(partition);
           EXPECT_NEAR(double(with.samples), double(without.samples), 0.01 * double(without.samples) + 16);
         }
   }
