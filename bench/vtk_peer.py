@@ -347,8 +347,9 @@ def psnr(a, b):
 
 # ---------------------------------------------------------------------------------------------
 
-def run_ours(input_args, tf_path, size, step, threads, ert, frames, repeat, prefix):
+def run_ours(input_args, tf_path, size, step, threads, ert, frames, repeat, prefix, partition):
     cmd = [str(RENDER), *input_args, "--suite", "axisorbit", "--frames", str(frames),
+           "--partition", partition,
            "--size", f"{size[0]}x{size[1]}", "--step", str(step), "--threads", str(threads),
            "--ert", f"{ert:.4f}", "--tf", str(tf_path), "--repeat", str(repeat + 1), "--stats",
            "--out", str(OUT / f"{prefix}_ours_%03d.png")]
@@ -408,7 +409,7 @@ def bench_dataset(name, args, tmp):
     ours_ms, per_round = [], []
     for _ in range(args.rounds):
         cmd, t = run_ours(input_args, tf_path, size, args.step, args.threads, FP_ERT, args.frames,
-                          1, prefix)
+                          1, prefix, args.partition)
         n0 = len(peer.times)
         peer.render_all()
         ours_ms += t
@@ -449,6 +450,9 @@ def main():
                     help="interleaved rounds; each times every frame once on each side (5)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--size", default="800x600")
+    ap.add_argument("--partition", default="image-tiled",
+                    help="our partition (image-tiled: with packets and global early termination "
+                         "the fastest of ours on both datasets, see chapter5.py)")
     ap.add_argument("--step", type=float, default=1.0, help="sample distance in voxels (1)")
     ap.add_argument("--tf", help="transfer function JSON (ours format) instead of the default")
     ap.add_argument("--tf-to-max", action="store_true",

@@ -273,6 +273,7 @@ int main(int argc, char** argv) {
                          {"ms", stats->ms},
                          {"rays", stats->rays},
                          {"samples", stats->samples},
+                         {"samples_skipped", stats->samples_skipped},
                          {"ns_per_sample", stats->ns_per_sample},
                          {"bricks_rendered", stats->bricks_rendered},
                          {"bricks_skipped", stats->bricks_skipped},

@@ -19,6 +19,7 @@ BrickedVolume::BrickedVolume(const Volume& v, int edge)
     for (int i = 0; i < grid_[a]; ++i) planes_[a][i] = float(i * edge_);
     planes_[a][grid_[a]] = float(cells);
   }
+  size_t macrocell_count = 0;
   for (int bz = 0; bz < grid_[2]; ++bz)
     for (int by = 0; by < grid_[1]; ++by)
       for (int bx = 0; bx < grid_[0]; ++bx) {
@@ -31,8 +32,12 @@ BrickedVolume::BrickedVolume(const Volume& v, int edge)
         }
         b.offset = voxels_;
         voxels_ += size_t(b.stored[0]) * b.stored[1] * b.stored[2];
+        for (int a = 0; a < 3; ++a) b.macrocells[a] = (b.cells[a] + kMacrocell - 1) / kMacrocell;
+        b.macrocell_offset = macrocell_count;
+        macrocell_count += size_t(b.macrocells[0]) * b.macrocells[1] * b.macrocells[2];
         bricks_.push_back(b);
       }
+  macrocell_ranges_.resize(macrocell_count);
   size_t bytes = voxels_ * size_t(bits_ / 8);
   // 64-byte aligned, with a cache line of slack after the last voxel: the packet kernel's 32-bit
   // gathers read up to 3 bytes past a voxel.
@@ -75,6 +80,29 @@ void BrickedVolume::copy_bricks(const Volume& v) {
     }
     b.min = lo_v;
     b.max = hi_v;
+    // Macrocell ranges over their corner voxels (stored index = cell index + 1).
+    const T* vox = dst_all + b.offset;
+    const int sx = b.stored[0], sxy = b.stored[0] * b.stored[1];
+    ValueRange* out = &macrocell_ranges_[b.macrocell_offset];
+    for (int mz = 0; mz < b.macrocells[2]; ++mz)
+      for (int my = 0; my < b.macrocells[1]; ++my)
+        for (int mx = 0; mx < b.macrocells[0]; ++mx) {
+          int lo = v.max_value(), hi = 0;
+          const int m[3] = {mx, my, mz};
+          int from[3], to[3];
+          for (int a = 0; a < 3; ++a) {
+            from[a] = 1 + m[a] * kMacrocell;
+            to[a] = 1 + std::min((m[a] + 1) * kMacrocell, b.cells[a]);
+          }
+          for (int z = from[2]; z <= to[2]; ++z)
+            for (int y = from[1]; y <= to[1]; ++y)
+              for (int x = from[0]; x <= to[0]; ++x) {
+                int value = vox[x + sx * y + sxy * z];
+                lo = std::min(lo, value);
+                hi = std::max(hi, value);
+              }
+          *out++ = {uint16_t(lo), uint16_t(hi)};
+        }
   }
 }
 

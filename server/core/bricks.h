@@ -21,6 +21,16 @@ struct Brick {
   Dims stored{};  // stored voxels per axis: cells + 3
   size_t offset = 0;  // first stored voxel in BrickedVolume storage (in voxels)
   int min = 0, max = 0;  // value range over the brick's corner voxels
+  // Empty-space skipping inside the brick: cubes of kMacrocell cells, each with the value range
+  // of its corner voxels, X fastest; macrocell m of the brick is macrocell_offset + m.
+  Dims macrocells{};
+  size_t macrocell_offset = 0;
+};
+
+constexpr int kMacrocell = 8;  // cells per macrocell edge
+
+struct ValueRange {
+  uint16_t min, max;
 };
 
 class BrickedVolume {
@@ -41,6 +51,8 @@ class BrickedVolume {
   const T* voxels(const Brick& b) const {
     return reinterpret_cast<const T*>(storage_.get()) + b.offset;
   }
+  // Value ranges of every brick's macrocells (see Brick::macrocells).
+  const std::vector<ValueRange>& macrocell_ranges() const { return macrocell_ranges_; }
   // World-space box of the brick's cells.
   Vec3 brick_lo_world(const Brick& b) const;
   Vec3 brick_hi_world(const Brick& b) const;
@@ -60,6 +72,7 @@ class BrickedVolume {
   Dims grid_{};
   std::vector<Brick> bricks_;
   std::vector<float> planes_[3];
+  std::vector<ValueRange> macrocell_ranges_;
   size_t voxels_ = 0;
   std::unique_ptr<uint8_t[], void (*)(uint8_t*)> storage_{nullptr, [](uint8_t*) {}};
 };

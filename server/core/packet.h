@@ -26,6 +26,11 @@ struct PacketBrick {
   int bits;             // 8 or 16
   int sx, sxy;
   int max_i[3];
+  // Empty-space skipping: one byte per macrocell, non-zero where the transfer function shows
+  // something (readable 4 bytes past the end); samples in empty macrocells are not taken.
+  const uint8_t* occupancy;
+  int mx, mxy;          // macrocell strides
+  int max_m[3];         // largest macrocell index per axis
 };
 
 // True if this CPU runs the AVX-512 packet kernel.
@@ -34,8 +39,13 @@ bool packets_supported();
 // The sample table in half precision, four values per entry, as the packet kernel reads it.
 void half_table(const SampleTable& table, std::vector<uint16_t>& out);
 
+struct PacketCount {
+  int64_t taken = 0;    // samples evaluated
+  int64_t skipped = 0;  // samples in empty macrocells, known transparent without a look
+};
+
 // Front-to-back compositing of each lane's samples [k0, k1) onto its accumulator, with early
-// termination per lane. Returns the samples taken.
-int64_t march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p);
+// termination per lane.
+PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p);
 
 }  // namespace ra

@@ -16,11 +16,23 @@ bool packets_supported() {
 
 namespace {
 
+// Steps (of d per step, 1/d = inv) from p to the exit of macrocell m along one axis, in stored
+// coordinates where macrocell m spans [m * kMacrocell + 1, (m + 1) * kMacrocell + 1).
+inline __m512 exit_steps(__m512 p, __m512i m, __m512 d, __m512 inv) {
+  __m512 lower = _mm512_add_ps(_mm512_cvtepi32_ps(_mm512_slli_epi32(m, 3)), _mm512_set1_ps(1));
+  __m512 upper = _mm512_add_ps(lower, _mm512_set1_ps(float(kMacrocell)));
+  __mmask16 forward = _mm512_cmp_ps_mask(d, _mm512_setzero_ps(), _CMP_GT_OQ);
+  __mmask16 backward = _mm512_cmp_ps_mask(d, _mm512_setzero_ps(), _CMP_LT_OQ);
+  __m512 to = _mm512_mask_blend_ps(forward, lower, upper);
+  __m512 steps = _mm512_mul_ps(_mm512_sub_ps(to, p), inv);
+  return _mm512_mask_blend_ps(forward | backward, _mm512_set1_ps(1e9f), steps);
+}
+
 template <int Bits>
-int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
+PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
   const __m512i k0 = _mm512_load_si512(p.k0), k1 = _mm512_load_si512(p.k1);
   __mmask16 live = _mm512_cmplt_epi32_mask(k0, k1);
-  if (!live) return 0;
+  if (!live) return {};
   const int first = _mm512_mask_reduce_min_epi32(live, k0);
   const int last = _mm512_mask_reduce_max_epi32(live, k1);
 
@@ -28,6 +40,9 @@ int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
   const __m512 dx = _mm512_mul_ps(_mm512_load_ps(p.dx), step);
   const __m512 dy = _mm512_mul_ps(_mm512_load_ps(p.dy), step);
   const __m512 dz = _mm512_mul_ps(_mm512_load_ps(p.dz), step);
+  const __m512 inv_dx = _mm512_div_ps(_mm512_set1_ps(1), dx);
+  const __m512 inv_dy = _mm512_div_ps(_mm512_set1_ps(1), dy);
+  const __m512 inv_dz = _mm512_div_ps(_mm512_set1_ps(1), dz);
   const __m512 t0 = _mm512_set1_ps(float(first) * k.step);
   __m512 px = _mm512_fmadd_ps(_mm512_load_ps(p.dx), t0, _mm512_load_ps(p.ox));
   __m512 py = _mm512_fmadd_ps(_mm512_load_ps(p.dy), t0, _mm512_load_ps(p.oy));
@@ -42,17 +57,71 @@ int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
                 mz = _mm512_set1_epi32(br.max_i[2]);
   const __m512i sx = _mm512_set1_epi32(br.sx), sxy = _mm512_set1_epi32(br.sxy);
   const __m512i mask_v = _mm512_set1_epi32(Bits == 8 ? 0xFF : 0xFFFF);
+  constexpr unsigned kShift = 3;
+  static_assert(1 << kShift == kMacrocell);
+  const __m512i one_i = _mm512_set1_epi32(1), byte = _mm512_set1_epi32(0xFF);
+  const __m512i m_x = _mm512_set1_epi32(br.max_m[0]), m_y = _mm512_set1_epi32(br.max_m[1]),
+                m_z = _mm512_set1_epi32(br.max_m[2]);
+  const __m512i mstride = _mm512_set1_epi32(br.mx), mstride2 = _mm512_set1_epi32(br.mxy);
   const uint16_t* table = k.half_table;
   // Lanes still marching: inside their range and not yet opaque.
   live &= _mm512_cmp_ps_mask(aa, ert, _CMP_LT_OQ);
-  int64_t taken = 0;
+  int64_t taken = 0, skipped = 0;
   for (int i = first; i < last && live; ++i) {
     const __m512i vi = _mm512_set1_epi32(i);
+    // To the sample after `at`; lanes past their range stop.
+    auto advance_to = [&](int at) {
+      live &= _mm512_cmpgt_epi32_mask(k1, _mm512_set1_epi32(at + 1));
+      px = _mm512_add_ps(px, dx);
+      py = _mm512_add_ps(py, dy);
+      pz = _mm512_add_ps(pz, dz);
+    };
+    auto advance = [&] { advance_to(i); };
     __mmask16 active = live & _mm512_cmple_epi32_mask(k0, vi) & _mm512_cmpgt_epi32_mask(k1, vi);
-    taken += __builtin_popcount(active);
     __m512i ix = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(px), zero), mx);
     __m512i iy = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(py), zero), my);
     __m512i iz = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(pz), zero), mz);
+    // Samples in macrocells the transfer function hides are skipped without touching voxels.
+    __m512i cx = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(ix, one_i), zero), kShift), m_x);
+    __m512i cy = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(iy, one_i), zero), kShift), m_y);
+    __m512i cz = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(iz, one_i), zero), kShift), m_z);
+    __m512i cell = _mm512_add_epi32(
+        cx, _mm512_add_epi32(_mm512_mullo_epi32(cy, mstride), _mm512_mullo_epi32(cz, mstride2)));
+    __m512i occupied = _mm512_mask_i32gather_epi32(zero, active, cell, br.occupancy, 1);
+    __mmask16 looked = active;
+    active = _mm512_mask_test_epi32_mask(active, occupied, byte);
+    skipped += __builtin_popcount(looked & ~active);
+    if (!active) {
+      // Every lane here is in an empty macrocell or not yet in its range: jump to the nearest
+      // macrocell exit or range start instead of stepping through.
+      int n = last - i;
+      if (looked) {
+        __m512 s = _mm512_min_ps(exit_steps(px, cx, dx, inv_dx),
+                                 _mm512_min_ps(exit_steps(py, cy, dy, inv_dy),
+                                               exit_steps(pz, cz, dz, inv_dz)));
+        __m512i steps = _mm512_cvtps_epi32(_mm512_roundscale_ps(s, _MM_FROUND_TO_POS_INF |
+                                                                       _MM_FROUND_NO_EXC));
+        n = std::min(n, _mm512_mask_reduce_min_epi32(looked, steps));
+      }
+      __mmask16 waiting = live & _mm512_cmpgt_epi32_mask(k0, vi);
+      if (waiting) n = std::min(n, _mm512_mask_reduce_min_epi32(waiting, _mm512_sub_epi32(k0, vi)));
+      n = std::max(n, 1);
+      if (n > 1) {
+        // The jumped samples of each looked lane, up to its range's end.
+        __m512i left = _mm512_min_epi32(_mm512_set1_epi32(n), _mm512_sub_epi32(k1, vi));
+        skipped += _mm512_mask_reduce_add_epi32(looked, left) - __builtin_popcount(looked);
+        const __m512 fn = _mm512_set1_ps(float(n - 1));
+        px = _mm512_fmadd_ps(dx, fn, px);
+        py = _mm512_fmadd_ps(dy, fn, py);
+        pz = _mm512_fmadd_ps(dz, fn, pz);
+        i += n - 1;
+        advance_to(i);
+        continue;
+      }
+      advance();
+      continue;
+    }
+    taken += __builtin_popcount(active);
     __m512 wx = _mm512_sub_ps(px, _mm512_cvtepi32_ps(ix));
     __m512 wy = _mm512_sub_ps(py, _mm512_cvtepi32_ps(iy));
     __m512 wz = _mm512_sub_ps(pz, _mm512_cvtepi32_ps(iz));
@@ -62,10 +131,10 @@ int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
     constexpr int kScale = Bits / 8;
     const __m512i i01 = _mm512_add_epi32(idx, sx), i10 = _mm512_add_epi32(idx, sxy),
                   i11 = _mm512_add_epi32(i10, sx);
-    __m512i g00 = _mm512_i32gather_epi32(idx, br.base, kScale);
-    __m512i g01 = _mm512_i32gather_epi32(i01, br.base, kScale);
-    __m512i g10 = _mm512_i32gather_epi32(i10, br.base, kScale);
-    __m512i g11 = _mm512_i32gather_epi32(i11, br.base, kScale);
+    __m512i g00 = _mm512_mask_i32gather_epi32(zero, active, idx, br.base, kScale);
+    __m512i g01 = _mm512_mask_i32gather_epi32(zero, active, i01, br.base, kScale);
+    __m512i g10 = _mm512_mask_i32gather_epi32(zero, active, i10, br.base, kScale);
+    __m512i g11 = _mm512_mask_i32gather_epi32(zero, active, i11, br.base, kScale);
     auto lerp_x = [&](__m512i g) {
       __m512 a = _mm512_cvtepi32_ps(_mm512_and_si512(g, mask_v));
       __m512 b = _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(g, Bits), mask_v));
@@ -92,17 +161,13 @@ int64_t march(const PacketBrick& br, const KernelParams& k, Packet& p) {
       aa = _mm512_mask3_fmadd_ps(t, sa, aa, hit);
       live &= _mm512_cmp_ps_mask(aa, ert, _CMP_LT_OQ);
     }
-    // Lanes past their range stop too.
-    live &= _mm512_cmpgt_epi32_mask(k1, _mm512_add_epi32(vi, _mm512_set1_epi32(1)));
-    px = _mm512_add_ps(px, dx);
-    py = _mm512_add_ps(py, dy);
-    pz = _mm512_add_ps(pz, dz);
+    advance();
   }
   _mm512_store_ps(p.r, ar);
   _mm512_store_ps(p.g, ag);
   _mm512_store_ps(p.b, ab);
   _mm512_store_ps(p.a, aa);
-  return taken;
+  return {taken, skipped};
 }
 
 }  // namespace
@@ -118,7 +183,7 @@ void half_table(const SampleTable& table, std::vector<uint16_t>& out) {
   }
 }
 
-int64_t march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p) {
+PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p) {
   return brick.bits == 8 ? march<8>(brick, k, p) : march<16>(brick, k, p);
 }
 

@@ -21,6 +21,7 @@ inline double ns_since(Clock::time_point t0) {
 // What one thread counts; padded so threads never share a cache line.
 struct alignas(64) ThreadTally {
   int64_t samples = 0;
+  int64_t skipped = 0;
   double busy_ns = 0;
   std::vector<int64_t> brick_samples;  // image-order partitions attribute cost by samples
 };
@@ -191,10 +192,11 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
         int ox1 = std::min(x1, fp.x1), oy1 = std::min(y1, fp.y1);
         if (ox0 >= ox1 || oy0 >= oy1) continue;
         BrickSampler<T> sampler(volume_, volume_.bricks()[b]);
-        int64_t n = march_region(f, volume_.bricks()[b], sampler, {ox0, oy0, ox1, oy1},
-                                 &acc[size_t(oy0 - y0) * ts + (ox0 - x0)], ts);
-        t.samples += n;
-        t.brick_samples[b] += n;
+        PacketCount n = march_region(f, volume_.bricks()[b], sampler, {ox0, oy0, ox1, oy1},
+                                     &acc[size_t(oy0 - y0) * ts + (ox0 - x0)], ts);
+        t.samples += n.taken;
+        t.skipped += n.skipped;
+        t.brick_samples[b] += n.taken;
       }
       for (int y = y0; y < y1; ++y)
         for (int x = x0; x < x1; ++x)
@@ -241,6 +243,7 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
   double busy = 0;
   for (const auto& t : tally) {
     stats.samples += t.samples;
+    stats.samples_skipped += t.skipped;
     stats.thread_busy_ms.push_back(t.busy_ns * 1e-6);
     busy += t.busy_ns;
     for (size_t b = 0; b < brick_samples.size(); ++b) brick_samples[b] += t.brick_samples[b];
@@ -295,12 +298,20 @@ void Renderer::bisect(Rect r, int parts, std::vector<Rect>& out) const {
 // Marches the rays of a screen rectangle through one brick, 4x4 pixels to a packet of 16 rays.
 // acc holds the rectangle's accumulators (row stride `stride`); rays already opaque stay idle.
 template <class T>
-int64_t Renderer::march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
+PacketCount Renderer::march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
                                PixelRect r, Rgba* acc, int stride) const {
-  PacketBrick pb{reinterpret_cast<const uint8_t*>(sampler.base), int(sizeof(T) * 8), sampler.sx,
-                 sampler.sxy, {sampler.max_i[0], sampler.max_i[1], sampler.max_i[2]}};
+  const Dims& m = brick.macrocells;
+  PacketBrick pb{reinterpret_cast<const uint8_t*>(sampler.base),
+                 int(sizeof(T) * 8),
+                 sampler.sx,
+                 sampler.sxy,
+                 {sampler.max_i[0], sampler.max_i[1], sampler.max_i[2]},
+                 occupancy_.data() + brick.macrocell_offset,
+                 m[0],
+                 m[0] * m[1],
+                 {m[0] - 1, m[1] - 1, m[2] - 1}};
   const int w = r.x1 - r.x0, h = r.y1 - r.y0;
-  int64_t taken = 0;
+  PacketCount count;
   Packet p;
   for (int by = 0; by < h; by += 4)
     for (int bx = 0; bx < w; bx += 4) {
@@ -325,12 +336,31 @@ int64_t Renderer::march_region(const Frame& f, const Brick& brick, const BrickSa
         any = true;
       }
       if (!any) continue;
-      taken += march_packet_composite(pb, f.k, p);
+      PacketCount c = march_packet_composite(pb, f.k, p);
+      count.taken += c.taken;
+      count.skipped += c.skipped;
       for (int l = 0; l < kPacketWidth; ++l)
         if (p.k0[l] < p.k1[l])
           acc[size_t(by + (l >> 2)) * stride + bx + (l & 3)] = {p.r[l], p.g[l], p.b[l], p.a[l]};
     }
-  return taken;
+  return count;
+}
+
+// Which macrocells the transfer function shows anything in; recomputed only when the set of
+// visible values changes.
+// With skip_empty off every macrocell counts as occupied.
+void Renderer::update_occupancy(const SampleTable& table, bool skip_empty) {
+  std::vector<int> key = table.visible_prefix;
+  key.push_back(skip_empty);
+  if (key == occupancy_key_) return;
+  const auto& ranges = volume_.macrocell_ranges();
+  occupancy_.assign(ranges.size() + 4, 1);  // the kernel's 32-bit gathers read 3 bytes past
+  if (skip_empty) {
+#pragma omp parallel for schedule(static)
+    for (size_t i = 0; i < ranges.size(); ++i)
+      occupancy_[i] = table.visible(ranges[i].min, ranges[i].max) ? 1 : 0;
+  }
+  occupancy_key_ = std::move(key);
 }
 
 // Screen footprint of each brick that may contribute: the box around its projected corners, or
@@ -431,9 +461,11 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
       BrickSampler<T> sampler(volume_, bricks[b]);
       int64_t taken = 0;
       if (use_packets) {
-        taken = march_region(f, bricks[b], sampler,
-                             {tile.x0, tile.y0, tile.x0 + tile.w, tile.y0 + tile.h},
-                             tile.pixels.data(), tile.w);
+        PacketCount count = march_region(f, bricks[b], sampler,
+                                     {tile.x0, tile.y0, tile.x0 + tile.w, tile.y0 + tile.h},
+                                     tile.pixels.data(), tile.w);
+        taken = count.taken;
+        t.skipped += count.skipped;
       } else {
       for (int y = tile.y0; y < tile.y0 + tile.h; ++y)
         for (int x = tile.x0; x < tile.x0 + tile.w; ++x) {
@@ -490,6 +522,7 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
   }
   for (const auto& t : tally) {
     stats.samples += t.samples;
+    stats.samples_skipped += t.skipped;
     stats.thread_busy_ms.push_back(t.busy_ns * 1e-6);
   }
   brick_cost_ = stats.brick_cost_ns;
@@ -525,6 +558,7 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
   if (packets) {
     half_table(f.table, half_table_);
     f.k.half_table = half_table_.data();
+    update_occupancy(f.table, s.skip_empty);
   }
   if (packets || s.partition == Partition::object_blocked) {
     // A pixel's ray meets many bricks: make it once.

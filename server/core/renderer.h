@@ -10,6 +10,7 @@
 #include "bricks.h"
 #include "camera.h"
 #include "image.h"
+#include "packet.h"
 #include "raycast.h"
 #include "transfer_function.h"
 
@@ -33,7 +34,7 @@ struct RenderSettings {
   int resolution_level = 0;  // dynamic resolution, 0 = full everywhere
   int threads = 0;           // 0: all OpenMP threads
   int tile_size = 16;        // pixels per side of an image tile (image-tiled and bisection cells)
-  bool skip_empty = true;    // skip bricks the transfer function makes fully transparent
+  bool skip_empty = true;    // skip bricks and macrocells the transfer function hides
   bool packets = true;       // AVX-512 packets of 16 rays where the CPU has them (object-blocked)
 };
 
@@ -43,6 +44,7 @@ struct FrameStats {
   double ms = 0;              // wall time of the frame
   int64_t rays = 0;           // rays cast (pixels with a ray, after dynamic resolution)
   int64_t samples = 0;        // samples taken
+  int64_t samples_skipped = 0;  // samples known transparent from their macrocell, not taken
   double ns_per_sample = 0;   // thread time per sample: ms * threads / samples
   int bricks_rendered = 0;    // bricks that took at least one sample
   int bricks_skipped = 0;     // bricks skipped because the transfer function hides them
@@ -83,9 +85,10 @@ class Renderer {
     bool empty() const { return x0 >= x1 || y0 >= y1; }
   };
   template <class T>
-  int64_t march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
+  PacketCount march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
                        PixelRect r, Rgba* acc, int stride) const;
   void find_footprints(const Frame& f);
+  void update_occupancy(const SampleTable& table, bool skip_empty);
   void sort_front_to_back(const Frame& f, std::vector<int>& order) const;
   void bisect(Rect r, int parts, std::vector<Rect>& out) const;
 
@@ -98,6 +101,8 @@ class Renderer {
   std::vector<uint8_t> cast_;       // dynamic-resolution ray mask
   std::vector<Ray> rays_;           // per-pixel rays of the object partition
   std::vector<uint16_t> half_table_;  // the sample table as the packet kernel reads it
+  std::vector<uint8_t> occupancy_;    // per macrocell: shows something under the transfer function
+  std::vector<int> occupancy_key_;    // the table visibility occupancy_ was made for
 };
 
 }  // namespace ra

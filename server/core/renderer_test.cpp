@@ -456,7 +456,11 @@ TEST(Renderer, PacketsMatchTheScalarKernel) {
           Image8 im = test::render8(b, c, tf, s, &without);
           ASSERT_LE(max_channel_difference(a, im), 1)
               << v->bits << " bits, ert " << ert << " " << partition_name(partition);
-          EXPECT_NEAR(double(with.samples), double(without.samples), 0.01 * double(without.samples) + 16);
+          // Packets skip samples in empty macrocells; together they make up the scalar count
+          // (with early termination, half precision may stop a ray a sample sooner or later).
+          double packet_total = double(with.samples + with.samples_skipped);
+          if (ert >= 1) EXPECT_EQ(packet_total, double(without.samples));
+          else EXPECT_NEAR(packet_total, double(without.samples), 0.002 * double(without.samples));
         }
   }
 }
