@@ -1,7 +1,9 @@
 """Chapter 4 reproduced: time per sample over the axisorbit suite versus brick size (Fig. 4.5).
 
-One thread, early termination off, 400x300, grayscale preset, object-blocked partition, on the
-largest real dataset and on a synthetic 1 GiB volume (blobs:1024, which fits in no cache). For
+One thread, early termination and empty-space skipping off (every sample on every ray is taken,
+as in the thesis' measurements of time per ray-voxel intersection), 400x300, grayscale preset,
+object-blocked partition, on the largest real dataset and on a synthetic 1 GiB volume
+(blobs:1024, which fits in no cache). For
 each brick setting: median time per sample and the max/min ratio across the 132 views, the view
 dependence that bricking removes. Writes CSVs and a plot per dataset to build/bench/.
 """
@@ -27,12 +29,14 @@ def main():
         sources.append(("synthetic", args.synthetic))
     for kind, source in sources:
         name = source_name(source)
-        print(f"chapter 4: {name}, axisorbit {args.frames} frames, 400x300, 1 thread, ERT off")
+        print(f"chapter 4: {name}, axisorbit {args.frames} frames, 400x300, 1 thread, ERT and "
+              "skipping off")
         series, rows = {}, []
         for bricks in SWEEP[kind]:
             cmd, frames = render_suite(source, "--suite", "axisorbit", "--frames", args.frames,
                                        "--size", "400x300", "--threads", 1, "--ert", 1,
-                                       "--bricks", bricks, "--tf", "grayscale")
+                                       "--no-skip-empty", "--bricks", bricks, "--tf",
+                                       "grayscale")
             ns = [f["ns_per_sample"] for f in frames]
             label = f"{bricks} ({frames[0]['bricks']} bricks, edge {frames[0]['brick_edge']})"
             series[label] = ([f["frame"] for f in frames], ns)

@@ -5,4 +5,4 @@ set -euo pipefail
 cd "$(dirname "$0")"
 ../.venv/bin/python chapter4.py
 ../.venv/bin/python chapter5.py
-if [[ -f vtk_peer.py ]]; then ../.venv/bin/python vtk_peer.py; fi
+../.venv/bin/python vtk_peer.py

@@ -5,6 +5,7 @@ add_library(rendasunder_core
   dynamic_resolution.cpp
   flight_path.cpp
   image.cpp
+  load_balancer.cpp
   packet_avx512.cpp
   renderer.cpp
   transfer_function.cpp
@@ -27,6 +28,7 @@ add_executable(rendasunder_core_tests
   dynamic_resolution_test.cpp
   flight_path_test.cpp
   image_test.cpp
+  load_balancer_test.cpp
   renderer_test.cpp
   transfer_function_test.cpp
   volume_test.cpp

@@ -31,6 +31,7 @@ struct PacketBrick {
   const uint8_t* occupancy;
   int mx, mxy;          // macrocell strides
   int max_m[3];         // largest macrocell index per axis
+  bool dense;           // no empty macrocell: take every sample without looking
 };
 
 // True if this CPU runs the AVX-512 packet kernel.

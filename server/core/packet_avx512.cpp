@@ -28,7 +28,9 @@ inline __m512 exit_steps(__m512 p, __m512i m, __m512 d, __m512 inv) {
   return _mm512_mask_blend_ps(forward | backward, _mm512_set1_ps(1e9f), steps);
 }
 
-template <int Bits>
+// Skip: look up each sample's macrocell first (the brick has empty ones). Without it every
+// sample is taken, which is cheaper for bricks with no empty macrocell.
+template <int Bits, bool Skip>
 PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
   const __m512i k0 = _mm512_load_si512(p.k0), k1 = _mm512_load_si512(p.k1);
   __mmask16 live = _mm512_cmplt_epi32_mask(k0, k1);
@@ -81,45 +83,47 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
     __m512i ix = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(px), zero), mx);
     __m512i iy = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(py), zero), my);
     __m512i iz = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(pz), zero), mz);
-    // Samples in macrocells the transfer function hides are skipped without touching voxels.
-    __m512i cx = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(ix, one_i), zero), kShift), m_x);
-    __m512i cy = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(iy, one_i), zero), kShift), m_y);
-    __m512i cz = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(iz, one_i), zero), kShift), m_z);
-    __m512i cell = _mm512_add_epi32(
-        cx, _mm512_add_epi32(_mm512_mullo_epi32(cy, mstride), _mm512_mullo_epi32(cz, mstride2)));
-    __m512i occupied = _mm512_mask_i32gather_epi32(zero, active, cell, br.occupancy, 1);
-    __mmask16 looked = active;
-    active = _mm512_mask_test_epi32_mask(active, occupied, byte);
-    skipped += __builtin_popcount(looked & ~active);
-    if (!active) {
-      // Every lane here is in an empty macrocell or not yet in its range: jump to the nearest
-      // macrocell exit or range start instead of stepping through.
-      int n = last - i;
-      if (looked) {
-        __m512 s = _mm512_min_ps(exit_steps(px, cx, dx, inv_dx),
-                                 _mm512_min_ps(exit_steps(py, cy, dy, inv_dy),
-                                               exit_steps(pz, cz, dz, inv_dz)));
-        __m512i steps = _mm512_cvtps_epi32(_mm512_roundscale_ps(s, _MM_FROUND_TO_POS_INF |
-                                                                       _MM_FROUND_NO_EXC));
-        n = std::min(n, _mm512_mask_reduce_min_epi32(looked, steps));
-      }
-      __mmask16 waiting = live & _mm512_cmpgt_epi32_mask(k0, vi);
-      if (waiting) n = std::min(n, _mm512_mask_reduce_min_epi32(waiting, _mm512_sub_epi32(k0, vi)));
-      n = std::max(n, 1);
-      if (n > 1) {
-        // The jumped samples of each looked lane, up to its range's end.
-        __m512i left = _mm512_min_epi32(_mm512_set1_epi32(n), _mm512_sub_epi32(k1, vi));
-        skipped += _mm512_mask_reduce_add_epi32(looked, left) - __builtin_popcount(looked);
-        const __m512 fn = _mm512_set1_ps(float(n - 1));
-        px = _mm512_fmadd_ps(dx, fn, px);
-        py = _mm512_fmadd_ps(dy, fn, py);
-        pz = _mm512_fmadd_ps(dz, fn, pz);
-        i += n - 1;
-        advance_to(i);
+    if constexpr (Skip) {
+      // Samples in macrocells the transfer function hides are skipped without touching voxels.
+      __m512i cx = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(ix, one_i), zero), kShift), m_x);
+      __m512i cy = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(iy, one_i), zero), kShift), m_y);
+      __m512i cz = _mm512_min_epi32(_mm512_srli_epi32(_mm512_max_epi32(_mm512_sub_epi32(iz, one_i), zero), kShift), m_z);
+      __m512i cell = _mm512_add_epi32(
+          cx, _mm512_add_epi32(_mm512_mullo_epi32(cy, mstride), _mm512_mullo_epi32(cz, mstride2)));
+      __m512i occupied = _mm512_mask_i32gather_epi32(zero, active, cell, br.occupancy, 1);
+      __mmask16 looked = active;
+      active = _mm512_mask_test_epi32_mask(active, occupied, byte);
+      skipped += __builtin_popcount(looked & ~active);
+      if (!active) {
+        // Every lane here is in an empty macrocell or not yet in its range: jump to the nearest
+        // macrocell exit or range start instead of stepping through.
+        int n = last - i;
+        if (looked) {
+          __m512 s = _mm512_min_ps(exit_steps(px, cx, dx, inv_dx),
+                                   _mm512_min_ps(exit_steps(py, cy, dy, inv_dy),
+                                                 exit_steps(pz, cz, dz, inv_dz)));
+          __m512i steps = _mm512_cvtps_epi32(_mm512_roundscale_ps(s, _MM_FROUND_TO_POS_INF |
+                                                                         _MM_FROUND_NO_EXC));
+          n = std::min(n, _mm512_mask_reduce_min_epi32(looked, steps));
+        }
+        __mmask16 waiting = live & _mm512_cmpgt_epi32_mask(k0, vi);
+        if (waiting) n = std::min(n, _mm512_mask_reduce_min_epi32(waiting, _mm512_sub_epi32(k0, vi)));
+        n = std::max(n, 1);
+        if (n > 1) {
+          // The jumped samples of each looked lane, up to its range's end.
+          __m512i left = _mm512_min_epi32(_mm512_set1_epi32(n), _mm512_sub_epi32(k1, vi));
+          skipped += _mm512_mask_reduce_add_epi32(looked, left) - __builtin_popcount(looked);
+          const __m512 fn = _mm512_set1_ps(float(n - 1));
+          px = _mm512_fmadd_ps(dx, fn, px);
+          py = _mm512_fmadd_ps(dy, fn, py);
+          pz = _mm512_fmadd_ps(dz, fn, pz);
+          i += n - 1;
+          advance_to(i);
+          continue;
+        }
+        advance();
         continue;
       }
-      advance();
-      continue;
     }
     taken += __builtin_popcount(active);
     __m512 wx = _mm512_sub_ps(px, _mm512_cvtepi32_ps(ix));
@@ -184,7 +188,8 @@ void half_table(const SampleTable& table, std::vector<uint16_t>& out) {
 }
 
 PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p) {
-  return brick.bits == 8 ? march<8>(brick, k, p) : march<16>(brick, k, p);
+  if (brick.dense) return brick.bits == 8 ? march<8, false>(brick, k, p) : march<16, false>(brick, k, p);
+  return brick.bits == 8 ? march<8, true>(brick, k, p) : march<16, true>(brick, k, p);
 }
 
 }  // namespace ra

@@ -309,7 +309,10 @@ PacketCount Renderer::march_region(const Frame& f, const Brick& brick, const Bri
                  occupancy_.data() + brick.macrocell_offset,
                  m[0],
                  m[0] * m[1],
-                 {m[0] - 1, m[1] - 1, m[2] - 1}};
+                 {m[0] - 1, m[1] - 1, m[2] - 1},
+                 dense_[size_t(brick.index[0]) +
+                        size_t(volume_.grid()[0]) *
+                            (brick.index[1] + size_t(volume_.grid()[1]) * brick.index[2])] != 0};
   const int w = r.x1 - r.x0, h = r.y1 - r.y0;
   PacketCount count;
   Packet p;
@@ -359,6 +362,13 @@ void Renderer::update_occupancy(const SampleTable& table, bool skip_empty) {
 #pragma omp parallel for schedule(static)
     for (size_t i = 0; i < ranges.size(); ++i)
       occupancy_[i] = table.visible(ranges[i].min, ranges[i].max) ? 1 : 0;
+  }
+  const auto& bricks = volume_.bricks();
+  dense_.assign(bricks.size(), 1);
+  for (size_t b = 0; b < bricks.size(); ++b) {
+    const Dims& m = bricks[b].macrocells;
+    const uint8_t* o = &occupancy_[bricks[b].macrocell_offset];
+    dense_[b] = std::all_of(o, o + size_t(m[0]) * m[1] * m[2], [](uint8_t x) { return x != 0; });
   }
   occupancy_key_ = std::move(key);
 }

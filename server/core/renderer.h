@@ -102,6 +102,7 @@ class Renderer {
   std::vector<Ray> rays_;           // per-pixel rays of the object partition
   std::vector<uint16_t> half_table_;  // the sample table as the packet kernel reads it
   std::vector<uint8_t> occupancy_;    // per macrocell: shows something under the transfer function
+  std::vector<uint8_t> dense_;        // per brick: no empty macrocell
   std::vector<int> occupancy_key_;    // the table visibility occupancy_ was made for
 };
 

@@ -1,0 +1,64 @@
+// The cluster's load balancer (thesis §6.2), as a pure function: estimated brick costs, which
+// worker holds which brick, which workers composite each brick's tile, and a load-balance
+// threshold in; the assignment of bricks to workers, the brick transfers it needs and the cache
+// evictions that make room out. No sockets and no clocks, so it is tested and replayed offline.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "status.h"
+
+namespace ra {
+
+// Which worker holds which brick. There is no master copy: any copy serves (§6.2).
+struct Holdings {
+  int workers = 0;
+  int slots = 0;  // cache slots per worker
+  std::vector<std::vector<uint8_t>> held;  // held[w][b]
+
+  int bricks() const { return held.empty() ? 0 : int(held[0].size()); }
+  int copies(int brick) const;
+  int used(int worker) const;
+};
+
+// Initial placement: round-robin, then with replication factor R > 1 the caches are filled with
+// fairly assigned extra copies, R x B copies in all (slots per worker = ceil(R x B / N)).
+Result<Holdings> initial_placement(int bricks, int workers, double replication);
+
+struct BrickDemand {
+  double cost = 0;                 // estimated cost (last frame's measured cost)
+  std::vector<int> compositors;    // workers whose composition region the brick's tile overlaps
+};
+
+struct Transfer {
+  int brick, from, to;
+};
+struct Eviction {
+  int worker, brick;
+};
+
+struct Assignment {
+  std::vector<int> worker;  // per brick: the worker that projects it, -1 if it has no demand
+  std::vector<Transfer> transfers;
+  std::vector<Eviction> evictions;
+  std::vector<double> work;        // estimated work per worker
+  double estimated_balance = 1;    // mean / max of `work`
+};
+
+// The three-tier greedy algorithm of §6.2. For each brick in decreasing order of cost:
+//  1. the least-loaded worker that holds it and composites its tile, if that stays under the work
+//     threshold (mean work / threshold);
+//  2. else the least-loaded other worker that holds it, if that stays under the threshold;
+//  3. else the least-loaded worker (a holder among equals), which then receives the brick from a
+//     holder chosen fairly (the one that has sent the fewest bricks this frame), evicting a brick
+//     it is not projecting of which another copy remains; where every brick it holds is a last
+//     copy (replication 1), it swaps one of them with the sender instead.
+// Bricks with zero cost and no compositor are not assigned. `holdings` is updated in place with
+// the transfers and evictions, so the next frame starts from the new caches. Workers carry out
+// their transfers (send) before their evictions, so a brick may be sent and dropped in one frame.
+Assignment balance_load(const std::vector<BrickDemand>& demand, Holdings& holdings,
+                        double threshold);
+
+}  // namespace ra
