@@ -1,8 +1,13 @@
 #!/usr/bin/env bash
 # `make bench`: every benchmark, each printing its figures and the command that reproduces them.
-# Arguments are passed to none; run a script alone for its options (e.g. --frames 33).
+# Run a script alone for its options (e.g. `bench/chapter4.py --frames 33`).
 set -euo pipefail
 cd "$(dirname "$0")"
-../.venv/bin/python chapter4.py
-../.venv/bin/python chapter5.py
-../.venv/bin/python vtk_peer.py
+PY=../.venv/bin/python
+if ! "$PY" -c "import matplotlib, vtk" 2>/dev/null; then
+  echo "bench: installing bench/requirements.txt into .venv" >&2
+  "$PY" -m pip install -q -r requirements.txt
+fi
+"$PY" chapter4.py
+"$PY" chapter5.py
+"$PY" vtk_peer.py

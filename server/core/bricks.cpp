@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <sys/mman.h>
 #include <unistd.h>
 
 namespace ra {
@@ -39,10 +40,14 @@ BrickedVolume::BrickedVolume(const Volume& v, int edge)
       }
   macrocell_ranges_.resize(macrocell_count);
   size_t bytes = voxels_ * size_t(bits_ / 8);
-  // 64-byte aligned, with a cache line of slack after the last voxel: the packet kernel's 32-bit
-  // gathers read up to 3 bytes past a voxel.
-  void* p = std::aligned_alloc(64, (bytes + 127) / 64 * 64);
+  // Aligned to 2 MiB and backed by huge pages where the kernel allows: a large volume otherwise
+  // misses the TLB on every sample of rays that stride through memory. A cache line of slack
+  // follows the last voxel: the packet kernel's 32-bit gathers read up to 3 bytes past a voxel.
+  constexpr size_t kHuge = size_t(2) << 20;
+  size_t allocated = (bytes + 64 + kHuge - 1) / kHuge * kHuge;
+  void* p = std::aligned_alloc(kHuge, allocated);
   RA_CHECK(p != nullptr);
+  madvise(p, allocated, MADV_HUGEPAGE);  // advice only: without huge pages all still works
   storage_ = {static_cast<uint8_t*>(p), [](uint8_t* q) { std::free(q); }};
   if (bits_ == 8) copy_bricks<uint8_t>(v);
   else copy_bricks<uint16_t>(v);
