@@ -174,7 +174,6 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
   const bool use_packets = f.k.half_table != nullptr && M == Mode::composite && !Shade;
   std::vector<int> front_to_back;
   if (use_packets) {
-    find_footprints(f);
     for (size_t b = 0; b < footprints_.size(); ++b)
       if (!footprints_[b].empty()) front_to_back.push_back(int(b));
     sort_front_to_back(f, front_to_back);
@@ -436,29 +435,27 @@ void Renderer::sort_front_to_back(const Frame& f, std::vector<int>& order) const
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return depth(a) < depth(b); });
 }
 
+// The projection step of the object partition: bricks from a queue sorted by last frame's cost
+// (§5.1.2), each into its own tile over its footprint.
 template <class T, bool Shade, Mode M>
-void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats) {
+void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
+                             FrameStats& stats) {
   const auto& bricks = volume_.bricks();
-  const int W = f.s.width, H = f.s.height;
+  const int W = f.s.width;
   tiles_.resize(bricks.size());
   if (brick_cost_.size() != bricks.size()) brick_cost_.assign(bricks.size(), 0);
-
-  find_footprints(f);
   std::vector<int> queue;
-  for (size_t b = 0; b < bricks.size(); ++b) {
-    const PixelRect& r = footprints_[b];
-    Tile& tile = tiles_[b];
-    tile.x0 = r.x0, tile.y0 = r.y0, tile.w = r.x1 - r.x0, tile.h = r.y1 - r.y0;
-    if (!r.empty()) queue.push_back(int(b));
+  for (int b : bricks_in) {
+    tiles_[b].brick = b;
+    tiles_[b].rect = footprints_[b];
+    tiles_[b].samples = 0;
+    if (!footprints_[b].empty()) queue.push_back(b);
   }
-  // Most expensive bricks first by last frame's cost (§5.1.2).
   std::stable_sort(queue.begin(), queue.end(),
                    [&](int a, int b) { return brick_cost_[a] > brick_cost_[b]; });
-
-  std::vector<ThreadTally> tally(f.threads);
-  std::vector<int64_t> brick_samples(bricks.size(), 0);
-  stats.brick_cost_ns.assign(bricks.size(), 0);
   const bool use_packets = f.k.half_table != nullptr && M == Mode::composite && !Shade;
+  std::vector<ThreadTally> tally(f.threads);
+  stats.brick_cost_ns.assign(bricks.size(), 0);
   std::atomic<size_t> next{0};
 #pragma omp parallel num_threads(f.threads)
   {
@@ -466,60 +463,64 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
     for (size_t n; (n = next.fetch_add(1, std::memory_order_relaxed)) < queue.size();) {
       auto t0 = Clock::now();
       int b = queue[n];
-      Tile& tile = tiles_[b];
-      tile.pixels.assign(size_t(tile.w) * tile.h, Rgba{0, 0, 0, 0});
+      BrickTile& tile = tiles_[b];
+      const PixelRect& r = tile.rect;
+      tile.pixels.assign(size_t(r.width()) * r.height(), Rgba{0, 0, 0, 0});
       BrickSampler<T> sampler(volume_, bricks[b]);
       int64_t taken = 0;
       if (use_packets) {
-        PacketCount count = march_region(f, bricks[b], sampler,
-                                     {tile.x0, tile.y0, tile.x0 + tile.w, tile.y0 + tile.h},
-                                     tile.pixels.data(), tile.w);
+        PacketCount count = march_region(f, bricks[b], sampler, r, tile.pixels.data(), r.width());
         taken = count.taken;
         t.skipped += count.skipped;
       } else {
-      for (int y = tile.y0; y < tile.y0 + tile.h; ++y)
-        for (int x = tile.x0; x < tile.x0 + tile.w; ++x) {
-          if (!f.cast[size_t(y) * W + x]) continue;
-          const Ray& r = f.rays[size_t(y) * W + x];
-          float t0r, t1r;
-          brick_interval(volume_, bricks[b], r, t0r, t1r);
-          SampleRange range = sample_range(t0r, t1r, r.t_min, f.k.inv_step);
-          if (range.k0 >= range.k1) continue;
-          Rgba& acc = tile.pixels[size_t(y - tile.y0) * tile.w + (x - tile.x0)];
-          taken += M == Mode::mip ? march_mip(sampler, r, range, f.k, acc)
-                                  : march_composite<T, Shade>(sampler, r, range, f.k, acc);
-        }
+        for (int y = r.y0; y < r.y1; ++y)
+          for (int x = r.x0; x < r.x1; ++x) {
+            if (!f.cast[size_t(y) * W + x]) continue;
+            const Ray& ray = f.rays[size_t(y) * W + x];
+            float t0r, t1r;
+            brick_interval(volume_, bricks[b], ray, t0r, t1r);
+            SampleRange range = sample_range(t0r, t1r, ray.t_min, f.k.inv_step);
+            if (range.k0 >= range.k1) continue;
+            Rgba& acc = tile.pixels[size_t(y - r.y0) * r.width() + (x - r.x0)];
+            taken += M == Mode::mip ? march_mip(sampler, ray, range, f.k, acc)
+                                    : march_composite<T, Shade>(sampler, ray, range, f.k, acc);
+          }
       }
-      brick_samples[b] = taken;
+      tile.samples = taken;
       t.samples += taken;
       double ns = ns_since(t0);
+      tile.cost_ns = ns;
       stats.brick_cost_ns[b] = ns;
       t.busy_ns += ns;
     }
   }
+  for (const auto& t : tally) {
+    stats.samples += t.samples;
+    stats.samples_skipped += t.skipped;
+    stats.thread_busy_ms.push_back(t.busy_ns * 1e-6);
+  }
+  for (int b : queue) brick_cost_[b] = stats.brick_cost_ns[b];
+}
 
-  std::vector<int> order;
-  for (int b : queue)
-    if (brick_samples[b] > 0) order.push_back(b);
-  sort_front_to_back(f, order);
-  stats.bricks_rendered = int(order.size());
-
-  // Each thread composites a band of rows through all tiles.
-#pragma omp parallel num_threads(f.threads)
+void composite_tiles(const std::vector<const BrickTile*>& front_to_back, PixelRect region,
+                     Mode mode, ImageRGBA& image, int threads) {
+  RA_CHECK(image.width == region.width() && image.height == region.height());
+  const int H = region.height();
+#pragma omp parallel num_threads(threads > 0 ? threads : omp_get_max_threads())
   {
-    auto t0 = Clock::now();
     int id = omp_get_thread_num(), n = omp_get_num_threads();
-    int ya = H * id / n, yb = H * (id + 1) / n;
-    for (int b : order) {
-      const Tile& tile = tiles_[b];
-      int y0 = std::max(ya, tile.y0), y1 = std::min(yb, tile.y0 + tile.h);
+    int ya = region.y0 + H * id / n, yb = region.y0 + H * (id + 1) / n;
+    for (const BrickTile* tile : front_to_back) {
+      const PixelRect& r = tile->rect;
+      int x0 = std::max(region.x0, r.x0), x1 = std::min(region.x1, r.x1);
+      int y0 = std::max(ya, r.y0), y1 = std::min(yb, r.y1);
       for (int y = y0; y < y1; ++y) {
-        const Rgba* src = &tile.pixels[size_t(y - tile.y0) * tile.w];
-        Rgba* dst = &image.at(tile.x0, y);
-        for (int x = 0; x < tile.w; ++x) {
+        const Rgba* src = &tile->pixels[size_t(y - r.y0) * r.width() + (x0 - r.x0)];
+        Rgba* dst = &image.at(x0 - region.x0, y - region.y0);
+        for (int x = 0; x < x1 - x0; ++x) {
           const Rgba& c = src[x];
           Rgba& a = dst[x];
-          if constexpr (M == Mode::mip) {
+          if (mode == Mode::mip) {
             if (c.a > 0 && (a.a == 0 || c.r > a.r)) a = c;
           } else {
             float t = 1 - a.a;
@@ -528,28 +529,29 @@ void Renderer::render_object_blocked(const Frame& f, ImageRGBA& image, FrameStat
         }
       }
     }
-    tally[id].busy_ns += ns_since(t0);
   }
-  for (const auto& t : tally) {
-    stats.samples += t.samples;
-    stats.samples_skipped += t.skipped;
-    stats.thread_busy_ms.push_back(t.busy_ns * 1e-6);
-  }
-  brick_cost_ = stats.brick_cost_ns;
 }
 
-template <class T, bool Shade, Mode M>
-void Renderer::dispatch(const Frame& f, ImageRGBA& image, FrameStats& stats) {
-  if (f.s.partition == Partition::object_blocked) render_object_blocked<T, Shade, M>(f, image, stats);
-  else render_image_order<T, Shade, M>(f, image, stats);
+template <class F>
+void Renderer::with_kernel(const Frame& f, F&& fn) {
+  const bool shade = f.s.shading && f.s.mode == Mode::composite;
+  if (volume_.bits() == 8) {
+    if (f.s.mode == Mode::mip) fn.template operator()<uint8_t, false, Mode::mip>();
+    else if (shade) fn.template operator()<uint8_t, true, Mode::composite>();
+    else fn.template operator()<uint8_t, false, Mode::composite>();
+  } else {
+    if (f.s.mode == Mode::mip) fn.template operator()<uint16_t, false, Mode::mip>();
+    else if (shade) fn.template operator()<uint16_t, true, Mode::composite>();
+    else fn.template operator()<uint16_t, false, Mode::composite>();
+  }
 }
 
-Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction& tf,
-                                    const RenderSettings& s, ImageRGBA& image) {
+// Everything a frame needs before the first ray: settings checked, sample table, ray mask,
+// rays, which bricks the transfer function hides, and the screen footprints.
+Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
+                       Frame& f, FrameStats& stats) {
   if (Status st = validate(camera); !st.ok()) return st;
   if (Status st = validate(s); !st.ok()) return st;
-  auto start = Clock::now();
-  Frame f(s, camera);
   Vec3 sp = volume_.spacing();
   float voxel = std::min({sp.x, sp.y, sp.z});
   f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
@@ -579,8 +581,6 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
         if (cast_[size_t(y) * s.width + x]) rays_[size_t(y) * s.width + x] = f.ray(x, y);
     f.rays = rays_.data();
   }
-
-  FrameStats stats;
   stats.threads = f.threads;
   const auto& bricks = volume_.bricks();
   f.visible.assign(bricks.size(), 1);
@@ -590,40 +590,115 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
         f.visible[b] = 0;
         ++stats.bricks_skipped;
       }
+  find_footprints(f);
+  return {};
+}
 
-  image.resize(s.width, s.height);
-  bool shade = s.shading && s.mode == Mode::composite;
-  if (volume_.bits() == 8) {
-    if (s.mode == Mode::mip) dispatch<uint8_t, false, Mode::mip>(f, image, stats);
-    else if (shade) dispatch<uint8_t, true, Mode::composite>(f, image, stats);
-    else dispatch<uint8_t, false, Mode::composite>(f, image, stats);
-  } else {
-    if (s.mode == Mode::mip) dispatch<uint16_t, false, Mode::mip>(f, image, stats);
-    else if (shade) dispatch<uint16_t, true, Mode::composite>(f, image, stats);
-    else dispatch<uint16_t, false, Mode::composite>(f, image, stats);
-  }
-
-  if (s.mode == Mode::mip) {
-    // The maximum value found along each ray, shown with the transfer function's colour and
-    // opacity at that value.
-    const int n = int(f.table.raw.size());
+// MIP colouring: the maximum value found along each ray, shown with the transfer function's
+// colour and opacity at that value. Then dynamic-resolution upsampling.
+static void finish_image(Mode mode, const SampleTable& table, int level,
+                         const std::vector<uint8_t>& cast, ImageRGBA& image) {
+  if (mode == Mode::mip) {
+    const int n = int(table.raw.size());
     for (Rgba& p : image.pixels) {
       if (p.a <= 0) continue;
-      const Rgba& c = f.table.raw[std::clamp(int(p.r * f.table.scale + 0.5f), 0, n - 1)];
+      const Rgba& c = table.raw[std::clamp(int(p.r * table.scale + 0.5f), 0, n - 1)];
       p = {c.r * c.a, c.g * c.a, c.b * c.a, c.a};
     }
   }
-  upsample(image, s.resolution_level, cast_);
+  upsample(image, level, cast);
+}
 
-  stats.ms = ns_since(start) * 1e-6;
-  stats.rays = std::count(cast_.begin(), cast_.end(), uint8_t(1));
-  stats.ns_per_sample = stats.samples ? stats.ms * 1e6 * f.threads / double(stats.samples) : 0;
-  stats.bricks_culled = int(bricks.size()) - stats.bricks_rendered - stats.bricks_skipped;
+static void summarize(FrameStats& stats, double ms, int64_t rays, int bricks) {
+  stats.ms = ms;
+  stats.rays = rays;
+  stats.ns_per_sample = stats.samples ? ms * 1e6 * stats.threads / double(stats.samples) : 0;
+  stats.bricks_culled = bricks - stats.bricks_rendered - stats.bricks_skipped;
+  if (stats.thread_busy_ms.empty()) return;
   double mx = *std::max_element(stats.thread_busy_ms.begin(), stats.thread_busy_ms.end());
   double mean = std::accumulate(stats.thread_busy_ms.begin(), stats.thread_busy_ms.end(), 0.0) /
                 double(stats.thread_busy_ms.size());
   stats.load_balance = mx > 0 ? mean / mx : 1;
+}
+
+Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction& tf,
+                                    const RenderSettings& s, ImageRGBA& image) {
+  auto start = Clock::now();
+  Frame f(s, camera);
+  FrameStats stats;
+  if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
+  image.resize(s.width, s.height);
+  if (s.partition == Partition::object_blocked) {
+    std::vector<int> all(volume_.bricks().size());
+    std::iota(all.begin(), all.end(), 0);
+    with_kernel(f, [&]<class T, bool Shade, Mode M>() { project_queue<T, Shade, M>(f, all, stats); });
+    std::vector<int> order;
+    for (size_t b = 0; b < all.size(); ++b)
+      if (!footprints_[b].empty() && tiles_[b].samples > 0) order.push_back(int(b));
+    sort_front_to_back(f, order);
+    stats.bricks_rendered = int(order.size());
+    std::vector<const BrickTile*> tiles;
+    for (int b : order) tiles.push_back(&tiles_[b]);
+    // Composition is timed into the threads' busy time: it is their work too.
+    auto t0 = Clock::now();
+    composite_tiles(tiles, {0, 0, s.width, s.height}, s.mode, image, f.threads);
+    double per_thread = ns_since(t0) * 1e-6;
+    for (double& b : stats.thread_busy_ms) b += per_thread;
+  } else {
+    with_kernel(f, [&]<class T, bool Shade, Mode M>() {
+      render_image_order<T, Shade, M>(f, image, stats);
+    });
+  }
+  finish_image(s.mode, f.table, s.resolution_level, cast_, image);
+  summarize(stats, ns_since(start) * 1e-6, std::count(cast_.begin(), cast_.end(), uint8_t(1)),
+            int(volume_.bricks().size()));
   return stats;
+}
+
+Result<Renderer::Footprints> Renderer::footprints(const Camera& camera,
+                                                  const TransferFunction& tf,
+                                                  const RenderSettings& s) {
+  Frame f(s, camera);
+  FrameStats stats;
+  if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
+  Footprints out;
+  out.rect = footprints_;
+  for (size_t b = 0; b < footprints_.size(); ++b)
+    if (!footprints_[b].empty()) out.front_to_back.push_back(int(b));
+  sort_front_to_back(f, out.front_to_back);
+  return out;
+}
+
+Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunction& tf,
+                                     const RenderSettings& s, const std::vector<int>& bricks,
+                                     std::vector<BrickTile>& tiles) {
+  auto start = Clock::now();
+  Frame f(s, camera);
+  FrameStats stats;
+  if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
+  for (int b : bricks)
+    if (b < 0 || b >= int(volume_.bricks().size()))
+      return Status::error("brick " + std::to_string(b) + " is not in the volume");
+  with_kernel(f, [&]<class T, bool Shade, Mode M>() { project_queue<T, Shade, M>(f, bricks, stats); });
+  tiles.clear();
+  for (int b : bricks)
+    if (!footprints_[b].empty() && tiles_[b].samples > 0) {
+      tiles.push_back(std::move(tiles_[b]));
+      ++stats.bricks_rendered;
+    }
+  summarize(stats, ns_since(start) * 1e-6, 0, int(volume_.bricks().size()));
+  return stats;
+}
+
+void Renderer::finish(const TransferFunction& tf, const RenderSettings& s,
+                      ImageRGBA& image) const {
+  Vec3 sp = volume_.spacing();
+  float voxel = std::min({sp.x, sp.y, sp.z});
+  SampleTable table =
+      build_sample_table(tf, volume_.bits(), volume_.value_max(), s.step * voxel, voxel);
+  std::vector<uint8_t> cast;
+  build_ray_mask(s.width, s.height, s.resolution_level, cast);
+  finish_image(s.mode, table, s.resolution_level, cast, image);
 }
 
 }  // namespace ra

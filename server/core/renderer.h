@@ -55,6 +55,29 @@ struct FrameStats {
   std::vector<double> brick_cost_ns;  // measured cost of each brick this frame
 };
 
+// A screen rectangle in pixels, half-open.
+struct PixelRect {
+  int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+  bool empty() const { return x0 >= x1 || y0 >= y1; }
+  int width() const { return x1 - x0; }
+  int height() const { return y1 - y0; }
+};
+
+// A brick projected by the object partition: premultiplied RGBA over its screen footprint. The
+// cluster moves these between workers; compositing them front to back gives the frame.
+struct BrickTile {
+  int brick = -1;
+  PixelRect rect;
+  std::vector<Rgba> pixels;  // rect.width() x rect.height(), row-major
+  double cost_ns = 0;        // measured cost of projecting it
+  int64_t samples = 0;
+};
+
+// "Over" of tiles given front to back onto `image`, which covers `region` of the screen (its size
+// is the region's). MIP keeps the largest value instead. Parallel over rows.
+void composite_tiles(const std::vector<const BrickTile*>& front_to_back, PixelRect region,
+                     Mode mode, ImageRGBA& image, int threads = 0);
+
 class Renderer {
  public:
   explicit Renderer(const BrickedVolume& volume) : volume_(volume) {}
@@ -66,24 +89,35 @@ class Renderer {
 
   const BrickedVolume& volume() const { return volume_; }
 
+  // The pieces of a frame for a cluster (object partition across workers):
+  // Each brick's screen footprint for this camera, empty for bricks hidden by the transfer
+  // function or outside the view, and the non-empty ones in front-to-back order.
+  struct Footprints {
+    std::vector<PixelRect> rect;
+    std::vector<int> front_to_back;
+  };
+  Result<Footprints> footprints(const Camera& camera, const TransferFunction& tf,
+                                const RenderSettings& s);
+  // The projection step for `bricks` only: one tile for each that took a sample.
+  Result<FrameStats> project(const Camera& camera, const TransferFunction& tf,
+                             const RenderSettings& s, const std::vector<int>& bricks,
+                             std::vector<BrickTile>& tiles);
+  // The last step, on the assembled frame: MIP colouring and dynamic-resolution upsampling.
+  void finish(const TransferFunction& tf, const RenderSettings& s, ImageRGBA& image) const;
+
  private:
   struct Frame;  // per-frame constants, see renderer.cpp
-  struct Tile {
-    int x0 = 0, y0 = 0, w = 0, h = 0;
-    std::vector<Rgba> pixels;
-  };
   struct Rect { int x0, y0, x1, y1; };  // in cells, half-open
 
   template <class T, bool Shade, Mode M>
   void render_image_order(const Frame& f, ImageRGBA& image, FrameStats& stats);
   template <class T, bool Shade, Mode M>
-  void render_object_blocked(const Frame& f, ImageRGBA& image, FrameStats& stats);
-  template <class T, bool Shade, Mode M>
-  void dispatch(const Frame& f, ImageRGBA& image, FrameStats& stats);
-  struct PixelRect {
-    int x0 = 0, y0 = 0, x1 = 0, y1 = 0;  // half-open
-    bool empty() const { return x0 >= x1 || y0 >= y1; }
-  };
+  void project_queue(const Frame& f, const std::vector<int>& queue, FrameStats& stats);
+  // Calls fn.template operator()<T, Shade, M>() for the frame's voxel type and kernel.
+  template <class F>
+  void with_kernel(const Frame& f, F&& fn);
+  Status begin(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
+               Frame& f, FrameStats& stats);
   template <class T>
   PacketCount march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
                        PixelRect r, Rgba* acc, int stride) const;
@@ -96,7 +130,7 @@ class Renderer {
   std::vector<double> brick_cost_;  // last frame's measured cost per brick, ns
   std::vector<double> cell_cost_;   // last frame's measured cost per screen cell, ns
   int cells_x_ = 0, cells_y_ = 0;
-  std::vector<Tile> tiles_;         // one per brick, reused across frames
+  std::vector<BrickTile> tiles_;    // one per brick, reused across frames
   std::vector<PixelRect> footprints_;  // this frame's screen footprint of each brick
   std::vector<uint8_t> cast_;       // dynamic-resolution ray mask
   std::vector<Ray> rays_;           // per-pixel rays of the object partition

@@ -1,0 +1,160 @@
+#include "frame.h"
+
+#include <algorithm>
+#include <bit>
+#include <cstring>
+
+namespace ra {
+namespace {
+
+// IEEE half precision, round to nearest even; values here are finite and non-negative.
+uint16_t to_half(float f) {
+  uint32_t x = std::bit_cast<uint32_t>(f);
+  uint32_t sign = (x >> 16) & 0x8000;
+  int exp = int((x >> 23) & 0xff) - 127 + 15;
+  uint32_t mant = x & 0x7fffff;
+  if (exp >= 31) return uint16_t(sign | 0x7c00);
+  if (exp <= 0) {
+    if (exp < -10) return uint16_t(sign);
+    mant |= 0x800000;
+    int shift = 14 - exp;
+    uint32_t h = mant >> shift, rem = mant & ((1u << shift) - 1), halfway = 1u << (shift - 1);
+    if (rem > halfway || (rem == halfway && (h & 1))) ++h;
+    return uint16_t(sign | h);
+  }
+  uint32_t h = (uint32_t(exp) << 10) | (mant >> 13), rem = mant & 0x1fff;
+  if (rem > 0x1000 || (rem == 0x1000 && (h & 1))) ++h;  // a carry rounds up into the exponent
+  return uint16_t(sign | h);
+}
+
+float from_half(uint16_t h) {
+  uint32_t sign = uint32_t(h & 0x8000) << 16, exp = (h >> 10) & 0x1f, mant = h & 0x3ff;
+  uint32_t x;
+  if (exp == 0) {
+    if (mant == 0) return std::bit_cast<float>(sign);
+    int e = -1;
+    do {
+      ++e;
+      mant <<= 1;
+    } while (!(mant & 0x400));
+    x = sign | (uint32_t(127 - 15 - e) << 23) | ((mant & 0x3ff) << 13);
+  } else if (exp == 31) {
+    x = sign | 0x7f800000 | (mant << 13);
+  } else {
+    x = sign | ((exp + 127 - 15) << 23) | (mant << 13);
+  }
+  return std::bit_cast<float>(x);
+}
+
+PixelRect intersect(const PixelRect& a, const PixelRect& b) {
+  return {std::max(a.x0, b.x0), std::max(a.y0, b.y0), std::min(a.x1, b.x1), std::min(a.y1, b.y1)};
+}
+
+}  // namespace
+
+std::vector<PixelRect> composition_regions(int width, int height, int workers) {
+  std::vector<PixelRect> r;
+  for (int w = 0; w < workers; ++w) r.push_back({0, height * w / workers, width, height * (w + 1) / workers});
+  return r;
+}
+
+FramePlan plan_frame(const Renderer::Footprints& fp, int width, int height,
+                     const std::vector<double>& last_cost, Holdings& holdings, double threshold) {
+  const int bricks = int(fp.rect.size()), workers = holdings.workers;
+  FramePlan plan;
+  plan.regions = composition_regions(width, height, workers);
+  plan.front_to_back = fp.front_to_back;
+  plan.rank.assign(bricks, -1);
+  for (size_t i = 0; i < fp.front_to_back.size(); ++i) plan.rank[fp.front_to_back[i]] = int(i);
+  std::vector<BrickDemand> demand(bricks);
+  for (int b : fp.front_to_back) {
+    const PixelRect& r = fp.rect[b];
+    // Frame coherence (§2.1.5): last frame's cost predicts this one's; a brick never measured
+    // costs in proportion to its footprint.
+    bool measured = b < int(last_cost.size()) && last_cost[b] > 0;
+    demand[b].cost = measured ? last_cost[b] : double(r.width()) * r.height();
+    for (int w = 0; w < workers; ++w)
+      if (!intersect(r, plan.regions[w]).empty()) demand[b].compositors.push_back(w);
+  }
+  plan.assignment = balance_load(demand, holdings, threshold);
+  plan.projects.assign(workers, {});
+  for (int b = 0; b < bricks; ++b)
+    if (plan.assignment.worker[b] >= 0) plan.projects[plan.assignment.worker[b]].push_back(b);
+  return plan;
+}
+
+std::vector<TilePiece> split_tile(const BrickTile& tile, const std::vector<PixelRect>& regions,
+                                  Mode mode) {
+  std::vector<TilePiece> pieces(regions.size());
+  const PixelRect& t = tile.rect;
+  for (size_t w = 0; w < regions.size(); ++w) {
+    PixelRect r = intersect(t, regions[w]);
+    if (r.empty()) continue;
+    // Trim to the pixels that carry something.
+    PixelRect used{r.x1, r.y1, r.x0, r.y0};
+    for (int y = r.y0; y < r.y1; ++y)
+      for (int x = r.x0; x < r.x1; ++x)
+        if (tile.pixels[size_t(y - t.y0) * t.width() + (x - t.x0)].a > 0) {
+          used.x0 = std::min(used.x0, x), used.x1 = std::max(used.x1, x + 1);
+          used.y0 = std::min(used.y0, y), used.y1 = std::max(used.y1, y + 1);
+        }
+    if (used.empty()) continue;
+    TilePiece& p = pieces[w];
+    p.brick = tile.brick;
+    p.rect = used;
+    p.rgba.reserve(size_t(used.width()) * used.height() * 4);
+    for (int y = used.y0; y < used.y1; ++y)
+      for (int x = used.x0; x < used.x1; ++x) {
+        Rgba c = tile.pixels[size_t(y - t.y0) * t.width() + (x - t.x0)];
+        if (mode == Mode::mip) {
+          uint16_t hi = to_half(c.r);
+          c.g = c.r - from_half(hi);
+        }
+        for (float v : {c.r, c.g, c.b, c.a}) p.rgba.push_back(to_half(v));
+      }
+  }
+  return pieces;
+}
+
+BrickTile decode_piece(const TilePiece& p, Mode mode) {
+  BrickTile t;
+  t.brick = p.brick;
+  t.rect = p.rect;
+  t.pixels.resize(p.rgba.size() / 4);
+  for (size_t i = 0; i < t.pixels.size(); ++i) {
+    Rgba& c = t.pixels[i];
+    c = {from_half(p.rgba[4 * i]), from_half(p.rgba[4 * i + 1]), from_half(p.rgba[4 * i + 2]),
+         from_half(p.rgba[4 * i + 3])};
+    if (mode == Mode::mip) c = {c.r + c.g, 0, 0, c.a};
+  }
+  return t;
+}
+
+ImageRGBA composite_region(const std::vector<TilePiece>& pieces, const FramePlan& plan,
+                           int worker, Mode mode, int threads) {
+  std::vector<BrickTile> tiles;
+  tiles.reserve(pieces.size());
+  for (const TilePiece& p : pieces) tiles.push_back(decode_piece(p, mode));
+  std::sort(tiles.begin(), tiles.end(), [&](const BrickTile& a, const BrickTile& b) {
+    return plan.rank[a.brick] < plan.rank[b.brick];
+  });
+  std::vector<const BrickTile*> order;
+  for (const BrickTile& t : tiles) order.push_back(&t);
+  const PixelRect& region = plan.regions[worker];
+  ImageRGBA image;
+  image.resize(region.width(), region.height());
+  composite_tiles(order, region, mode, image, threads);
+  return image;
+}
+
+void assemble(const std::vector<ImageRGBA>& region_images, const std::vector<PixelRect>& regions,
+              ImageRGBA& frame) {
+  for (size_t w = 0; w < regions.size(); ++w) {
+    const PixelRect& r = regions[w];
+    for (int y = r.y0; y < r.y1; ++y)
+      std::memcpy(&frame.at(r.x0, y), &region_images[w].at(0, y - r.y0),
+                  sizeof(Rgba) * size_t(r.width()));
+  }
+}
+
+}  // namespace ra

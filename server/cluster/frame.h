@@ -1,0 +1,56 @@
+// One frame across a cluster, with the transport left out (IceT's injected communicator): the
+// coordinator's plan, the tiles that travel between workers, each worker's composition of its
+// region. The ZeroMQ processes call these; the tests run them in one process.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "load_balancer.h"
+#include "renderer.h"
+
+namespace ra {
+
+// The image partition for composition: one horizontal band of rows per worker.
+std::vector<PixelRect> composition_regions(int width, int height, int workers);
+
+// What the coordinator decides for one frame.
+struct FramePlan {
+  std::vector<PixelRect> regions;  // regions[w]: the screen part worker w composites
+  std::vector<int> front_to_back;  // visibility order of the bricks with a footprint
+  std::vector<int> rank;           // rank[b]: position of brick b in front_to_back, -1 if none
+  Assignment assignment;           // who projects which brick, transfers, evictions
+  std::vector<std::vector<int>> projects;  // projects[w]: bricks worker w projects
+};
+
+// The coordinator's plan (§6.2): footprints and visibility order, regions, each brick's estimated
+// cost (last frame's measured cost where there is one, else its footprint's area), and the
+// three-tier assignment. `holdings` is updated with the planned transfers and evictions.
+FramePlan plan_frame(const Renderer::Footprints& footprints, int width, int height,
+                     const std::vector<double>& last_cost, Holdings& holdings, double threshold);
+
+// A piece of a tile as it travels to a compositing worker: its non-empty part within one
+// region, premultiplied RGBA in half precision (8 bytes a pixel: compositing 500 of them shows no
+// banding at 8 bits).
+struct TilePiece {
+  int brick = -1;
+  PixelRect rect;
+  std::vector<uint16_t> rgba;  // 4 halves per pixel, row-major over rect
+};
+
+// Cuts a projected tile into the pieces each region needs (pieces[w] for region w; empty where
+// the tile has nothing in it). Pixels with zero opacity at the edges are trimmed away. MIP tiles
+// carry their maximum value in two halves (value and remainder), exact to about 22 bits.
+std::vector<TilePiece> split_tile(const BrickTile& tile, const std::vector<PixelRect>& regions,
+                                  Mode mode);
+BrickTile decode_piece(const TilePiece& piece, Mode mode);
+
+// A compositing worker's step: its region from the pieces it received, front to back by rank.
+ImageRGBA composite_region(const std::vector<TilePiece>& pieces, const FramePlan& plan,
+                           int worker, Mode mode, int threads = 0);
+
+// The coordinator's last step: regions into one frame (then Renderer::finish).
+void assemble(const std::vector<ImageRGBA>& region_images, const std::vector<PixelRect>& regions,
+              ImageRGBA& frame);
+
+}  // namespace ra

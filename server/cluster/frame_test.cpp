@@ -1,0 +1,165 @@
+// A cluster frame run in one process: N workers, each with its own renderer, projecting only the
+// bricks the plan gives them, trading tile pieces as the ZeroMQ workers will, compositing their
+// regions; the coordinator assembles. The picture must equal the single-process render.
+#include "frame.h"
+
+#include <gtest/gtest.h>
+
+#include <memory>
+#include <random>
+
+namespace ra {
+namespace {
+
+struct Cluster {
+  const BrickedVolume& volume;
+  Renderer coordinator;
+  std::vector<std::unique_ptr<Renderer>> workers;
+  Holdings holdings;
+  std::vector<double> cost;
+  int transfers = 0;
+
+  Cluster(const BrickedVolume& v, int n, double replication) : volume(v), coordinator(v) {
+    for (int w = 0; w < n; ++w) workers.push_back(std::make_unique<Renderer>(v));
+    holdings = *initial_placement(int(v.bricks().size()), n, replication);
+  }
+
+  Image8 frame(const Camera& c, const TransferFunction& tf, const RenderSettings& s,
+               double threshold) {
+    auto fp = coordinator.footprints(c, tf, s);
+    RA_CHECK(fp.ok());
+    FramePlan plan = plan_frame(*fp, s.width, s.height, cost, holdings, threshold);
+    transfers += int(plan.assignment.transfers.size());
+    const int n = int(workers.size());
+    std::vector<std::vector<TilePiece>> inbox(n);
+    cost.assign(volume.bricks().size(), 0);
+    for (int w = 0; w < n; ++w) {
+      for (int b : plan.projects[w]) RA_CHECK(holdings.held[w][b]);  // only bricks it holds
+      std::vector<BrickTile> tiles;
+      RA_CHECK(workers[w]->project(c, tf, s, plan.projects[w], tiles).ok());
+      for (const BrickTile& t : tiles) {
+        cost[t.brick] = t.cost_ns;
+        std::vector<TilePiece> pieces = split_tile(t, plan.regions, s.mode);
+        for (int to = 0; to < n; ++to)
+          if (!pieces[to].rgba.empty()) inbox[to].push_back(std::move(pieces[to]));
+      }
+    }
+    std::vector<ImageRGBA> regions;
+    for (int w = 0; w < n; ++w) regions.push_back(composite_region(inbox[w], plan, w, s.mode));
+    ImageRGBA image;
+    image.resize(s.width, s.height);
+    assemble(regions, plan.regions, image);
+    coordinator.finish(tf, s, image);
+    return to_rgb8(image, {0, 0, 0});
+  }
+};
+
+std::vector<Camera> cameras(const VolumeBox& box, int n) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(0, 1);
+  std::vector<Camera> out;
+  for (int i = 0; i < n; ++i) {
+    Camera c = orbit_camera(box, 360 * u(rng), 170 * u(rng) - 85, 0.4f + 2.5f * u(rng),
+                            20 + 50 * u(rng));
+    if (i % 4 == 3) {  // from inside, looking anywhere
+      c.eye = box.lo + mul(Vec3{u(rng), u(rng), u(rng)}, box.hi - box.lo);
+      c.center = c.eye + Vec3{u(rng) - 0.5f, u(rng) - 0.5f, u(rng) - 0.5f};
+    }
+    if (validate(c).ok()) out.push_back(c);
+    else --i;
+  }
+  return out;
+}
+
+TransferFunction tf() {
+  auto t = transfer_function_preset("viridis", 255);
+  t->opacity = {{0, 0}, {30, 0}, {160, 0.2f}, {255, 0.6f}};
+  return *t;
+}
+
+Image8 single_process(const BrickedVolume& v, const Camera& c, const RenderSettings& s) {
+  Renderer r(v);
+  ImageRGBA img;
+  RA_CHECK(r.render(c, tf(), s, img).ok());
+  return to_rgb8(img, {0, 0, 0});
+}
+
+TEST(ClusterFrame, MatchesTheSingleProcessRender) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  RenderSettings s;
+  s.width = 96;
+  s.height = 72;
+  s.ert = 1;
+  s.threads = 1;
+  for (int workers : {1, 2, 3, 7}) {
+    Cluster cluster(b, workers, 1);
+    for (const Camera& c : cameras(volume_box(v->dims, v->spacing), 20)) {
+      Image8 want = single_process(b, c, s);
+      Image8 got = cluster.frame(c, tf(), s, 0.8);
+      ASSERT_LE(max_channel_difference(want, got), 1) << workers << " workers";
+    }
+  }
+}
+
+TEST(ClusterFrame, ReplicationAndThresholdChangeNothingInThePicture) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  RenderSettings s;
+  s.width = 80;
+  s.height = 60;
+  s.threads = 1;
+  Cluster r1(b, 3, 1), r3(b, 3, 3), moving(b, 3, 1);
+  for (const Camera& c : cameras(volume_box(v->dims, v->spacing), 12)) {
+    Image8 a = r1.frame(c, tf(), s, 0.8), d = r3.frame(c, tf(), s, 0.8);
+    Image8 m = moving.frame(c, tf(), s, 0.95);
+    EXPECT_LE(max_channel_difference(a, d), 1);
+    EXPECT_LE(max_channel_difference(a, m), 1);
+  }
+  EXPECT_GT(moving.transfers, 0);  // at threshold 0.95 the planner moves bricks
+}
+
+TEST(ClusterFrame, ModesAndDynamicResolution) {
+  auto v = make_synthetic("blobs:48");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 12);
+  Cluster cluster(b, 3, 2);
+  for (Mode mode : {Mode::composite, Mode::mip})
+    for (int level : {0, 2}) {
+      RenderSettings s;
+      s.width = 64;
+      s.height = 48;
+      s.mode = mode;
+      s.resolution_level = level;
+      s.threads = 1;
+      Camera c = orbit_camera(volume_box(v->dims, v->spacing), 30, 20, 1.8f);
+      ASSERT_LE(max_channel_difference(single_process(b, c, s), cluster.frame(c, tf(), s, 0.8)), 1)
+          << (mode == Mode::mip ? "mip" : "composite") << " level " << level;
+    }
+}
+
+// Half precision keeps 500 stacked faint tiles free of banding.
+TEST(ClusterFrame, HalfPrecisionTilesDoNotBand) {
+  BrickTile t;
+  t.brick = 0;
+  t.rect = {0, 0, 256, 1};
+  for (int x = 0; x < 256; ++x) {
+    float v = 0.002f * float(x) / 255;
+    t.pixels.push_back({v, 0, 0, v});
+  }
+  std::vector<PixelRect> one{{0, 0, 256, 1}};
+  BrickTile back = decode_piece(split_tile(t, one, Mode::composite)[0], Mode::composite);
+  ImageRGBA exact, half;
+  exact.resize(256, 1);
+  half.resize(256, 1);
+  std::vector<const BrickTile*> exact_stack(500, &t), half_stack(500, &back);
+  // The decoded tile is trimmed (its first pixel is empty): composite over the same region.
+  composite_tiles(exact_stack, {0, 0, 256, 1}, Mode::composite, exact, 1);
+  composite_tiles(half_stack, {0, 0, 256, 1}, Mode::composite, half, 1);
+  for (int x = 0; x < 256; ++x) ASSERT_NEAR(exact.at(x, 0).r, half.at(x, 0).r, 0.5f / 255);
+}
+
+}  // namespace
+}  // namespace ra
