@@ -17,6 +17,7 @@ constexpr int kPacketWidth = 16;
 struct alignas(64) Packet {
   float ox[kPacketWidth], oy[kPacketWidth], oz[kPacketWidth];
   float dx[kPacketWidth], dy[kPacketWidth], dz[kPacketWidth];
+  float wx[kPacketWidth], wy[kPacketWidth], wz[kPacketWidth];  // unit world direction (shading)
   int32_t k0[kPacketWidth], k1[kPacketWidth];
   float r[kPacketWidth], g[kPacketWidth], b[kPacketWidth], a[kPacketWidth];
 };
@@ -46,7 +47,8 @@ struct PacketCount {
 };
 
 // Front-to-back compositing of each lane's samples [k0, k1) onto its accumulator, with early
-// termination per lane.
-PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p);
+// termination per lane; with `shade`, Phong shading with a headlight.
+PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p,
+                                   bool shade);
 
 }  // namespace ra

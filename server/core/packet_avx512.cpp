@@ -30,7 +30,7 @@ inline __m512 exit_steps(__m512 p, __m512i m, __m512 d, __m512 inv) {
 
 // Skip: look up each sample's macrocell first (the brick has empty ones). Without it every
 // sample is taken, which is cheaper for bricks with no empty macrocell.
-template <int Bits, bool Skip>
+template <int Bits, bool Skip, bool Shade>
 PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
   const __m512i k0 = _mm512_load_si512(p.k0), k1 = _mm512_load_si512(p.k1);
   __mmask16 live = _mm512_cmplt_epi32_mask(k0, k1);
@@ -66,6 +66,64 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
                 m_z = _mm512_set1_epi32(br.max_m[2]);
   const __m512i mstride = _mm512_set1_epi32(br.mx), mstride2 = _mm512_set1_epi32(br.mxy);
   const uint16_t* table = k.half_table;
+  // Trilinear value at local positions (q), for the lanes in `mask`.
+  auto sample_at = [&](__m512 qx, __m512 qy, __m512 qz, __mmask16 mask) {
+    __m512i ix = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(qx), zero), mx);
+    __m512i iy = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(qy), zero), my);
+    __m512i iz = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(qz), zero), mz);
+    __m512 wx = _mm512_sub_ps(qx, _mm512_cvtepi32_ps(ix));
+    __m512 wy = _mm512_sub_ps(qy, _mm512_cvtepi32_ps(iy));
+    __m512 wz = _mm512_sub_ps(qz, _mm512_cvtepi32_ps(iz));
+    __m512i idx = _mm512_add_epi32(
+        ix, _mm512_add_epi32(_mm512_mullo_epi32(iy, sx), _mm512_mullo_epi32(iz, sxy)));
+    // One 32-bit gather fetches a voxel and its +x neighbour (bytes or 16-bit words).
+    constexpr int kScale = Bits / 8;
+    const __m512i i01 = _mm512_add_epi32(idx, sx), i10 = _mm512_add_epi32(idx, sxy),
+                  i11 = _mm512_add_epi32(i10, sx);
+    __m512i g00 = _mm512_mask_i32gather_epi32(zero, mask, idx, br.base, kScale);
+    __m512i g01 = _mm512_mask_i32gather_epi32(zero, mask, i01, br.base, kScale);
+    __m512i g10 = _mm512_mask_i32gather_epi32(zero, mask, i10, br.base, kScale);
+    __m512i g11 = _mm512_mask_i32gather_epi32(zero, mask, i11, br.base, kScale);
+    auto lerp_x = [&](__m512i g) {
+      __m512 a = _mm512_cvtepi32_ps(_mm512_and_si512(g, mask_v));
+      __m512 b = _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(g, Bits), mask_v));
+      return _mm512_fmadd_ps(wx, _mm512_sub_ps(b, a), a);
+    };
+    __m512 c00 = lerp_x(g00), c01 = lerp_x(g01), c10 = lerp_x(g10), c11 = lerp_x(g11);
+    __m512 c0 = _mm512_fmadd_ps(wy, _mm512_sub_ps(c01, c00), c00);
+    __m512 c1 = _mm512_fmadd_ps(wy, _mm512_sub_ps(c11, c10), c10);
+    return _mm512_fmadd_ps(wz, _mm512_sub_ps(c1, c0), c0);
+  };
+  // Phong with a headlight on the central-difference gradient, as shade() in raycast.h does.
+  const __m512 wdx = _mm512_load_ps(p.wx), wdy = _mm512_load_ps(p.wy), wdz = _mm512_load_ps(p.wz);
+  auto shade = [&](__m512 qx, __m512 qy, __m512 qz, __mmask16 mask, __m512& r, __m512& g,
+                   __m512& b, __m512 a) {
+    const __m512 h = _mm512_set1_ps(0.5f);
+    auto diff = [&](__m512 ox, __m512 oy, __m512 oz) {
+      return _mm512_mul_ps(h, _mm512_sub_ps(sample_at(_mm512_add_ps(qx, ox), _mm512_add_ps(qy, oy),
+                                                       _mm512_add_ps(qz, oz), mask),
+                                             sample_at(_mm512_sub_ps(qx, ox), _mm512_sub_ps(qy, oy),
+                                                       _mm512_sub_ps(qz, oz), mask)));
+    };
+    const __m512 z = _mm512_setzero_ps();
+    __m512 gx = _mm512_mul_ps(diff(one, z, z), _mm512_set1_ps(k.inv_spacing.x));
+    __m512 gy = _mm512_mul_ps(diff(z, one, z), _mm512_set1_ps(k.inv_spacing.y));
+    __m512 gz = _mm512_mul_ps(diff(z, z, one), _mm512_set1_ps(k.inv_spacing.z));
+    __m512 len2 = _mm512_fmadd_ps(gx, gx, _mm512_fmadd_ps(gy, gy, _mm512_mul_ps(gz, gz)));
+    __mmask16 flat = _mm512_cmp_ps_mask(len2, _mm512_set1_ps(1e-6f), _CMP_LT_OQ);
+    __m512 along = _mm512_fmadd_ps(gx, wdx, _mm512_fmadd_ps(gy, wdy, _mm512_mul_ps(gz, wdz)));
+    __m512 cosine = _mm512_div_ps(_mm512_abs_ps(along), _mm512_sqrt_ps(len2));
+    constexpr float ka = 0.3f, kd = 0.7f, ks = 0.3f;
+    __m512 diffuse = _mm512_fmadd_ps(_mm512_set1_ps(kd), cosine, _mm512_set1_ps(ka));
+    __m512 c2 = _mm512_mul_ps(cosine, cosine), c4 = _mm512_mul_ps(c2, c2),
+           c8 = _mm512_mul_ps(c4, c4), c16 = _mm512_mul_ps(c8, c8);  // shininess 24
+    __m512 spec = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(ks), _mm512_mul_ps(c16, c8)), a);
+    diffuse = _mm512_mask_blend_ps(flat, diffuse, _mm512_set1_ps(ka + kd));
+    spec = _mm512_mask_blend_ps(flat, spec, z);
+    r = _mm512_min_ps(_mm512_fmadd_ps(r, diffuse, spec), a);
+    g = _mm512_min_ps(_mm512_fmadd_ps(g, diffuse, spec), a);
+    b = _mm512_min_ps(_mm512_fmadd_ps(b, diffuse, spec), a);
+  };
   // Lanes still marching: inside their range and not yet opaque.
   live &= _mm512_cmp_ps_mask(aa, ert, _CMP_LT_OQ);
   int64_t taken = 0, skipped = 0;
@@ -126,28 +184,7 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
       }
     }
     taken += __builtin_popcount(active);
-    __m512 wx = _mm512_sub_ps(px, _mm512_cvtepi32_ps(ix));
-    __m512 wy = _mm512_sub_ps(py, _mm512_cvtepi32_ps(iy));
-    __m512 wz = _mm512_sub_ps(pz, _mm512_cvtepi32_ps(iz));
-    __m512i idx = _mm512_add_epi32(
-        ix, _mm512_add_epi32(_mm512_mullo_epi32(iy, sx), _mm512_mullo_epi32(iz, sxy)));
-    // One 32-bit gather fetches a voxel and its +x neighbour (bytes or 16-bit words).
-    constexpr int kScale = Bits / 8;
-    const __m512i i01 = _mm512_add_epi32(idx, sx), i10 = _mm512_add_epi32(idx, sxy),
-                  i11 = _mm512_add_epi32(i10, sx);
-    __m512i g00 = _mm512_mask_i32gather_epi32(zero, active, idx, br.base, kScale);
-    __m512i g01 = _mm512_mask_i32gather_epi32(zero, active, i01, br.base, kScale);
-    __m512i g10 = _mm512_mask_i32gather_epi32(zero, active, i10, br.base, kScale);
-    __m512i g11 = _mm512_mask_i32gather_epi32(zero, active, i11, br.base, kScale);
-    auto lerp_x = [&](__m512i g) {
-      __m512 a = _mm512_cvtepi32_ps(_mm512_and_si512(g, mask_v));
-      __m512 b = _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(g, Bits), mask_v));
-      return _mm512_fmadd_ps(wx, _mm512_sub_ps(b, a), a);
-    };
-    __m512 c00 = lerp_x(g00), c01 = lerp_x(g01), c10 = lerp_x(g10), c11 = lerp_x(g11);
-    __m512 c0 = _mm512_fmadd_ps(wy, _mm512_sub_ps(c01, c00), c00);
-    __m512 c1 = _mm512_fmadd_ps(wy, _mm512_sub_ps(c11, c10), c10);
-    __m512 value = _mm512_fmadd_ps(wz, _mm512_sub_ps(c1, c0), c0);
+    __m512 value = sample_at(px, py, pz, active);
     __m512i entry = _mm512_cvttps_epi32(_mm512_fmadd_ps(value, scale, half));
     // Half-precision entries, (r, g) and (b, a) in one 32-bit word each: two gathers, not four.
     __m512i ba = _mm512_mask_i32gather_epi32(zero, active, entry, table + 2, 8);
@@ -158,6 +195,7 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
       __m512 sr = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(rg));
       __m512 sg = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(_mm512_srli_epi32(rg, 16)));
       __m512 sb = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(ba));
+      if constexpr (Shade) shade(px, py, pz, hit, sr, sg, sb, sa);
       __m512 t = _mm512_sub_ps(one, aa);
       ar = _mm512_mask3_fmadd_ps(t, sr, ar, hit);
       ag = _mm512_mask3_fmadd_ps(t, sg, ag, hit);
@@ -187,9 +225,16 @@ void half_table(const SampleTable& table, std::vector<uint16_t>& out) {
   }
 }
 
-PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p) {
-  if (brick.dense) return brick.bits == 8 ? march<8, false>(brick, k, p) : march<16, false>(brick, k, p);
-  return brick.bits == 8 ? march<8, true>(brick, k, p) : march<16, true>(brick, k, p);
+template <bool Shade>
+PacketCount march_any(const PacketBrick& brick, const KernelParams& k, Packet& p) {
+  if (brick.dense)
+    return brick.bits == 8 ? march<8, false, Shade>(brick, k, p) : march<16, false, Shade>(brick, k, p);
+  return brick.bits == 8 ? march<8, true, Shade>(brick, k, p) : march<16, true, Shade>(brick, k, p);
+}
+
+PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p,
+                                   bool shade) {
+  return shade ? march_any<true>(brick, k, p) : march_any<false>(brick, k, p);
 }
 
 }  // namespace ra

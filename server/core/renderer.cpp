@@ -171,7 +171,7 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
 
   // With packets a cell is rendered brick by brick in visibility order, its rays' accumulators
   // carried from brick to brick, so early termination stays global to the ray.
-  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite && !Shade;
+  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite;
   std::vector<int> front_to_back;
   if (use_packets) {
     for (size_t b = 0; b < footprints_.size(); ++b)
@@ -333,12 +333,13 @@ PacketCount Renderer::march_region(const Frame& f, const Brick& brick, const Bri
         Vec3 o = ray.o - sampler.origin;
         p.ox[l] = o.x, p.oy[l] = o.y, p.oz[l] = o.z;
         p.dx[l] = ray.d.x, p.dy[l] = ray.d.y, p.dz[l] = ray.d.z;
+        p.wx[l] = ray.world_dir.x, p.wy[l] = ray.world_dir.y, p.wz[l] = ray.world_dir.z;
         p.k0[l] = range.k0, p.k1[l] = range.k1;
         p.r[l] = a.r, p.g[l] = a.g, p.b[l] = a.b, p.a[l] = a.a;
         any = true;
       }
       if (!any) continue;
-      PacketCount c = march_packet_composite(pb, f.k, p);
+      PacketCount c = march_packet_composite(pb, f.k, p, f.s.shading);
       count.taken += c.taken;
       count.skipped += c.skipped;
       for (int l = 0; l < kPacketWidth; ++l)
@@ -453,7 +454,7 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
   }
   std::stable_sort(queue.begin(), queue.end(),
                    [&](int a, int b) { return brick_cost_[a] > brick_cost_[b]; });
-  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite && !Shade;
+  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite;
   std::vector<ThreadTally> tally(f.threads);
   stats.brick_cost_ns.assign(bricks.size(), 0);
   std::atomic<size_t> next{0};
@@ -566,7 +567,7 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   build_ray_mask(s.width, s.height, s.resolution_level, cast_);
   f.cast = cast_.data();
   static const bool cpu_has_packets = packets_supported();
-  const bool packets = s.packets && cpu_has_packets && s.mode == Mode::composite && !s.shading;
+  const bool packets = s.packets && cpu_has_packets && s.mode == Mode::composite;
   if (packets) {
     half_table(f.table, half_table_);
     f.k.half_table = half_table_.data();

@@ -448,6 +448,7 @@ TEST(Renderer, PacketsMatchTheScalarKernel) {
           s.width = 70;
           s.height = 50;
           s.ert = ert;
+          s.shading = partition == Partition::bisection;
           s.partition = partition;
           s.resolution_level = ert < 1 ? 2 : 0;
           FrameStats with, without;
@@ -455,7 +456,8 @@ TEST(Renderer, PacketsMatchTheScalarKernel) {
           s.packets = false;
           Image8 im = test::render8(b, c, tf, s, &without);
           ASSERT_LE(max_channel_difference(a, im), 1)
-              << v->bits << " bits, ert " << ert << " " << partition_name(partition);
+              << v->bits << " bits, ert " << ert << " " << partition_name(partition)
+              << (s.shading ? " shaded" : "");
           // Packets skip samples in empty macrocells; together they make up the scalar count
           // (with early termination, half precision may stop a ray a sample sooner or later).
           double packet_total = double(with.samples + with.samples_skipped);
