@@ -46,10 +46,6 @@ float from_half(uint16_t h) {
   return std::bit_cast<float>(x);
 }
 
-PixelRect intersect(const PixelRect& a, const PixelRect& b) {
-  return {std::max(a.x0, b.x0), std::max(a.y0, b.y0), std::min(a.x1, b.x1), std::min(a.y1, b.y1)};
-}
-
 }  // namespace
 
 std::vector<PixelRect> composition_regions(int width, int height, int workers) {

@@ -186,13 +186,11 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
       thread_local std::vector<Rgba> acc;
       acc.assign(size_t(ts) * ts, Rgba{0, 0, 0, 0});
       for (int b : front_to_back) {
-        const PixelRect& fp = footprints_[b];
-        int ox0 = std::max(x0, fp.x0), oy0 = std::max(y0, fp.y0);
-        int ox1 = std::min(x1, fp.x1), oy1 = std::min(y1, fp.y1);
-        if (ox0 >= ox1 || oy0 >= oy1) continue;
+        PixelRect o = intersect(footprints_[b], {x0, y0, x1, y1});
+        if (o.empty()) continue;
         BrickSampler<T> sampler(volume_, volume_.bricks()[b]);
-        PacketCount n = march_region(f, volume_.bricks()[b], sampler, {ox0, oy0, ox1, oy1},
-                                     &acc[size_t(oy0 - y0) * ts + (ox0 - x0)], ts);
+        PacketCount n = march_region(f, volume_.bricks()[b], sampler, o,
+                                     &acc[size_t(o.y0 - y0) * ts + (o.x0 - x0)], ts);
         t.samples += n.taken;
         t.skipped += n.skipped;
         t.brick_samples[b] += n.taken;
@@ -513,12 +511,12 @@ void composite_tiles(const std::vector<const BrickTile*>& front_to_back, PixelRe
     int ya = region.y0 + H * id / n, yb = region.y0 + H * (id + 1) / n;
     for (const BrickTile* tile : front_to_back) {
       const PixelRect& r = tile->rect;
-      int x0 = std::max(region.x0, r.x0), x1 = std::min(region.x1, r.x1);
-      int y0 = std::max(ya, r.y0), y1 = std::min(yb, r.y1);
-      for (int y = y0; y < y1; ++y) {
-        const Rgba* src = &tile->pixels[size_t(y - r.y0) * r.width() + (x0 - r.x0)];
-        Rgba* dst = &image.at(x0 - region.x0, y - region.y0);
-        for (int x = 0; x < x1 - x0; ++x) {
+      PixelRect o = intersect(r, {region.x0, ya, region.x1, yb});
+      if (o.empty()) continue;
+      for (int y = o.y0; y < o.y1; ++y) {
+        const Rgba* src = &tile->pixels[size_t(y - r.y0) * r.width() + (o.x0 - r.x0)];
+        Rgba* dst = &image.at(o.x0 - region.x0, y - region.y0);
+        for (int x = 0; x < o.width(); ++x) {
           const Rgba& c = src[x];
           Rgba& a = dst[x];
           if (mode == Mode::mip) {

@@ -3,6 +3,7 @@
 // coherence, §2.1.5) to order this frame's work queues and to place the bisection cuts.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -62,6 +63,9 @@ struct PixelRect {
   int width() const { return x1 - x0; }
   int height() const { return y1 - y0; }
 };
+inline PixelRect intersect(const PixelRect& a, const PixelRect& b) {
+  return {std::max(a.x0, b.x0), std::max(a.y0, b.y0), std::min(a.x1, b.x1), std::min(a.y1, b.y1)};
+}
 
 // A brick projected by the object partition: premultiplied RGBA over its screen footprint. The
 // cluster moves these between workers; compositing them front to back gives the frame.

@@ -392,25 +392,29 @@ TEST(Renderer, GoldenImagesOfTheCtHead) {
   }
 }
 
-}  // namespace
-}  // namespace ra
+// The same volume at 16 bits, values multiplied by `factor`, and its transfer function alike.
+Volume widened(const Volume& v8, int factor) {
+  Volume v16 = v8;
+  v16.bits = 16;
+  v16.bytes.resize(v8.bytes.size() * 2);
+  for (int64_t i = 0; i < v8.voxel_count(); ++i)
+    v16.voxels<uint16_t>()[i] = uint16_t(v8.voxels<uint8_t>()[i] * factor);
+  return v16;
+}
 
-namespace ra {
-namespace {
+TransferFunction widened(TransferFunction tf, int factor) {
+  for (auto& p : tf.opacity) p.value *= float(factor);
+  for (auto& p : tf.color) p.value *= float(factor);
+  return tf;
+}
 
 // A 16-bit volume holding the 8-bit values times 257 renders the same picture as the 8-bit one
 // with the transfer function scaled alike (the 16-bit table has 4096 entries over 0..max).
 TEST(Renderer, SixteenBitVolumesRenderLikeEightBit) {
   auto v8 = make_synthetic("blobs:40");
   ASSERT_TRUE(v8.ok());
-  Volume v16 = *v8;
-  v16.bits = 16;
-  v16.bytes.resize(v8->bytes.size() * 2);
-  for (int64_t i = 0; i < v8->voxel_count(); ++i)
-    v16.voxels<uint16_t>()[i] = uint16_t(v8->voxels<uint8_t>()[i] * 257);
-  TransferFunction tf8 = blob_tf(), tf16 = tf8;
-  for (auto& p : tf16.opacity) p.value *= 257;
-  for (auto& p : tf16.color) p.value *= 257;
+  Volume v16 = widened(*v8, 257);
+  TransferFunction tf8 = blob_tf(), tf16 = widened(tf8, 257);
   BrickedVolume b8(*v8, 16), b16(v16, 16);
   Camera c = orbit_camera(volume_box(v8->dims, v8->spacing), 20, 30, 1.7f);
   RenderSettings s;
@@ -420,24 +424,12 @@ TEST(Renderer, SixteenBitVolumesRenderLikeEightBit) {
   EXPECT_GT(psnr(a, b), 35);
 }
 
-}  // namespace
-}  // namespace ra
-
-namespace ra {
-namespace {
-
 // The AVX-512 packet kernel against the scalar reference: same samples, same picture.
 TEST(Renderer, PacketsMatchTheScalarKernel) {
   auto v8 = make_synthetic("blobs:64");
   ASSERT_TRUE(v8.ok());
-  Volume v16 = *v8;
-  v16.bits = 16;
-  v16.bytes.resize(v8->bytes.size() * 2);
-  for (int64_t i = 0; i < v8->voxel_count(); ++i)
-    v16.voxels<uint16_t>()[i] = uint16_t(v8->voxels<uint8_t>()[i] * 40);
-  TransferFunction tf16 = blob_tf();
-  for (auto& p : tf16.opacity) p.value *= 40;
-  for (auto& p : tf16.color) p.value *= 40;
+  Volume v16 = widened(*v8, 40);
+  TransferFunction tf16 = widened(blob_tf(), 40);
   for (const Volume* v : {&*v8, &v16}) {
     BrickedVolume b(*v, 16);
     const TransferFunction& tf = v->bits == 8 ? blob_tf() : tf16;
