@@ -73,7 +73,7 @@ struct Renderer::Frame {
   std::vector<uint8_t> visible;  // per brick: may contribute under this transfer function
   int threads = 1;
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
-  const Ray* rays = nullptr;      // every pixel's ray, for the object partition's many bricks
+  const Ray* rays = nullptr;      // every pixel's ray, made once: it meets many bricks
 
   Frame(const RenderSettings& settings, const Camera& c) : s(settings), view(c, s.width, s.height) {}
 
