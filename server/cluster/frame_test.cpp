@@ -5,6 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <memory>
 #include <random>
 
@@ -159,6 +162,51 @@ TEST(ClusterFrame, HalfPrecisionTilesDoNotBand) {
   composite_tiles(exact_stack, {0, 0, 256, 1}, Mode::composite, exact, 1);
   composite_tiles(half_stack, {0, 0, 256, 1}, Mode::composite, half, 1);
   for (int x = 0; x < 256; ++x) ASSERT_NEAR(exact.at(x, 0).r, half.at(x, 0).r, 0.5f / 255);
+}
+
+}  // namespace
+}  // namespace ra
+
+namespace ra {
+namespace {
+
+// A worker that holds only some bricks, loaded from the dataset file, projects exactly the tiles
+// a worker holding everything does.
+TEST(ClusterFrame, WorkersLoadOnlyTheirBricks) {
+  auto v = make_synthetic("blobs:48");
+  ASSERT_TRUE(v.ok());
+  auto path = (std::filesystem::temp_directory_path() / "ra_cluster_frame_test.raw").string();
+  std::ofstream(path, std::ios::binary)
+      .write(reinterpret_cast<const char*>(v->bytes.data()), std::streamsize(v->bytes.size()));
+  BrickedVolume memory(*v, 12);
+  auto lazy = BrickedVolume::open_raw(path, v->dims, 8, v->spacing, 12);
+  ASSERT_TRUE(lazy.ok()) << lazy.message();
+  std::vector<int> mine;
+  for (int b = 0; b < int(memory.bricks().size()); b += 3) {
+    mine.push_back(b);
+    ASSERT_TRUE((*lazy)->load(b).ok());
+  }
+  RenderSettings s;
+  s.width = 64;
+  s.height = 48;
+  Camera c = orbit_camera(volume_box(v->dims, v->spacing), 25, 15, 1.5f);
+  Renderer whole(memory), part(**lazy);
+  std::vector<BrickTile> a, b;
+  ASSERT_TRUE(whole.project(c, tf(), s, mine, a).ok());
+  ASSERT_TRUE(part.project(c, tf(), s, mine, b).ok());
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].brick, b[i].brick);
+    ASSERT_EQ(a[i].pixels.size(), b[i].pixels.size());
+    EXPECT_EQ(0, std::memcmp(a[i].pixels.data(), b[i].pixels.data(),
+                             a[i].pixels.size() * sizeof(Rgba)));
+  }
+  // A brick it does not hold is refused, and so is a whole frame.
+  auto refused = part.project(c, tf(), s, {1}, b);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.message().find("not loaded"), std::string::npos);
+  ImageRGBA img;
+  EXPECT_FALSE(part.render(c, tf(), s, img).ok());
 }
 
 }  // namespace

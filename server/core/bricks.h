@@ -8,6 +8,7 @@
 #pragma once
 
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "volume.h"
@@ -15,11 +16,12 @@
 namespace ra {
 
 struct Brick {
+  int id = 0;     // index in BrickedVolume::bricks()
   Dims index{};   // position in the brick grid
   Dims lo{};      // first owned cell (voxel index)
   Dims cells{};   // owned cells per axis
   Dims stored{};  // stored voxels per axis: cells + 3
-  size_t offset = 0;  // first stored voxel in BrickedVolume storage (in voxels)
+  size_t offset = 0;  // voxels stored before this brick's, were all bricks in memory
   int min = 0, max = 0;  // value range over the brick's corner voxels
   // Empty-space skipping inside the brick: cubes of kMacrocell cells, each with the value range
   // of its corner voxels, X fastest; macrocell m of the brick is macrocell_offset + m.
@@ -35,8 +37,27 @@ struct ValueRange {
 
 class BrickedVolume {
  public:
-  // edge: owned cells per brick along each axis; 0 (or >= the volume) makes one brick.
+  // Every brick in memory, copied from the volume. edge: owned cells per brick along each axis;
+  // 0 (or >= the volume) makes one brick.
   BrickedVolume(const Volume& volume, int edge);
+  // Bricks loaded on demand from a raw file (X fastest, little-endian), memory-mapped. Every
+  // brick's value ranges are computed here, in one pass over the file, so transfer-function
+  // skipping and the cluster's planning know all bricks while memory holds only the loaded ones.
+  static Result<std::unique_ptr<BrickedVolume>> open_raw(const std::string& path, const Dims& dims,
+                                                         int bits, Vec3 spacing, int edge);
+  ~BrickedVolume();
+  BrickedVolume(const BrickedVolume&) = delete;
+  BrickedVolume& operator=(const BrickedVolume&) = delete;
+
+  // Bricks of an opened file come and go (not while a frame renders): load reads the brick's
+  // voxels from the file, evict frees them. A volume built from memory has every brick resident.
+  Status load(int brick);
+  void evict(int brick);
+  bool resident(int brick) const { return data_[brick] != nullptr; }
+  size_t resident_bytes() const;
+  size_t brick_bytes(const Brick& b) const {
+    return size_t(b.stored[0]) * b.stored[1] * b.stored[2] * size_t(bits_ / 8);
+  }
 
   const Dims& dims() const { return dims_; }
   Vec3 spacing() const { return spacing_; }
@@ -45,11 +66,12 @@ class BrickedVolume {
   int edge() const { return edge_; }
   const Dims& grid() const { return grid_; }
   const std::vector<Brick>& bricks() const { return bricks_; }
-  size_t stored_bytes() const { return voxels_ * size_t(bits_ / 8); }
-  // Stored voxels of brick b, X fastest, element 0 at global voxel lo - 1.
+  // Stored voxels of a resident brick, X fastest, element 0 at global voxel lo - 1; readable a
+  // few bytes past the end (the packet kernel's gathers).
   template <class T>
   const T* voxels(const Brick& b) const {
-    return reinterpret_cast<const T*>(storage_.get()) + b.offset;
+    RA_CHECK(data_[b.id] != nullptr);
+    return reinterpret_cast<const T*>(data_[b.id]);
   }
   // Value ranges of every brick's macrocells (see Brick::macrocells).
   const std::vector<ValueRange>& macrocell_ranges() const { return macrocell_ranges_; }
@@ -61,8 +83,11 @@ class BrickedVolume {
   const std::vector<float>& planes(int a) const { return planes_[a]; }
 
  private:
+  BrickedVolume(const Dims& dims, Vec3 spacing, int bits, int edge);  // the grid, no voxels
+  // Copies brick b out of a whole X-fastest grid into dst and records its value ranges.
   template <class T>
-  void copy_bricks(const Volume& v);
+  void copy_brick(const T* grid, Brick& b, T* dst);
+  void copy_brick(const uint8_t* grid, Brick& b, uint8_t* dst);
 
   Dims dims_{};
   Vec3 spacing_;
@@ -73,8 +98,10 @@ class BrickedVolume {
   std::vector<Brick> bricks_;
   std::vector<float> planes_[3];
   std::vector<ValueRange> macrocell_ranges_;
-  size_t voxels_ = 0;
-  std::unique_ptr<uint8_t[], void (*)(uint8_t*)> storage_{nullptr, [](uint8_t*) {}};
+  std::vector<uint8_t*> data_;       // per brick, null when not resident
+  uint8_t* block_ = nullptr;         // all bricks in one allocation (built from memory)
+  const uint8_t* mapped_ = nullptr;  // the raw file (opened), or null
+  size_t mapped_bytes_ = 0;
 };
 
 // Brick edge (in cells) chosen from the L2 cache size: the largest multiple of 8 whose stored brick

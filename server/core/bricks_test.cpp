@@ -2,6 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
 namespace ra {
 namespace {
 
@@ -48,6 +52,59 @@ TEST(Bricks, AutoEdgeFitsHalfOfL2) {
   long stored = long(a.edge + 3) * (a.edge + 3) * (a.edge + 3);
   EXPECT_LE(stored, std::max(a.l2_bytes / 2, 11L * 11 * 11));
   EXPECT_LE(auto_brick_edge(16).edge, a.edge);
+}
+
+}  // namespace
+}  // namespace ra
+
+namespace ra {
+namespace {
+
+std::string write_raw(const Volume& v, const std::string& name) {
+  auto p = std::filesystem::temp_directory_path() / ("ra_bricks_test_" + name + ".raw");
+  std::ofstream(p, std::ios::binary)
+      .write(reinterpret_cast<const char*>(v.bytes.data()), std::streamsize(v.bytes.size()));
+  return p.string();
+}
+
+TEST(Bricks, OpenedFileKnowsEveryRangeAndLoadsOnDemand) {
+  auto v = make_synthetic("blobs:30x26x22");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume memory(*v, 8);
+  auto opened = BrickedVolume::open_raw(write_raw(*v, "lazy"), v->dims, 8, v->spacing, 8);
+  ASSERT_TRUE(opened.ok()) << opened.message();
+  BrickedVolume& lazy = **opened;
+  ASSERT_EQ(lazy.bricks().size(), memory.bricks().size());
+  EXPECT_EQ(lazy.resident_bytes(), 0u);
+  EXPECT_EQ(lazy.value_max(), memory.value_max());
+  for (size_t b = 0; b < memory.bricks().size(); ++b) {
+    EXPECT_EQ(lazy.bricks()[b].min, memory.bricks()[b].min);
+    EXPECT_EQ(lazy.bricks()[b].max, memory.bricks()[b].max);
+  }
+  for (size_t m = 0; m < memory.macrocell_ranges().size(); ++m) {
+    EXPECT_EQ(lazy.macrocell_ranges()[m].min, memory.macrocell_ranges()[m].min);
+    EXPECT_EQ(lazy.macrocell_ranges()[m].max, memory.macrocell_ranges()[m].max);
+  }
+  const Brick& b = lazy.bricks()[5];
+  EXPECT_FALSE(lazy.resident(5));
+  ASSERT_TRUE(lazy.load(5).ok());
+  EXPECT_TRUE(lazy.resident(5));
+  EXPECT_EQ(lazy.resident_bytes(), lazy.brick_bytes(b));
+  EXPECT_EQ(0, std::memcmp(lazy.voxels<uint8_t>(b), memory.voxels<uint8_t>(memory.bricks()[5]),
+                           lazy.brick_bytes(b)));
+  lazy.evict(5);
+  EXPECT_FALSE(lazy.resident(5));
+  EXPECT_EQ(lazy.resident_bytes(), 0u);
+  EXPECT_FALSE(lazy.load(100000).ok());
+}
+
+TEST(Bricks, OpenRejectsMissingAndTruncatedFiles) {
+  EXPECT_FALSE(BrickedVolume::open_raw("/no/such.raw", {4, 4, 4}, 8, {1, 1, 1}, 2).ok());
+  auto v = make_synthetic("sphere:8");
+  ASSERT_TRUE(v.ok());
+  auto r = BrickedVolume::open_raw(write_raw(*v, "short"), {8, 8, 9}, 8, {1, 1, 1}, 4);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.message().find("bytes"), std::string::npos);
 }
 
 }  // namespace

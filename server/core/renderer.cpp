@@ -623,6 +623,10 @@ static void summarize(FrameStats& stats, double ms, int64_t rays, int bricks) {
 Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction& tf,
                                     const RenderSettings& s, ImageRGBA& image) {
   auto start = Clock::now();
+  for (const Brick& b : volume_.bricks())
+    if (!volume_.resident(b.id))
+      return Status::error("a whole frame needs every brick loaded; brick " +
+                           std::to_string(b.id) + " is not");
   Frame f(s, camera);
   FrameStats stats;
   if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
@@ -675,9 +679,11 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
   Frame f(s, camera);
   FrameStats stats;
   if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
-  for (int b : bricks)
+  for (int b : bricks) {
     if (b < 0 || b >= int(volume_.bricks().size()))
       return Status::error("brick " + std::to_string(b) + " is not in the volume");
+    if (!volume_.resident(b)) return Status::error("brick " + std::to_string(b) + " is not loaded");
+  }
   with_kernel(f, [&]<class T, bool Shade, Mode M>() { project_queue<T, Shade, M>(f, bricks, stats); });
   tiles.clear();
   for (int b : bricks)
