@@ -13,7 +13,7 @@ add_library(rendasunder_core
 )
 # The packet kernel is compiled for AVX-512 alone and picked at run time (packets_supported()).
 set_source_files_properties(packet_avx512.cpp PROPERTIES
-  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mfma;-Wno-maybe-uninitialized")
+  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mfma;-Wno-maybe-uninitialized;-Wno-uninitialized")
 # (g++ 12 warns falsely inside its own AVX-512 headers, which use deliberately undefined values.)
 target_include_directories(rendasunder_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(rendasunder_core PRIVATE
