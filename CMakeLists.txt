@@ -29,6 +29,8 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(GTest REQUIRED)
+find_package(Protobuf REQUIRED)
 
 enable_testing()
+add_subdirectory(proto)
 add_subdirectory(server)

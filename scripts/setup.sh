@@ -14,6 +14,7 @@ APT_PACKAGES=(
   libturbojpeg0-dev
   nlohmann-json3-dev
   ca-certificates
+  libprotobuf-dev protobuf-compiler
 )
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -1,0 +1,412 @@
+// The codec: every struct survives a trip through its message and the wire; bad bytes from a
+// socket are refused with an error naming the problem.
+#include "codec.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <random>
+
+namespace ra {
+namespace {
+
+Camera test_camera() {
+  Camera c;
+  c.eye = {330, 560, 150.5f};
+  c.center = {122, 122, 75};
+  c.up = {0, 0, 1};
+  c.fov_deg = 42.5f;
+  c.ortho_height = 0;
+  c.near = 3.25f;
+  return c;
+}
+
+TransferFunction test_tf() {
+  TransferFunction tf;
+  tf.opacity = {{0, 0}, {80.5f, 0.25f}, {255, 1}};
+  tf.color = {{0, 0.1f, 0.2f, 0.3f}, {128, 1, 0.5f, 0}, {255, 1, 1, 1}};
+  tf.unit_distance = 2.5f;
+  return tf;
+}
+
+RenderSettings test_settings() {
+  RenderSettings s;
+  s.width = 640;
+  s.height = 480;
+  s.step = 0.5f;
+  s.ert = 0.95f;
+  s.shading = true;
+  s.mode = Mode::mip;
+  s.partition = Partition::bisection;
+  s.resolution_level = 2;
+  s.tile_size = 32;
+  s.skip_empty = false;
+  s.packets = false;
+  return s;
+}
+
+FrameRequest test_request() {
+  FrameRequest r;
+  r.request_id = 0x1234567890abcdefULL;
+  r.dataset = "invesalius_cranium_ct";
+  r.camera = test_camera();
+  r.settings = test_settings();
+  r.transfer_function = {"bone", 7, test_tf()};
+  r.format = ImageFormat::png;
+  r.jpeg_quality = 90;
+  r.session = "tab-3";
+  return r;
+}
+
+void expect_eq(Vec3 a, Vec3 b) {
+  EXPECT_EQ(a.x, b.x);
+  EXPECT_EQ(a.y, b.y);
+  EXPECT_EQ(a.z, b.z);
+}
+void expect_eq(const Camera& a, const Camera& b) {
+  expect_eq(a.eye, b.eye);
+  expect_eq(a.center, b.center);
+  expect_eq(a.up, b.up);
+  EXPECT_EQ(a.fov_deg, b.fov_deg);
+  EXPECT_EQ(a.ortho_height, b.ortho_height);
+  EXPECT_EQ(a.near, b.near);
+}
+void expect_eq(const TransferFunction& a, const TransferFunction& b) {
+  ASSERT_EQ(a.opacity.size(), b.opacity.size());
+  for (size_t i = 0; i < a.opacity.size(); ++i) {
+    EXPECT_EQ(a.opacity[i].value, b.opacity[i].value);
+    EXPECT_EQ(a.opacity[i].alpha, b.opacity[i].alpha);
+  }
+  ASSERT_EQ(a.color.size(), b.color.size());
+  for (size_t i = 0; i < a.color.size(); ++i) {
+    EXPECT_EQ(a.color[i].value, b.color[i].value);
+    EXPECT_EQ(a.color[i].r, b.color[i].r);
+    EXPECT_EQ(a.color[i].g, b.color[i].g);
+    EXPECT_EQ(a.color[i].b, b.color[i].b);
+  }
+  EXPECT_EQ(a.unit_distance, b.unit_distance);
+}
+void expect_eq(const RenderSettings& a, const RenderSettings& b) {
+  EXPECT_EQ(a.width, b.width);
+  EXPECT_EQ(a.height, b.height);
+  EXPECT_EQ(a.step, b.step);
+  EXPECT_EQ(a.ert, b.ert);
+  EXPECT_EQ(a.shading, b.shading);
+  EXPECT_EQ(a.mode, b.mode);
+  EXPECT_EQ(a.partition, b.partition);
+  EXPECT_EQ(a.resolution_level, b.resolution_level);
+  EXPECT_EQ(a.tile_size, b.tile_size);
+  EXPECT_EQ(a.skip_empty, b.skip_empty);
+  EXPECT_EQ(a.packets, b.packets);
+}
+
+// Through the message and through bytes, as a peer would receive it.
+template <class Msg, class T>
+Msg via_wire(const T& value) {
+  Msg msg;
+  to_proto(value, &msg);
+  Msg back;
+  EXPECT_TRUE(back.ParseFromString(msg.SerializeAsString()));
+  return back;
+}
+
+TEST(Codec, CameraRoundTrip) {
+  expect_eq(from_proto(via_wire<pb::Camera>(test_camera())), test_camera());
+  Camera ortho = test_camera();
+  ortho.ortho_height = 120;
+  expect_eq(from_proto(via_wire<pb::Camera>(ortho)), ortho);
+}
+
+TEST(Codec, TransferFunctionRoundTrip) {
+  TransferFunction tf = test_tf();
+  expect_eq(from_proto(via_wire<pb::TransferFunction>(tf)), tf);
+  auto bone = transfer_function_preset("bone", 4095);
+  ASSERT_TRUE(bone.ok());
+  expect_eq(from_proto(via_wire<pb::TransferFunction>(*bone)), *bone);
+  EXPECT_TRUE(validate(*bone).ok());
+}
+
+TEST(Codec, TransferFunctionRefCarriesBodyOnlyWhenGiven) {
+  TransferFunctionRef with{"bone", 3, test_tf()};
+  TransferFunctionRef back = from_proto(via_wire<pb::TransferFunctionRef>(with));
+  EXPECT_EQ(back.id, "bone");
+  EXPECT_EQ(back.version, 3u);
+  ASSERT_TRUE(back.body.has_value());
+  expect_eq(*back.body, test_tf());
+
+  TransferFunctionRef without{"bone", 4, std::nullopt};
+  back = from_proto(via_wire<pb::TransferFunctionRef>(without));
+  EXPECT_EQ(back.version, 4u);
+  EXPECT_FALSE(back.body.has_value());
+}
+
+TEST(Codec, RenderSettingsRoundTrip) {
+  RenderSettings s = test_settings();
+  auto back = from_proto(via_wire<pb::RenderSettings>(s));
+  ASSERT_TRUE(back.ok()) << back.message();
+  expect_eq(*back, s);
+  for (Partition p : {Partition::image_tiled, Partition::object_blocked, Partition::bisection})
+    for (Mode m : {Mode::composite, Mode::mip}) {
+      s.partition = p;
+      s.mode = m;
+      back = from_proto(via_wire<pb::RenderSettings>(s));
+      ASSERT_TRUE(back.ok()) << back.message();
+      expect_eq(*back, s);
+    }
+}
+
+TEST(Codec, AbsentSettingsTakeTheCoreDefaults) {
+  pb::RenderSettings msg;
+  msg.set_width(320);
+  msg.set_height(200);
+  auto s = from_proto(msg);
+  ASSERT_TRUE(s.ok()) << s.message();
+  RenderSettings want;
+  want.width = 320;
+  want.height = 200;
+  expect_eq(*s, want);
+}
+
+TEST(Codec, FrameStatsRoundTrip) {
+  FrameStats s;
+  s.ms = 12.5;
+  s.rays = 480000;
+  s.samples = int64_t(1) << 40;
+  s.samples_skipped = 12345;
+  s.ns_per_sample = 3.75;
+  s.bricks_rendered = 57;
+  s.bricks_skipped = 3;
+  s.bricks_culled = 4;
+  s.load_balance = 0.93;
+  s.threads = 2;
+  s.thread_busy_ms = {11.5, 12.25};
+  s.brick_cost_ns = {0, 1e6, 2.5e7};
+  ClusterStats c;
+  c.plan_ms = 0.75;
+  c.encode_ms = 2.5;
+  c.workers = {{0, 5.5, 1.25, 0.5, 1 << 20, 19}, {1, 6, 1, 0.75, 3 << 19, 21}};
+  c.tile_bytes = 5 << 19;
+  c.brick_bytes = int64_t(3) << 33;
+  c.bricks_moved = 4;
+  c.estimated_balance = 0.97;
+  c.measured_balance = 0.91;
+
+  pb::FrameStats msg;
+  to_proto(s, &msg);
+  to_proto(c, &msg);
+  pb::FrameStats wire;
+  ASSERT_TRUE(wire.ParseFromString(msg.SerializeAsString()));
+
+  FrameStats b = frame_stats_from_proto(wire);
+  EXPECT_EQ(b.ms, s.ms);
+  EXPECT_EQ(b.rays, s.rays);
+  EXPECT_EQ(b.samples, s.samples);
+  EXPECT_EQ(b.samples_skipped, s.samples_skipped);
+  EXPECT_EQ(b.ns_per_sample, s.ns_per_sample);
+  EXPECT_EQ(b.bricks_rendered, s.bricks_rendered);
+  EXPECT_EQ(b.bricks_skipped, s.bricks_skipped);
+  EXPECT_EQ(b.bricks_culled, s.bricks_culled);
+  EXPECT_EQ(b.load_balance, s.load_balance);
+  EXPECT_EQ(b.threads, s.threads);
+  EXPECT_EQ(b.thread_busy_ms, s.thread_busy_ms);
+  EXPECT_EQ(b.brick_cost_ns, s.brick_cost_ns);
+
+  ClusterStats d = cluster_stats_from_proto(wire);
+  EXPECT_EQ(d.plan_ms, c.plan_ms);
+  EXPECT_EQ(d.encode_ms, c.encode_ms);
+  ASSERT_EQ(d.workers.size(), c.workers.size());
+  for (size_t i = 0; i < c.workers.size(); ++i) {
+    EXPECT_EQ(d.workers[i].worker, c.workers[i].worker);
+    EXPECT_EQ(d.workers[i].project_ms, c.workers[i].project_ms);
+    EXPECT_EQ(d.workers[i].composite_ms, c.workers[i].composite_ms);
+    EXPECT_EQ(d.workers[i].transfer_ms, c.workers[i].transfer_ms);
+    EXPECT_EQ(d.workers[i].tile_bytes, c.workers[i].tile_bytes);
+    EXPECT_EQ(d.workers[i].bricks, c.workers[i].bricks);
+  }
+  EXPECT_EQ(d.tile_bytes, c.tile_bytes);
+  EXPECT_EQ(d.brick_bytes, c.brick_bytes);
+  EXPECT_EQ(d.bricks_moved, c.bricks_moved);
+  EXPECT_EQ(d.estimated_balance, c.estimated_balance);
+  EXPECT_EQ(d.measured_balance, c.measured_balance);
+}
+
+TEST(Codec, PixelRectRoundTrip) {
+  PixelRect r{-3, 4, 800, 601};
+  PixelRect b = from_proto(via_wire<pb::PixelRect>(r));
+  EXPECT_EQ(b.x0, r.x0);
+  EXPECT_EQ(b.y0, r.y0);
+  EXPECT_EQ(b.x1, r.x1);
+  EXPECT_EQ(b.y1, r.y1);
+}
+
+TEST(Codec, FrameRequestRoundTrip) {
+  FrameRequest r = test_request();
+  auto back = decode_frame_request(encode_frame_request(r));
+  ASSERT_TRUE(back.ok()) << back.message();
+  EXPECT_EQ(back->request_id, r.request_id);
+  EXPECT_EQ(back->dataset, r.dataset);
+  expect_eq(back->camera, r.camera);
+  expect_eq(back->settings, r.settings);
+  EXPECT_EQ(back->transfer_function.id, "bone");
+  EXPECT_EQ(back->transfer_function.version, 7u);
+  ASSERT_TRUE(back->transfer_function.body.has_value());
+  expect_eq(*back->transfer_function.body, r.transfer_function.body.value());
+  EXPECT_EQ(back->format, ImageFormat::png);
+  EXPECT_EQ(back->jpeg_quality, 90);
+  EXPECT_EQ(back->session, "tab-3");
+}
+
+TEST(Codec, MinimalFrameRequestGetsDefaults) {
+  pb::FrameRequest msg;
+  msg.set_dataset("blobs");
+  to_proto(test_camera(), msg.mutable_camera());
+  msg.mutable_transfer_function()->set_id("viridis");
+  auto r = decode_frame_request(msg.SerializeAsString());
+  ASSERT_TRUE(r.ok()) << r.message();
+  expect_eq(r->settings, RenderSettings{});
+  EXPECT_EQ(r->format, ImageFormat::jpeg);
+  EXPECT_EQ(r->jpeg_quality, 0);
+  EXPECT_FALSE(r->transfer_function.body.has_value());
+}
+
+// Decoding fails, and the message contains `needle`.
+void expect_refused(std::string_view bytes, const std::string& needle) {
+  auto r = decode_frame_request(bytes);
+  ASSERT_FALSE(r.ok()) << "accepted; wanted an error about " << needle;
+  EXPECT_NE(r.message().find(needle), std::string::npos) << r.message();
+}
+
+std::string with(const std::function<void(pb::FrameRequest&)>& edit) {
+  pb::FrameRequest msg;
+  to_proto(test_request(), &msg);
+  edit(msg);
+  return msg.SerializeAsString();
+}
+
+TEST(CodecDecode, GarbageBytes) {
+  expect_refused("\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff", "malformed");
+  std::mt19937 rng(4);
+  int refused = 0;
+  for (int i = 0; i < 200; ++i) {
+    std::string bytes(size_t(rng() % 300), '\0');
+    for (char& ch : bytes) ch = char(rng());
+    refused += !decode_frame_request(bytes).ok();  // never crashes; almost never a valid request
+  }
+  EXPECT_EQ(refused, 200);
+}
+
+TEST(CodecDecode, EmptyBytesLackEverything) { expect_refused("", "dataset id is missing"); }
+
+TEST(CodecDecode, TruncatedMessages) {
+  const std::string full = encode_frame_request(test_request());
+  // Cut inside the camera: its declared length runs past the end.
+  pb::FrameRequest head;
+  head.set_request_id(test_request().request_id);
+  head.set_dataset(test_request().dataset);
+  const size_t camera_starts = head.SerializeAsString().size();
+  expect_refused(std::string_view(full).substr(0, camera_starts + 5), "malformed");
+  // Every prefix: no crash. Protobuf has no end marker, so a cut on a field boundary parses as a
+  // shorter message (ZeroMQ frames arrive whole, so this does not happen on our sockets). A cut
+  // anywhere before the end of the transfer function is refused: a submessage is cut or a
+  // required part is missing. A later cut loses only format, quality or session.
+  pb::FrameRequest required;
+  to_proto(test_request(), &required);
+  required.clear_format();
+  required.clear_jpeg_quality();
+  required.clear_session();
+  const size_t required_ends = required.SerializeAsString().size();
+  ASSERT_LT(required_ends, full.size());
+  for (size_t n = 0; n < full.size(); ++n) {
+    auto r = decode_frame_request(std::string_view(full).substr(0, n));
+    if (n < required_ends) {
+      EXPECT_FALSE(r.ok()) << "prefix of " << n << " bytes";
+    } else if (r.ok()) {
+      expect_eq(r->camera, test_camera());
+      expect_eq(r->settings, test_settings());
+    }
+  }
+}
+
+TEST(CodecDecode, NanAndInfiniteCamera) {
+  expect_refused(with([](pb::FrameRequest& m) {
+                   m.mutable_camera()->mutable_eye()->set_x(std::nanf(""));
+                 }),
+                 "finite");
+  expect_refused(with([](pb::FrameRequest& m) {
+                   m.mutable_camera()->set_fov_deg(std::numeric_limits<float>::infinity());
+                 }),
+                 "finite");
+  expect_refused(with([](pb::FrameRequest& m) { m.mutable_camera()->clear_up(); }), "up");
+}
+
+TEST(CodecDecode, MissingCamera) {
+  expect_refused(with([](pb::FrameRequest& m) { m.clear_camera(); }), "camera is missing");
+}
+
+TEST(CodecDecode, AbsurdImageSize) {
+  expect_refused(with([](pb::FrameRequest& m) {
+                   m.mutable_settings()->set_width(100000);
+                   m.mutable_settings()->set_height(100000);
+                 }),
+                 "image size 100000x100000");
+  expect_refused(with([](pb::FrameRequest& m) { m.mutable_settings()->set_width(-1); }),
+                 "image size");
+}
+
+TEST(CodecDecode, UnknownEnumValues) {
+  expect_refused(with([](pb::FrameRequest& m) { m.mutable_settings()->set_mode(pb::Mode(7)); }),
+                 "unknown render mode 7");
+  expect_refused(
+      with([](pb::FrameRequest& m) { m.mutable_settings()->set_partition(pb::Partition(9)); }),
+      "unknown partition 9");
+  expect_refused(with([](pb::FrameRequest& m) { m.set_format(pb::ImageFormat(3)); }),
+                 "unknown image format 3");
+}
+
+TEST(CodecDecode, SettingsOutOfRange) {
+  expect_refused(with([](pb::FrameRequest& m) { m.mutable_settings()->set_step(0); }),
+                 "sample step");
+  expect_refused(with([](pb::FrameRequest& m) { m.mutable_settings()->set_resolution_level(9); }),
+                 "resolution level");
+  expect_refused(with([](pb::FrameRequest& m) { m.set_jpeg_quality(101); }), "JPEG quality");
+}
+
+TEST(CodecDecode, DatasetAndTransferFunctionIds) {
+  expect_refused(with([](pb::FrameRequest& m) { m.set_dataset("../../etc"); }), "dataset id");
+  expect_refused(with([](pb::FrameRequest& m) { m.set_dataset("a/b"); }), "dataset id");
+  expect_refused(with([](pb::FrameRequest& m) { m.set_dataset(std::string(200, 'x')); }),
+                 "longer than");
+  expect_refused(with([](pb::FrameRequest& m) { m.clear_transfer_function(); }),
+                 "transfer function is missing");
+  expect_refused(with([](pb::FrameRequest& m) { m.mutable_transfer_function()->clear_id(); }),
+                 "transfer function id is missing");
+}
+
+TEST(CodecDecode, InvalidTransferFunctionBody) {
+  expect_refused(with([](pb::FrameRequest& m) {
+                   m.mutable_transfer_function()->mutable_body()->mutable_opacity(1)->set_alpha(
+                       std::nanf(""));
+                 }),
+                 "opacity");
+  expect_refused(with([](pb::FrameRequest& m) {
+                   m.mutable_transfer_function()->mutable_body()->mutable_opacity(0)->set_value(
+                       1000);
+                 }),
+                 "sorted");
+  expect_refused(with([](pb::FrameRequest& m) {
+                   m.mutable_transfer_function()->mutable_body()->clear_color();
+                 }),
+                 "no color points");
+}
+
+TEST(CodecDecode, OversizedMessage) {
+  std::string big = with([](pb::FrameRequest& m) {
+    m.set_session(std::string(kMaxFrameRequestBytes, 'x'));
+  });
+  expect_refused(big, "limit");
+}
+
+}  // namespace
+}  // namespace ra
