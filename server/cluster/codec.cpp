@@ -7,8 +7,6 @@ namespace ra {
 
 namespace {
 
-bool in_unit(float v) { return v >= 0 && v <= 1; }  // false for NaN
-
 // Dataset ids are folder names under the data directory: no separators, no "..", no hidden files.
 Status check_id(const std::string& id, const char* what, bool required) {
   if (id.empty())
@@ -81,27 +79,6 @@ TransferFunction from_proto(const pb::TransferFunction& tf) {
 }
 
 // The same rules as the core's JSON reader (transfer_function.cpp), which keeps its check private.
-Status validate(const TransferFunction& tf) {
-  if (tf.opacity.empty()) return Status::error("transfer function has no opacity points");
-  if (tf.color.empty()) return Status::error("transfer function has no color points");
-  if (tf.opacity.size() > size_t(kMaxTransferFunctionPoints) ||
-      tf.color.size() > size_t(kMaxTransferFunctionPoints))
-    return Status::error("transfer function has more than " +
-                         std::to_string(kMaxTransferFunctionPoints) + " points");
-  auto by_value = [](const auto& a, const auto& b) { return a.value < b.value; };
-  if (!std::is_sorted(tf.opacity.begin(), tf.opacity.end(), by_value) ||
-      !std::is_sorted(tf.color.begin(), tf.color.end(), by_value))
-    return Status::error("transfer function points must be sorted by value");
-  for (const auto& p : tf.opacity)
-    if (!std::isfinite(p.value) || !in_unit(p.alpha))
-      return Status::error("transfer function opacity must be finite and within [0, 1]");
-  for (const auto& p : tf.color)
-    if (!std::isfinite(p.value) || !in_unit(p.r) || !in_unit(p.g) || !in_unit(p.b))
-      return Status::error("transfer function colours must be finite and within [0, 1]");
-  if (!std::isfinite(tf.unit_distance))
-    return Status::error("transfer function unit_distance must be finite");
-  return {};
-}
 
 void to_proto(const TransferFunctionRef& ref, pb::TransferFunctionRef* out) {
   out->set_id(ref.id);

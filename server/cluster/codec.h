@@ -24,7 +24,6 @@ namespace pb = ::rendasunder::v1;
 
 // Limits on what a request may carry.
 constexpr size_t kMaxFrameRequestBytes = 1 << 20;
-constexpr int kMaxTransferFunctionPoints = 4096;
 constexpr size_t kMaxIdLength = 128;  // dataset, transfer function and session ids
 
 enum class ImageFormat { jpeg, png };
@@ -72,10 +71,7 @@ void to_proto(const Camera& c, pb::Camera* out);
 Camera from_proto(const pb::Camera& c);  // not validated: see validate(const Camera&)
 
 void to_proto(const TransferFunction& tf, pb::TransferFunction* out);
-TransferFunction from_proto(const pb::TransferFunction& tf);  // not validated
-// Points sorted by value, finite, opacity and colours in [0, 1], at most
-// kMaxTransferFunctionPoints of each.
-Status validate(const TransferFunction& tf);
+TransferFunction from_proto(const pb::TransferFunction& tf);  // not validated: see validate()
 
 void to_proto(const TransferFunctionRef& ref, pb::TransferFunctionRef* out);
 TransferFunctionRef from_proto(const pb::TransferFunctionRef& ref);

@@ -52,28 +52,30 @@ float interpolate(const std::vector<P>& pts, float v, Get get) {
   return get(*lo) + w * (get(*hi) - get(*lo));
 }
 
-Status check_points(const TransferFunction& tf) {
-  auto sorted = [](const auto& pts) {
-    return std::is_sorted(pts.begin(), pts.end(),
-                          [](const auto& a, const auto& b) { return a.value < b.value; });
-  };
+}  // namespace
+
+Status validate(const TransferFunction& tf) {
   if (tf.opacity.empty()) return Status::error("transfer function has no opacity points");
   if (tf.color.empty()) return Status::error("transfer function has no color points");
-  if (!sorted(tf.opacity) || !sorted(tf.color))
+  if (tf.opacity.size() > size_t(kMaxTransferFunctionPoints) ||
+      tf.color.size() > size_t(kMaxTransferFunctionPoints))
+    return Status::error("transfer function has more than " +
+                         std::to_string(kMaxTransferFunctionPoints) + " points");
+  auto by_value = [](const auto& a, const auto& b) { return a.value < b.value; };
+  if (!std::is_sorted(tf.opacity.begin(), tf.opacity.end(), by_value) ||
+      !std::is_sorted(tf.color.begin(), tf.color.end(), by_value))
     return Status::error("transfer function points must be sorted by value");
+  auto in_unit = [](float v) { return v >= 0 && v <= 1; };  // false for NaN
   for (const auto& p : tf.opacity)
-    if (!std::isfinite(p.value) || !(p.alpha >= 0 && p.alpha <= 1))
+    if (!std::isfinite(p.value) || !in_unit(p.alpha))
       return Status::error("transfer function opacity must be finite and within [0, 1]");
   for (const auto& p : tf.color)
-    if (!std::isfinite(p.value) || !(p.r >= 0 && p.r <= 1 && p.g >= 0 && p.g <= 1 && p.b >= 0 &&
-                                     p.b <= 1))
-      return Status::error("transfer function colours must be within [0, 1]");
+    if (!std::isfinite(p.value) || !in_unit(p.r) || !in_unit(p.g) || !in_unit(p.b))
+      return Status::error("transfer function colours must be finite and within [0, 1]");
   if (!std::isfinite(tf.unit_distance))
     return Status::error("transfer function unit_distance must be finite");
   return {};
 }
-
-}  // namespace
 
 const std::vector<std::string>& transfer_function_presets() {
   static const std::vector<std::string> names{"grayscale", "bone", "hot", "viridis", "cool-warm"};
@@ -130,7 +132,7 @@ Result<TransferFunction> transfer_function_from_json(const std::string& text) {
     if (!j["unit_distance"].is_number()) return Status::error("unit_distance must be a number");
     tf.unit_distance = j["unit_distance"].get<float>();
   }
-  if (Status s = check_points(tf); !s.ok()) return s;
+  if (Status s = validate(tf); !s.ok()) return s;
   return tf;
 }
 

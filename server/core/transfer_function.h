@@ -17,6 +17,12 @@ struct TransferFunction {
   float unit_distance = 0;
 };
 
+constexpr int kMaxTransferFunctionPoints = 4096;
+
+// Points sorted by value, finite, colours and opacities within [0, 1], at most
+// kMaxTransferFunctionPoints of each; the message names the problem.
+Status validate(const TransferFunction& tf);
+
 // Presets, with values given for the value range [0, value_max]:
 // grayscale, bone, hot, viridis, cool-warm.
 Result<TransferFunction> transfer_function_preset(const std::string& name, int value_max);
