@@ -78,8 +78,6 @@ TransferFunction from_proto(const pb::TransferFunction& tf) {
   return out;
 }
 
-// The same rules as the core's JSON reader (transfer_function.cpp), which keeps its check private.
-
 void to_proto(const TransferFunctionRef& ref, pb::TransferFunctionRef* out) {
   out->set_id(ref.id);
   out->set_version(ref.version);
