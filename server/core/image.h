@@ -17,6 +17,8 @@ struct ImageRGBA {
   int width = 0, height = 0;
   std::vector<Rgba> pixels;
   void resize(int w, int h) { width = w; height = h; pixels.assign(size_t(w) * h, Rgba{0, 0, 0, 0}); }
+  // Sizes the image for a renderer that writes every pixel: values left as they were.
+  void reshape(int w, int h) { width = w; height = h; pixels.resize(size_t(w) * h); }
   Rgba& at(int x, int y) { return pixels[size_t(y) * width + x]; }
   const Rgba& at(int x, int y) const { return pixels[size_t(y) * width + x]; }
 };

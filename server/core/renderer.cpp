@@ -509,6 +509,9 @@ void composite_tiles(const std::vector<const BrickTile*>& front_to_back, PixelRe
   {
     int id = omp_get_thread_num(), n = omp_get_num_threads();
     int ya = region.y0 + H * id / n, yb = region.y0 + H * (id + 1) / n;
+    // Each thread clears its own rows: no serial pass over the frame.
+    Rgba* rows = image.pixels.data() + size_t(ya - region.y0) * image.width;
+    std::fill(rows, rows + size_t(yb - ya) * image.width, Rgba{0, 0, 0, 0});
     for (const BrickTile* tile : front_to_back) {
       const PixelRect& r = tile->rect;
       PixelRect o = intersect(r, {region.x0, ya, region.x1, yb});
@@ -630,7 +633,7 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
   Frame f(s, camera);
   FrameStats stats;
   if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
-  image.resize(s.width, s.height);
+  image.reshape(s.width, s.height);  // every pixel is written below
   if (s.partition == Partition::object_blocked) {
     std::vector<int> all(volume_.bricks().size());
     std::iota(all.begin(), all.end(), 0);

@@ -77,8 +77,8 @@ struct BrickTile {
   int64_t samples = 0;
 };
 
-// "Over" of tiles given front to back onto `image`, which covers `region` of the screen (its size
-// is the region's). MIP keeps the largest value instead. Parallel over rows.
+// "Over" of tiles given front to back into `image`, which covers `region` of the screen (its size
+// is the region's) and is overwritten. MIP keeps the largest value instead. Parallel over rows.
 void composite_tiles(const std::vector<const BrickTile*>& front_to_back, PixelRect region,
                      Mode mode, ImageRGBA& image, int threads = 0);
 
