@@ -31,7 +31,8 @@ test: build
 	@cd $(ASAN_BUILD) && UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
 	  ctest --output-on-failure -j2
 	@$(PY) -m pytest -q tests/python
-	@RENDASUNDER_BUILD=$(ASAN_BUILD) $(PY) -m pytest -q tests/python/test_render_cli.py
+	@RENDASUNDER_BUILD=$(ASAN_BUILD) $(PY) -m pytest -q tests/python/test_render_cli.py \
+	  tests/python/test_cluster.py
 
 bench: build
 	@bash bench/run.sh

@@ -15,6 +15,7 @@ APT_PACKAGES=(
   nlohmann-json3-dev
   ca-certificates
   libprotobuf-dev protobuf-compiler
+  libzmq3-dev cppzmq-dev
 )
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

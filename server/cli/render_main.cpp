@@ -12,7 +12,11 @@
 
 #include "bricks.h"
 #include "flight_path.h"
+#include "codec.h"
 #include "renderer.h"
+#include "rendasunder/v1/render.pb.h"
+
+#include <zmq.hpp>
 
 namespace {
 
@@ -20,6 +24,9 @@ const char* kUsage = R"(usage: rendasunder-render INPUT [CAMERA] [OPTIONS] (--ou
 
 input (one of):
   --meta PATH/meta.json              a dataset in the ../shared/data format
+  --coordinator tcp://HOST:PORT --dataset ID [--data DIR] [--timeout S]
+                                     through a running cluster (DIR/ID/meta.json gives the
+                                     volume's size for --orbit and suites; default DIR: data)
   --raw FILE --dims X Y Z [--bits 8|16] [--spacing SX SY SZ]
   --synthetic KIND:N|KIND:XxYxZ      blobs, sphere, cube, ramp, empty (deterministic)
 camera (world units; voxel (i,j,k) is at (i*sx, j*sy, k*sz)):
@@ -44,6 +51,8 @@ output:
 
 struct Options {
   std::string meta, raw, synthetic;
+  std::string coordinator, dataset, data_dir = "data";  // rendering through a cluster
+  int timeout_s = 60;
   ra::Dims dims{0, 0, 0};
   int bits = 8;
   ra::Vec3 spacing{1, 1, 1};
@@ -109,6 +118,10 @@ Options parse(int argc, char** argv) {
       std::exit(0);
     }
     if (f == "--meta") o.meta = a.value(f);
+    else if (f == "--coordinator") o.coordinator = a.value(f);
+    else if (f == "--dataset") o.dataset = a.value(f);
+    else if (f == "--data") o.data_dir = a.value(f);
+    else if (f == "--timeout") o.timeout_s = a.integer(f);
     else if (f == "--raw") o.raw = a.value(f);
     else if (f == "--synthetic") o.synthetic = a.value(f);
     else if (f == "--dims") o.dims = {a.integer(f), a.integer(f), a.integer(f)};
@@ -163,8 +176,10 @@ Options parse(int argc, char** argv) {
     else if (f == "--stats") o.stats = true;
     else fail("unknown option '" + f + "' (see --help)", 2);
   }
-  int inputs = !o.meta.empty() + !o.raw.empty() + !o.synthetic.empty();
-  if (inputs != 1) fail("give exactly one input: --meta, --raw or --synthetic", 2);
+  int inputs = !o.meta.empty() + !o.raw.empty() + !o.synthetic.empty() + !o.coordinator.empty();
+  if (inputs != 1) fail("give exactly one input: --meta, --raw, --synthetic or --coordinator", 2);
+  if (!o.coordinator.empty() && o.dataset.empty()) fail("--coordinator needs --dataset ID", 2);
+  if (o.timeout_s < 1) fail("--timeout must be at least 1 second", 2);
   if (!o.raw.empty() && o.dims[0] == 0) fail("--raw needs --dims X Y Z", 2);
   if (o.suite.empty() && o.out.empty()) fail("nothing to do: give --out FILE or --suite NAME", 2);
   if (!o.suite.empty() && !o.out.empty() && o.out.find('%') == std::string::npos)
@@ -252,9 +267,102 @@ std::string frame_path(const std::string& pattern, int frame) {
 
 }  // namespace
 
+nlohmann::json stats_json(size_t frame, const ra::FrameStats& s) {
+  return {{"frame", frame},
+          {"ms", s.ms},
+          {"rays", s.rays},
+          {"samples", s.samples},
+          {"samples_skipped", s.samples_skipped},
+          {"ns_per_sample", s.ns_per_sample},
+          {"bricks_rendered", s.bricks_rendered},
+          {"bricks_skipped", s.bricks_skipped},
+          {"bricks_culled", s.bricks_culled},
+          {"load_balance", s.load_balance},
+          {"threads", s.threads},
+          {"thread_busy_ms", s.thread_busy_ms}};
+}
+
+bool ends_with(const std::string& s, const char* tail) {
+  std::string t(tail);
+  return s.size() >= t.size() && s.compare(s.size() - t.size(), t.size(), t) == 0;
+}
+
+// The same frames through a cluster: one FrameRequest per camera, the encoded frame back.
+int render_through_cluster(const Options& o) {
+  auto meta = ra::read_meta(o.data_dir + "/" + o.dataset + "/meta.json");
+  if (!meta.ok()) fail("dataset '" + o.dataset + "': " + meta.message());
+  ra::VolumeBox box = ra::volume_box(meta->dims, meta->spacing);
+  std::vector<ra::Camera> cams = cameras(o, box);
+  ra::TransferFunction tf = transfer_function(o, meta->bits == 8 ? 255 : 65535);
+  zmq::context_t ctx;
+  zmq::socket_t socket(ctx, zmq::socket_type::dealer);
+  socket.set(zmq::sockopt::linger, 0);
+  socket.connect(o.coordinator);
+  for (size_t i = 0; i < cams.size(); ++i) {
+    ra::FrameRequest req;
+    req.request_id = i + 1;
+    req.dataset = o.dataset;
+    req.camera = cams[i];
+    req.settings = o.render;
+    req.transfer_function = {"cli", 1, tf};
+    req.format = ends_with(o.out, ".jpg") || ends_with(o.out, ".jpeg") ? ra::ImageFormat::jpeg
+                                                                        : ra::ImageFormat::png;
+    req.jpeg_quality = o.quality;
+    (void)socket.send(zmq::buffer(ra::encode_frame_request(req)), zmq::send_flags::none);
+    zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+    if (zmq::poll(&item, 1, std::chrono::seconds(o.timeout_s)) == 0)
+      fail("no answer from the cluster at " + o.coordinator + " within " +
+           std::to_string(o.timeout_s) + " s");
+    zmq::message_t reply;
+    (void)socket.recv(reply, zmq::recv_flags::none);
+    ra::pb::FrameResult result;
+    if (!result.ParseFromArray(reply.data(), int(reply.size())))
+      fail("the cluster sent a malformed reply");
+    if (result.has_error())
+      fail("cluster: " + ra::pb::ErrorCode_Name(result.error().code()) + ": " +
+           result.error().message());
+    if (o.stats) {
+      nlohmann::json j = stats_json(i + 1, ra::frame_stats_from_proto(result.stats()));
+      ra::ClusterStats c = ra::cluster_stats_from_proto(result.stats());
+      j["plan_ms"] = c.plan_ms;
+      j["encode_ms"] = c.encode_ms;
+      j["tile_bytes"] = c.tile_bytes;
+      j["brick_bytes"] = c.brick_bytes;
+      j["bricks_moved"] = c.bricks_moved;
+      j["estimated_balance"] = c.estimated_balance;
+      j["measured_balance"] = c.measured_balance;
+      nlohmann::json workers = nlohmann::json::array();
+      for (const ra::WorkerStats& w : c.workers)
+        workers.push_back({{"worker", w.worker}, {"project_ms", w.project_ms},
+                           {"composite_ms", w.composite_ms}, {"tile_bytes", w.tile_bytes},
+                           {"bricks", w.bricks}});
+      j["workers"] = workers;
+      std::printf("%s\n", j.dump().c_str());
+      std::fflush(stdout);
+    }
+    if (o.out.empty()) continue;
+    std::string path = frame_path(o.out, int(i + 1));
+    std::vector<uint8_t> bytes(result.image().begin(), result.image().end());
+    ra::Status st;
+    if (ends_with(path, ".ppm")) {
+      auto image = ra::decode_png(bytes);
+      if (!image.ok()) fail(image.message());
+      st = ra::write_ppm(path, *image);
+    } else {
+      std::FILE* f = std::fopen(path.c_str(), "wb");
+      if (!f || std::fwrite(bytes.data(), 1, bytes.size(), f) != bytes.size())
+        st = ra::Status::error("cannot write '" + path + "'");
+      if (f) std::fclose(f);
+    }
+    if (!st.ok()) fail(st.message());
+  }
+  return 0;
+}
+
 int main(int argc, char** argv) {
   Options o = parse(argc, argv);
   if (ra::Status s = ra::validate(o.render); !s.ok()) fail(s.message(), 2);
+  if (!o.coordinator.empty()) return render_through_cluster(o);
   ra::Volume volume = load_volume(o);
   ra::VolumeBox box = ra::volume_box(volume.dims, volume.spacing);
   std::vector<ra::Camera> cams = cameras(o, box);
@@ -269,21 +377,10 @@ int main(int argc, char** argv) {
       auto stats = renderer.render(cams[i], tf, o.render, image);
       if (!stats.ok()) fail(stats.message());
       if (o.stats) {
-        nlohmann::json j{{"frame", i + 1},
-                         {"ms", stats->ms},
-                         {"rays", stats->rays},
-                         {"samples", stats->samples},
-                         {"samples_skipped", stats->samples_skipped},
-                         {"ns_per_sample", stats->ns_per_sample},
-                         {"bricks_rendered", stats->bricks_rendered},
-                         {"bricks_skipped", stats->bricks_skipped},
-                         {"bricks_culled", stats->bricks_culled},
-                         {"load_balance", stats->load_balance},
-                         {"threads", stats->threads},
-                         {"thread_busy_ms", stats->thread_busy_ms},
-                         {"partition", ra::partition_name(o.render.partition)},
-                         {"brick_edge", bricked.edge()},
-                         {"bricks", bricked.bricks().size()}};
+        nlohmann::json j = stats_json(i + 1, *stats);
+        j["partition"] = ra::partition_name(o.render.partition);
+        j["brick_edge"] = bricked.edge();
+        j["bricks"] = bricked.bricks().size();
         std::printf("%s\n", j.dump().c_str());
         std::fflush(stdout);
       }

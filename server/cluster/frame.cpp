@@ -46,7 +46,34 @@ float from_half(uint16_t h) {
   return std::bit_cast<float>(x);
 }
 
+// A pixel in half precision; MIP's value goes as value and remainder (about 22 bits).
+void append_half(Rgba c, Mode mode, std::vector<uint16_t>& out) {
+  if (mode == Mode::mip) c.g = c.r - from_half(to_half(c.r));
+  for (float v : {c.r, c.g, c.b, c.a}) out.push_back(to_half(v));
+}
+
+Rgba read_half(const uint16_t* h, Mode mode) {
+  Rgba c{from_half(h[0]), from_half(h[1]), from_half(h[2]), from_half(h[3])};
+  if (mode == Mode::mip) c = {c.r + c.g, 0, 0, c.a};
+  return c;
+}
+
 }  // namespace
+
+std::vector<uint16_t> encode_region(const ImageRGBA& image, Mode mode) {
+  std::vector<uint16_t> out;
+  out.reserve(image.pixels.size() * 4);
+  for (const Rgba& c : image.pixels) append_half(c, mode, out);
+  return out;
+}
+
+Status decode_region(const std::vector<uint16_t>& halves, Mode mode, ImageRGBA& image) {
+  if (halves.size() != image.pixels.size() * 4)
+    return Status::error("region image has " + std::to_string(halves.size() / 4) +
+                         " pixels, its rectangle " + std::to_string(image.pixels.size()));
+  for (size_t i = 0; i < image.pixels.size(); ++i) image.pixels[i] = read_half(&halves[4 * i], mode);
+  return {};
+}
 
 std::vector<PixelRect> composition_regions(int width, int height, int workers) {
   std::vector<PixelRect> r;
@@ -101,12 +128,7 @@ std::vector<TilePiece> split_tile(const BrickTile& tile, const std::vector<Pixel
     p.rgba.reserve(size_t(used.width()) * used.height() * 4);
     for (int y = used.y0; y < used.y1; ++y)
       for (int x = used.x0; x < used.x1; ++x) {
-        Rgba c = tile.pixels[size_t(y - t.y0) * t.width() + (x - t.x0)];
-        if (mode == Mode::mip) {
-          uint16_t hi = to_half(c.r);
-          c.g = c.r - from_half(hi);
-        }
-        for (float v : {c.r, c.g, c.b, c.a}) p.rgba.push_back(to_half(v));
+        append_half(tile.pixels[size_t(y - t.y0) * t.width() + (x - t.x0)], mode, p.rgba);
       }
   }
   return pieces;
@@ -117,12 +139,7 @@ BrickTile decode_piece(const TilePiece& p, Mode mode) {
   t.brick = p.brick;
   t.rect = p.rect;
   t.pixels.resize(p.rgba.size() / 4);
-  for (size_t i = 0; i < t.pixels.size(); ++i) {
-    Rgba& c = t.pixels[i];
-    c = {from_half(p.rgba[4 * i]), from_half(p.rgba[4 * i + 1]), from_half(p.rgba[4 * i + 2]),
-         from_half(p.rgba[4 * i + 3])};
-    if (mode == Mode::mip) c = {c.r + c.g, 0, 0, c.a};
-  }
+  for (size_t i = 0; i < t.pixels.size(); ++i) t.pixels[i] = read_half(&p.rgba[4 * i], mode);
   return t;
 }
 

@@ -45,6 +45,11 @@ std::vector<TilePiece> split_tile(const BrickTile& tile, const std::vector<Pixel
                                   Mode mode);
 BrickTile decode_piece(const TilePiece& piece, Mode mode);
 
+// A composited region on its way to the coordinator, in the same half precision; decode checks
+// the size against image, which must already have the region's size.
+std::vector<uint16_t> encode_region(const ImageRGBA& image, Mode mode);
+Status decode_region(const std::vector<uint16_t>& halves, Mode mode, ImageRGBA& image);
+
 // A compositing worker's step: its region from the pieces it received, front to back by rank.
 ImageRGBA composite_region(const std::vector<TilePiece>& pieces, const FramePlan& plan,
                            int worker, Mode mode, int threads = 0);

@@ -54,6 +54,34 @@ Result<Image8> read_png(const std::string& path) {
   return out;
 }
 
+Result<std::vector<uint8_t>> encode_png(const Image8& image) {
+  png_image png{};
+  png.version = PNG_IMAGE_VERSION;
+  png.width = png_uint_32(image.width);
+  png.height = png_uint_32(image.height);
+  png.format = PNG_FORMAT_RGB;
+  png_alloc_size_t size = 0;
+  if (!png_image_write_to_memory(&png, nullptr, &size, 0, image.rgb.data(), 0, nullptr))
+    return Status::error(std::string("PNG encoding failed: ") + png.message);
+  std::vector<uint8_t> out(size);
+  if (!png_image_write_to_memory(&png, out.data(), &size, 0, image.rgb.data(), 0, nullptr))
+    return Status::error(std::string("PNG encoding failed: ") + png.message);
+  out.resize(size);
+  return out;
+}
+
+Result<Image8> decode_png(const std::vector<uint8_t>& bytes) {
+  png_image png{};
+  png.version = PNG_IMAGE_VERSION;
+  if (!png_image_begin_read_from_memory(&png, bytes.data(), bytes.size()))
+    return Status::error(std::string("cannot read PNG: ") + png.message);
+  png.format = PNG_FORMAT_RGB;
+  Image8 out{int(png.width), int(png.height), std::vector<uint8_t>(PNG_IMAGE_SIZE(png))};
+  if (!png_image_finish_read(&png, nullptr, out.rgb.data(), 0, nullptr))
+    return Status::error(std::string("cannot decode PNG: ") + png.message);
+  return out;
+}
+
 Status write_ppm(const std::string& path, const Image8& image) {
   File f(std::fopen(path.c_str(), "wb"));
   if (!f) return Status::error("cannot write PPM '" + path + "'");

@@ -35,6 +35,8 @@ Status write_png(const std::string& path, const Image8& image);
 Result<Image8> read_png(const std::string& path);
 Status write_ppm(const std::string& path, const Image8& image);
 Result<std::vector<uint8_t>> encode_jpeg(const Image8& image, int quality);
+Result<std::vector<uint8_t>> encode_png(const Image8& image);
+Result<Image8> decode_png(const std::vector<uint8_t>& bytes);
 // Picks the format from the extension: .png, .ppm, .jpg/.jpeg.
 Status write_image(const std::string& path, const Image8& image, int jpeg_quality = 90);
 

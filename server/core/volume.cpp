@@ -172,7 +172,7 @@ Result<Volume> load_raw(const std::string& path, const Dims& dims, int bits, Vec
   return v;
 }
 
-Result<Volume> load_meta(const std::string& meta_path) {
+Result<RawDataset> read_meta(const std::string& meta_path) {
   std::ifstream in(meta_path);
   if (!in) return Status::error("cannot open meta file '" + meta_path + "': " + std::strerror(errno));
   nlohmann::json j = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
@@ -207,12 +207,26 @@ Result<Volume> load_meta(const std::string& meta_path) {
       spacing[a] = s[a].get<float>();
     }
   }
-  auto raw = std::filesystem::path(meta_path).parent_path() / j["raw_file"].get<std::string>();
-  Result<Volume> v = load_raw(raw.string(), dims, bits, spacing);
-  if (!v.ok()) return bad(v.message());
-  v->name = j.contains("name") && j["name"].is_string()
-                ? j["name"].get<std::string>()
-                : std::filesystem::path(meta_path).parent_path().filename().string();
+  RawDataset d;
+  d.raw_path =
+      (std::filesystem::path(meta_path).parent_path() / j["raw_file"].get<std::string>()).string();
+  d.dims = dims;
+  d.bits = bits;
+  d.spacing = spacing;
+  d.name = j.contains("name") && j["name"].is_string()
+               ? j["name"].get<std::string>()
+               : std::filesystem::path(meta_path).parent_path().filename().string();
+  if (Status st = validate_dims(dims, bits); !st.ok()) return bad(st.message());
+  if (Status st = validate_spacing(spacing); !st.ok()) return bad(st.message());
+  return d;
+}
+
+Result<Volume> load_meta(const std::string& meta_path) {
+  auto d = read_meta(meta_path);
+  if (!d.ok()) return d.status();
+  Result<Volume> v = load_raw(d->raw_path, d->dims, d->bits, d->spacing);
+  if (!v.ok()) return Status::error("meta file '" + meta_path + "': " + v.message());
+  v->name = d->name;
   return v;
 }
 

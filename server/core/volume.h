@@ -44,7 +44,14 @@ Status validate_dims(const Dims& dims, int bits);
 
 // Raw file with no header, X fastest, little-endian for 16-bit.
 Result<Volume> load_raw(const std::string& path, const Dims& dims, int bits, Vec3 spacing);
-// The meta.json format of ../shared/data (raw_file, dims, dtype, spacing_mm).
+// What a meta.json (the format of ../shared/data: raw_file, dims, dtype, spacing_mm) says.
+struct RawDataset {
+  std::string name, raw_path;
+  Dims dims{};
+  int bits = 8;
+  Vec3 spacing{1, 1, 1};
+};
+Result<RawDataset> read_meta(const std::string& meta_path);
 Result<Volume> load_meta(const std::string& meta_path);
 // Deterministic synthetic volumes, "KIND:N" or "KIND:XxYxZ", KIND one of
 // blobs, sphere, cube, empty, ramp. Always 8-bit with unit spacing.

@@ -1,0 +1,89 @@
+// rendasunder-cluster: a coordinator and N workers on this host, in the foreground; SIGINT or
+// SIGTERM stops them all.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "signals.h"
+
+namespace {
+
+pid_t spawn(const std::vector<std::string>& args) {
+  pid_t pid = fork();
+  if (pid == 0) {
+    std::vector<char*> argv;
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(argv[0], argv.data());
+    std::perror(("rendasunder-cluster: cannot start " + args[0]).c_str());
+    _exit(127);
+  }
+  return pid;
+}
+
+[[noreturn]] void usage(const std::string& why) {
+  std::fprintf(stderr,
+               "rendasunder-cluster: error: %s\nusage: rendasunder-cluster --workers N "
+               "[--threads T] [--replication R] [--lb-threshold X] --data DIR [--port P]\n",
+               why.c_str());
+  std::exit(2);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int workers = 0, port = 7000;
+  std::string threads = "0", replication = "1", threshold = "0.8", data;
+  for (int i = 1; i < argc; ++i) {
+    std::string f = argv[i];
+    if (i + 1 >= argc) usage(f + " needs a value");
+    std::string v = argv[++i];
+    if (f == "--workers") workers = std::atoi(v.c_str());
+    else if (f == "--threads") threads = v;
+    else if (f == "--replication") replication = v;
+    else if (f == "--lb-threshold") threshold = v;
+    else if (f == "--data") data = v;
+    else if (f == "--port") port = std::atoi(v.c_str());
+    else usage("unknown option '" + f + "'");
+  }
+  if (workers < 1 || workers > 256) usage("--workers must be between 1 and 256");
+  if (data.empty() || !std::filesystem::is_directory(data)) usage("--data must name a directory");
+  if (port < 1 || port > 65534) usage("--port must be between 1 and 65534");
+  if (std::atof(replication.c_str()) > workers) usage("--replication must not exceed --workers");
+  const auto bin = std::filesystem::read_symlink("/proc/self/exe").parent_path();
+  ra::stop_on_signals();
+  std::vector<pid_t> children;
+  pid_t coordinator = spawn({(bin / "rendasunder-coordinator").string(), "--data", data, "--port",
+                             std::to_string(port), "--replication", replication,
+                             "--lb-threshold", threshold});
+  children.push_back(coordinator);
+  for (int w = 0; w < workers; ++w)
+    children.push_back(spawn({(bin / "rendasunder-worker").string(), "--coordinator",
+                              "tcp://127.0.0.1:" + std::to_string(port + 1), "--data", data,
+                              "--threads", threads}));
+  int status = 0;
+  while (!ra::stop_flag()) {
+    if (waitpid(coordinator, &status, WNOHANG) == coordinator) {
+      std::fprintf(stderr, "rendasunder-cluster: the coordinator exited; stopping\n");
+      children.erase(children.begin());
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  for (pid_t p : children) kill(p, SIGTERM);
+  auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(3);
+  for (pid_t p : children) {
+    while (waitpid(p, nullptr, WNOHANG) == 0 && std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    kill(p, SIGKILL);
+    waitpid(p, nullptr, WNOHANG);
+  }
+  return 0;
+}

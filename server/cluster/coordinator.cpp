@@ -1,0 +1,396 @@
+#include "coordinator.h"
+
+#include <deque>
+#include <map>
+#include <memory>
+#include <numeric>
+
+#include "codec.h"
+#include "frame.h"
+#include "rendasunder/v1/render.pb.h"
+#include "transport.h"
+
+namespace ra {
+namespace {
+
+constexpr const char* kName = "rendasunder-coordinator";
+
+struct WorkerLink {
+  std::string identity;  // ZeroMQ routing id
+  std::string tile_endpoint;
+  int threads = 1;
+  double heard_ms = 0;
+};
+
+struct Dataset {
+  std::unique_ptr<BrickedVolume> volume;  // geometry and value ranges; no voxels resident
+  std::unique_ptr<Renderer> renderer;     // footprints and the finishing step
+  Holdings holdings;
+  std::vector<std::string> placed_on;     // the worker identities `holdings` refers to
+  std::vector<double> cost;
+};
+
+struct Pending {
+  std::string client;
+  FrameRequest request;
+  double arrived_ms = 0;
+};
+
+// The frame being rendered.
+struct InFlight {
+  uint64_t frame_id = 0;
+  Pending request;
+  std::vector<std::string> workers;  // identities, index = worker in the plan
+  FramePlan plan;
+  std::vector<ImageRGBA> regions;
+  std::vector<bool> received;
+  ClusterStats cluster;
+  FrameStats stats;
+  double started_ms = 0, planned_ms = 0;
+};
+
+class Coordinator {
+ public:
+  Coordinator(const CoordinatorOptions& o, const std::atomic<bool>& stop)
+      : o_(o), stop_(stop), clients_(ctx_, zmq::socket_type::router),
+        workers_(ctx_, zmq::socket_type::router) {
+    clients_.set(zmq::sockopt::linger, 0);
+    workers_.set(zmq::sockopt::linger, 0);
+    clients_.bind("tcp://" + o.bind + ":" + std::to_string(o.port));
+    workers_.bind("tcp://" + o.bind + ":" + std::to_string(o.port + 1));
+    log(kName, "info", -1, -1,
+        "clients at tcp://" + o.bind + ":" + std::to_string(o.port) + ", workers at port " +
+            std::to_string(o.port + 1));
+  }
+
+  int run() {
+    double last_beat = 0;
+    while (!stop_) {
+      zmq::pollitem_t items[] = {{clients_.handle(), 0, ZMQ_POLLIN, 0},
+                                 {workers_.handle(), 0, ZMQ_POLLIN, 0}};
+      zmq::poll(items, 2, std::chrono::milliseconds(o_.heartbeat_ms / 2));
+      if (items[0].revents & ZMQ_POLLIN) on_clients();
+      if (items[1].revents & ZMQ_POLLIN) on_workers();
+      double t = now_ms();
+      if (t - last_beat >= o_.heartbeat_ms) {
+        pb::CoordinatorMessage beat;
+        beat.mutable_heartbeat();
+        for (const auto& [id, w] : links_) send_worker(id, beat);
+        last_beat = t;
+        reap(t);
+      }
+      if (frame_ && t - frame_->started_ms > 30000) finish_with_error(pb::ERROR_CODE_INTERNAL, "frame timed out");
+      if (!frame_ && !queue_.empty()) start_next();
+    }
+    return 0;
+  }
+
+ private:
+  void send_worker(const std::string& identity, const pb::CoordinatorMessage& m) {
+    (void)workers_.send(zmq::buffer(identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+    (void)workers_.send(pack(m), zmq::send_flags::dontwait);
+  }
+
+  void reply(const std::string& client, const pb::FrameResult& r) {
+    (void)clients_.send(zmq::buffer(client), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+    (void)clients_.send(pack(r), zmq::send_flags::dontwait);
+  }
+
+  void reply_error(const std::string& client, uint64_t request_id, pb::ErrorCode code,
+                   const std::string& message) {
+    pb::FrameResult r;
+    r.set_request_id(request_id);
+    r.mutable_error()->set_code(code);
+    r.mutable_error()->set_message(message);
+    reply(client, r);
+  }
+
+  // Reads [identity][payload]; anything else is counted and dropped.
+  bool receive(zmq::socket_t& s, std::string& identity, zmq::message_t& payload) {
+    zmq::message_t id;
+    if (!s.recv(id, zmq::recv_flags::dontwait)) return false;
+    identity = id.to_string();
+    if (!id.more() || !s.recv(payload, zmq::recv_flags::dontwait)) {
+      ++malformed_;
+      payload.rebuild(size_t(0));
+      return true;
+    }
+    while (payload.more()) {  // extra frames: drop them and the message
+      zmq::message_t extra;
+      (void)s.recv(extra, zmq::recv_flags::dontwait);
+      ++malformed_;
+      if (!extra.more()) break;
+    }
+    return true;
+  }
+
+  void on_clients() {
+    std::string client;
+    zmq::message_t payload;
+    while (receive(clients_, client, payload)) {
+      auto request = decode_frame_request(std::string_view(payload.data<char>(), payload.size()));
+      if (!request.ok()) {
+        ++malformed_;
+        reply_error(client, 0, pb::ERROR_CODE_INVALID_REQUEST, request.message());
+        continue;
+      }
+      if (int(queue_.size()) >= o_.max_pending) {
+        reply_error(client, request->request_id, pb::ERROR_CODE_OVERLOADED,
+                    "too many frames pending; retry later");
+        continue;
+      }
+      queue_.push_back({client, std::move(*request), now_ms()});
+    }
+  }
+
+  void on_workers() {
+    std::string id;
+    zmq::message_t payload;
+    while (receive(workers_, id, payload)) {
+      pb::WorkerMessage m;
+      if (!parse(payload, m)) {
+        ++malformed_;
+        log(kName, "warning", -1, -1, "dropped a malformed message from a worker");
+        continue;
+      }
+      if (m.has_registration()) {
+        WorkerLink& w = links_[id];
+        w.identity = id;
+        w.tile_endpoint = m.registration().tile_endpoint();
+        w.threads = m.registration().threads();
+        w.heard_ms = now_ms();
+        pb::CoordinatorMessage welcome;
+        welcome.mutable_welcome()->set_worker(int(links_.size()) - 1);
+        welcome.mutable_welcome()->set_heartbeat_interval_ms(o_.heartbeat_ms);
+        welcome.mutable_welcome()->set_heartbeat_liveness(o_.liveness);
+        send_worker(id, welcome);
+        log(kName, "info", -1, -1, "worker joined, tiles at " + w.tile_endpoint + "; " +
+                                       std::to_string(links_.size()) + " workers");
+        continue;
+      }
+      auto it = links_.find(id);
+      if (it == links_.end()) continue;  // not registered: it will re-register
+      it->second.heard_ms = now_ms();    // any message counts as a heartbeat
+      if (m.has_region_image()) on_region(m.region_image());
+    }
+  }
+
+  // Workers silent for `liveness` intervals are gone: their frame is planned again without them.
+  void reap(double t) {
+    bool lost_in_frame = false;
+    for (auto it = links_.begin(); it != links_.end();) {
+      if (t - it->second.heard_ms > double(o_.heartbeat_ms) * o_.liveness) {
+        log(kName, "warning", frame_ ? (long long)frame_->frame_id : -1, -1,
+            "worker at " + it->second.tile_endpoint + " is silent: removed");
+        if (frame_ && std::find(frame_->workers.begin(), frame_->workers.end(), it->first) !=
+                          frame_->workers.end())
+          lost_in_frame = true;
+        it = links_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    if (lost_in_frame) {
+      Pending again = std::move(frame_->request);
+      frame_.reset();
+      queue_.push_front(std::move(again));
+      ++replans_;
+    }
+  }
+
+  Dataset* dataset(const std::string& id, std::string& why) {
+    auto it = datasets_.find(id);
+    if (it != datasets_.end()) return &it->second;
+    auto meta = read_meta(o_.data_dir + "/" + id + "/meta.json");
+    if (!meta.ok()) {
+      why = "unknown dataset '" + id + "': " + meta.message();
+      return nullptr;
+    }
+    auto v = BrickedVolume::open_raw(meta->raw_path, meta->dims, meta->bits, meta->spacing,
+                                     auto_brick_edge(meta->bits).edge);
+    if (!v.ok()) {
+      why = "dataset '" + id + "' cannot be read: " + v.message();
+      return nullptr;
+    }
+    Dataset d;
+    d.volume = std::move(*v);
+    d.renderer = std::make_unique<Renderer>(*d.volume);
+    return &datasets_.emplace(id, std::move(d)).first->second;
+  }
+
+  void start_next() {
+    Pending p = std::move(queue_.front());
+    queue_.pop_front();
+    const FrameRequest& req = p.request;
+    if (links_.empty()) {
+      reply_error(p.client, req.request_id, pb::ERROR_CODE_UNAVAILABLE, "no workers are connected");
+      return;
+    }
+    std::string why;
+    Dataset* d = dataset(req.dataset, why);
+    if (!d) {
+      reply_error(p.client, req.request_id, pb::ERROR_CODE_UNKNOWN_DATASET, why);
+      return;
+    }
+    if (req.transfer_function.body) tfs_[req.transfer_function.id] = *req.transfer_function.body;
+    auto tf = tfs_.find(req.transfer_function.id);
+    if (tf == tfs_.end()) {
+      reply_error(p.client, req.request_id, pb::ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION,
+                  "transfer function '" + req.transfer_function.id + "' not known: send its body");
+      return;
+    }
+    auto f = std::make_unique<InFlight>();
+    f->frame_id = ++frames_;
+    f->started_ms = now_ms();
+    for (const auto& [id, w] : links_) f->workers.push_back(id);
+    const int n = int(f->workers.size());
+    // A changed set of workers starts the caches afresh: round-robin, extra copies for R > 1.
+    if (d->placed_on != f->workers) {
+      double r = std::clamp(o_.replication, 1.0, double(n));
+      d->holdings = *initial_placement(int(d->volume->bricks().size()), n, r);
+      d->placed_on = f->workers;
+      d->cost.clear();
+    }
+    auto fp = d->renderer->footprints(req.camera, tf->second, req.settings);
+    if (!fp.ok()) {
+      reply_error(p.client, req.request_id, pb::ERROR_CODE_INVALID_REQUEST, fp.message());
+      return;
+    }
+    f->plan = plan_frame(*fp, req.settings.width, req.settings.height, d->cost, d->holdings,
+                         o_.lb_threshold);
+    f->planned_ms = now_ms();
+    f->cluster.plan_ms = f->planned_ms - f->started_ms;
+    f->cluster.estimated_balance = f->plan.assignment.estimated_balance;
+    f->cluster.bricks_moved = int(f->plan.assignment.transfers.size());
+    for (const Transfer& t : f->plan.assignment.transfers)
+      f->cluster.brick_bytes += int64_t(d->volume->brick_bytes(d->volume->bricks()[t.brick]));
+    f->regions.resize(n);
+    f->received.assign(n, false);
+    for (int w = 0; w < n; ++w) {
+      pb::CoordinatorMessage m;
+      pb::FramePlan* plan = m.mutable_frame_plan();
+      plan->set_frame_id(f->frame_id);
+      plan->set_worker(w);
+      plan->set_dataset(req.dataset);
+      plan->set_brick_edge(d->volume->edge());
+      to_proto(req.camera, plan->mutable_camera());
+      to_proto(req.settings, plan->mutable_settings());
+      plan->mutable_transfer_function()->set_id(req.transfer_function.id);
+      to_proto(tf->second, plan->mutable_transfer_function()->mutable_body());
+      for (const PixelRect& r : f->plan.regions) to_proto(r, plan->add_regions());
+      for (const std::string& id : f->workers) plan->add_tile_endpoints(links_[id].tile_endpoint);
+      for (int b : f->plan.front_to_back) plan->add_front_to_back(b);
+      for (int b : f->plan.projects[w]) plan->add_projects(b);
+      for (const Eviction& e : f->plan.assignment.evictions)
+        if (e.worker == w) plan->add_evictions(e.brick);
+      send_worker(f->workers[w], m);
+    }
+    f->request = std::move(p);
+    frame_ = std::move(f);
+  }
+
+  void on_region(const pb::RegionImage& r) {
+    if (!frame_ || r.frame_id() != frame_->frame_id) return;  // late, from a re-planned frame
+    const int w = r.worker();
+    if (w < 0 || w >= int(frame_->workers.size()) || frame_->received[w]) return;
+    if (r.has_error()) {
+      finish_with_error(pb::ERROR_CODE_INTERNAL, "worker " + std::to_string(w) + ": " +
+                                                     r.error().message());
+      return;
+    }
+    const PixelRect& region = frame_->plan.regions[w];
+    ImageRGBA& image = frame_->regions[w];
+    image.resize(region.width(), region.height());
+    std::vector<uint16_t> halves(r.rgba().size() / 2);
+    std::memcpy(halves.data(), r.rgba().data(), halves.size() * 2);
+    if (Status st = decode_region(halves, frame_->request.request.settings.mode, image); !st.ok()) {
+      ++malformed_;
+      finish_with_error(pb::ERROR_CODE_INTERNAL, "worker " + std::to_string(w) + ": " + st.message());
+      return;
+    }
+    frame_->received[w] = true;
+    Dataset& d = datasets_.at(frame_->request.request.dataset);
+    if (d.cost.size() != d.volume->bricks().size()) d.cost.assign(d.volume->bricks().size(), 0);
+    for (int i = 0; i < r.bricks_size() && i < r.brick_cost_ns_size(); ++i)
+      if (r.bricks(i) >= 0 && r.bricks(i) < int(d.cost.size())) d.cost[r.bricks(i)] = r.brick_cost_ns(i);
+    FrameStats s = frame_stats_from_proto(r.stats());
+    frame_->stats.samples += s.samples;
+    frame_->stats.samples_skipped += s.samples_skipped;
+    frame_->stats.bricks_rendered += s.bricks_rendered;
+    frame_->cluster.workers.push_back(from_proto(r.worker_stats()));
+    frame_->cluster.tile_bytes += frame_->cluster.workers.back().tile_bytes;
+    if (std::all_of(frame_->received.begin(), frame_->received.end(), [](bool b) { return b; }))
+      finish();
+  }
+
+  void finish() {
+    InFlight& f = *frame_;
+    const FrameRequest& req = f.request.request;
+    Dataset& d = datasets_.at(req.dataset);
+    ImageRGBA image;
+    image.resize(req.settings.width, req.settings.height);
+    assemble(f.regions, f.plan.regions, image);
+    d.renderer->finish(tfs_.at(req.transfer_function.id), req.settings, image);
+    double t0 = now_ms();
+    Image8 rgb = to_rgb8(image, {0, 0, 0});
+    auto bytes = req.format == ImageFormat::png
+                     ? encode_png(rgb)
+                     : encode_jpeg(rgb, req.jpeg_quality > 0 ? req.jpeg_quality : o_.jpeg_quality);
+    f.cluster.encode_ms = now_ms() - t0;
+    if (!bytes.ok()) {
+      finish_with_error(pb::ERROR_CODE_INTERNAL, bytes.message());
+      return;
+    }
+    double mx = 0, sum = 0;
+    for (const WorkerStats& w : f.cluster.workers) {
+      mx = std::max(mx, w.project_ms), sum += w.project_ms;
+      f.stats.thread_busy_ms.push_back(w.project_ms);
+    }
+    f.cluster.measured_balance = mx > 0 ? sum / double(f.cluster.workers.size()) / mx : 1;
+    f.stats.ms = now_ms() - f.started_ms;
+    f.stats.threads = int(f.workers.size());
+    f.stats.load_balance = f.cluster.measured_balance;
+    pb::FrameResult r;
+    r.set_request_id(req.request_id);
+    r.set_image(bytes->data(), bytes->size());
+    r.set_format(req.format == ImageFormat::png ? pb::IMAGE_FORMAT_PNG : pb::IMAGE_FORMAT_JPEG);
+    r.set_width(req.settings.width);
+    r.set_height(req.settings.height);
+    to_proto(f.stats, r.mutable_stats());
+    to_proto(f.cluster, r.mutable_stats());
+    reply(f.request.client, r);
+    frame_.reset();
+  }
+
+  void finish_with_error(pb::ErrorCode code, const std::string& why) {
+    log(kName, "error", (long long)frame_->frame_id, -1, why);
+    reply_error(frame_->request.client, frame_->request.request.request_id, code, why);
+    frame_.reset();
+  }
+
+  const CoordinatorOptions& o_;
+  const std::atomic<bool>& stop_;
+  zmq::context_t ctx_;
+  zmq::socket_t clients_, workers_;
+  std::map<std::string, WorkerLink> links_;
+  std::map<std::string, Dataset> datasets_;
+  std::map<std::string, TransferFunction> tfs_;
+  std::deque<Pending> queue_;
+  std::unique_ptr<InFlight> frame_;
+  uint64_t frames_ = 0;
+  int64_t malformed_ = 0, replans_ = 0;
+};
+
+}  // namespace
+
+int run_coordinator(const CoordinatorOptions& options, const std::atomic<bool>& stop) {
+  try {
+    Coordinator c(options, stop);
+    return c.run();
+  } catch (const zmq::error_t& e) {
+    log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
+    return 1;
+  }
+}
+
+}  // namespace ra

@@ -1,0 +1,44 @@
+// rendasunder-coordinator: options in, run_coordinator out.
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+#include "coordinator.h"
+#include "signals.h"
+
+int main(int argc, char** argv) {
+  ra::CoordinatorOptions o;
+  for (int i = 1; i < argc; ++i) {
+    std::string f = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "rendasunder-coordinator: error: %s needs a value\n", f.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (f == "--bind") o.bind = value();
+    else if (f == "--port") o.port = std::atoi(value().c_str());
+    else if (f == "--data") o.data_dir = value();
+    else if (f == "--replication") o.replication = std::atof(value().c_str());
+    else if (f == "--lb-threshold") o.lb_threshold = std::atof(value().c_str());
+    else {
+      std::fprintf(stderr,
+                   "rendasunder-coordinator: error: unknown option '%s'\nusage: "
+                   "rendasunder-coordinator --data DIR [--port P] [--bind ADDR] "
+                   "[--replication R] [--lb-threshold X]\n",
+                   f.c_str());
+      return 2;
+    }
+  }
+  if (!(o.lb_threshold > 0 && o.lb_threshold <= 1)) {
+    std::fprintf(stderr, "rendasunder-coordinator: error: --lb-threshold must be in (0, 1]\n");
+    return 2;
+  }
+  if (!(o.replication >= 1)) {
+    std::fprintf(stderr, "rendasunder-coordinator: error: --replication must be at least 1\n");
+    return 2;
+  }
+  ra::stop_on_signals();
+  return ra::run_coordinator(o, ra::stop_flag());
+}

@@ -1,0 +1,336 @@
+#include "worker.h"
+
+#include <chrono>
+#include <cstring>
+#include <future>
+#include <map>
+#include <memory>
+#include <thread>
+
+#include "codec.h"
+#include "frame.h"
+#include "rendasunder/v1/render.pb.h"
+#include "transport.h"
+
+namespace ra {
+namespace {
+
+constexpr const char* kName = "rendasunder-worker";
+
+struct Dataset {
+  std::unique_ptr<BrickedVolume> volume;
+  std::unique_ptr<Renderer> renderer;
+};
+
+// One frame's work here: the projection running on its own thread (so heartbeats go on), then
+// the pieces of this worker's region as they arrive from every worker.
+struct Frame {
+  uint64_t id = 0;
+  pb::FramePlan plan;
+  FramePlan layout;  // regions and ranks, as the compositing step wants them
+  RenderSettings settings;
+  std::future<Result<FrameStats>> projection;
+  std::vector<BrickTile> tiles;
+  std::vector<TilePiece> pieces;
+  int lasts = 0;  // workers that sent their last batch
+  bool projected = false;
+  double started_ms = 0, projected_ms = 0;
+  int64_t tile_bytes = 0;
+};
+
+class Worker {
+ public:
+  Worker(const WorkerOptions& o, const std::atomic<bool>& stop)
+      : o_(o), stop_(stop), peers_in_(ctx_, zmq::socket_type::pull) {
+    peers_in_.set(zmq::sockopt::rcvhwm, 0);
+    peers_in_.bind("tcp://" + o.host + ":*");
+    endpoint_ = peers_in_.get(zmq::sockopt::last_endpoint);
+  }
+
+  int run() {
+    connect();
+    double last_sent = 0;
+    while (!stop_) {
+      zmq::pollitem_t items[] = {{coordinator_->handle(), 0, ZMQ_POLLIN, 0},
+                                 {peers_in_.handle(), 0, ZMQ_POLLIN, 0}};
+      zmq::poll(items, 2, std::chrono::milliseconds(frame_ && !frame_->projected ? 2 : o_.heartbeat_ms / 2));
+      if (items[0].revents & ZMQ_POLLIN) on_coordinator();
+      if (items[1].revents & ZMQ_POLLIN) on_peer();
+      if (frame_) step_frame();
+      double t = now_ms();
+      if (t - last_sent >= o_.heartbeat_ms) {
+        pb::WorkerMessage m;
+        m.mutable_heartbeat();
+        send_coordinator(m);
+        last_sent = t;
+      }
+      if (t - heard_ms_ > double(o_.heartbeat_ms) * o_.liveness) {
+        log(kName, "warning", -1, id_, "coordinator silent; reconnecting");
+        connect();
+      }
+    }
+    return 0;
+  }
+
+ private:
+  void connect() {
+    coordinator_ = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::dealer);
+    coordinator_->set(zmq::sockopt::linger, 0);
+    coordinator_->connect(o_.coordinator);
+    pb::WorkerMessage m;
+    auto* r = m.mutable_registration();
+    r->set_threads(o_.threads > 0 ? o_.threads : int(std::thread::hardware_concurrency()));
+    r->set_memory_budget_bytes(o_.memory_budget_bytes);
+    r->set_tile_endpoint(endpoint_);
+    r->set_host(o_.host);
+    send_coordinator(m);
+    heard_ms_ = now_ms();
+    frame_.reset();
+  }
+
+  void send_coordinator(const pb::WorkerMessage& m) {
+    (void)coordinator_->send(pack(m), zmq::send_flags::dontwait);
+  }
+
+  void on_coordinator() {
+    zmq::message_t msg;
+    while (coordinator_->recv(msg, zmq::recv_flags::dontwait)) {
+      heard_ms_ = now_ms();  // any message counts as a heartbeat
+      pb::CoordinatorMessage m;
+      if (!parse(msg, m)) {
+        ++malformed_;
+        log(kName, "warning", -1, id_, "dropped a malformed message from the coordinator");
+        continue;
+      }
+      if (m.has_welcome()) {
+        id_ = m.welcome().worker();
+        log(kName, "info", -1, id_, "registered, tiles at " + endpoint_);
+      } else if (m.has_frame_plan()) {
+        start_frame(m.frame_plan());
+      }
+    }
+  }
+
+  void on_peer() {
+    zmq::message_t msg;
+    while (peers_in_.recv(msg, zmq::recv_flags::dontwait)) {
+      pb::PeerMessage m;
+      if (!parse(msg, m) || !m.has_tile_batch()) {
+        ++malformed_;
+        log(kName, "warning", -1, id_, "dropped a malformed message from a peer");
+        continue;
+      }
+      const pb::TileBatch& b = m.tile_batch();
+      if (frame_ && b.frame_id() == frame_->id) take(b);
+      else if (!frame_ || b.frame_id() > frame_->id) early_[b.frame_id()].push_back(b);
+      // else: a batch of an abandoned frame
+    }
+  }
+
+  void take(const pb::TileBatch& b) {
+    for (const pb::TilePiece& p : b.pieces()) {
+      TilePiece piece;
+      piece.brick = p.brick();
+      piece.rect = from_proto(p.rect());
+      piece.rgba.resize(p.rgba().size() / 2);
+      std::memcpy(piece.rgba.data(), p.rgba().data(), piece.rgba.size() * 2);
+      size_t pixels = size_t(std::max(0, piece.rect.width())) * std::max(0, piece.rect.height());
+      if (piece.brick < 0 || piece.brick >= int(frame_->layout.rank.size()) ||
+          piece.rgba.size() != pixels * 4) {
+        ++malformed_;
+        continue;
+      }
+      frame_->pieces.push_back(std::move(piece));
+    }
+    if (b.last()) ++frame_->lasts;
+  }
+
+  Dataset* dataset(const std::string& id, int edge) {
+    auto it = datasets_.find(id);
+    if (it != datasets_.end() && it->second.volume->edge() == edge) return &it->second;
+    if (it != datasets_.end()) datasets_.erase(it);
+    auto meta = read_meta(o_.data_dir + "/" + id + "/meta.json");
+    if (!meta.ok()) {
+      log(kName, "error", -1, id_, meta.message());
+      return nullptr;
+    }
+    auto v = BrickedVolume::open_raw(meta->raw_path, meta->dims, meta->bits, meta->spacing, edge);
+    if (!v.ok()) {
+      log(kName, "error", -1, id_, v.message());
+      return nullptr;
+    }
+    Dataset d;
+    d.volume = std::move(*v);
+    d.renderer = std::make_unique<Renderer>(*d.volume);
+    return &datasets_.emplace(id, std::move(d)).first->second;
+  }
+
+  void start_frame(const pb::FramePlan& plan) {
+    auto f = std::make_unique<Frame>();
+    f->id = plan.frame_id();
+    f->plan = plan;
+    f->started_ms = now_ms();
+    auto settings = from_proto(plan.settings());
+    Dataset* d = dataset(plan.dataset(), plan.brick_edge());
+    if (!settings.ok() || !d || !plan.transfer_function().has_body()) {
+      fail(plan, settings.ok() ? "cannot serve dataset '" + plan.dataset() + "'" : settings.message());
+      return;
+    }
+    f->settings = *settings;
+    f->settings.threads = o_.threads;
+    for (const auto& r : plan.regions()) f->layout.regions.push_back(from_proto(r));
+    f->layout.rank.assign(d->volume->bricks().size(), -1);
+    for (int i = 0; i < plan.front_to_back_size(); ++i) {
+      int b = plan.front_to_back(i);
+      if (b >= 0 && b < int(f->layout.rank.size())) f->layout.rank[b] = i;
+    }
+    // Bricks this worker is to hold: loaded from the dataset file (the thesis' alternative to a
+    // transfer when the disk is as near as the network); then the evictions.
+    std::vector<int> projects(plan.projects().begin(), plan.projects().end());
+    for (int b : projects) {
+      if (Status st = d->volume->load(b); !st.ok()) {
+        fail(plan, st.message());
+        return;
+      }
+    }
+    for (int b : plan.evictions())
+      if (std::find(projects.begin(), projects.end(), b) == projects.end() && b >= 0 &&
+          b < int(d->volume->bricks().size()))
+        d->volume->evict(b);
+    Camera camera = from_proto(plan.camera());
+    TransferFunction tf = from_proto(plan.transfer_function().body());
+    Renderer* r = d->renderer.get();
+    RenderSettings s = f->settings;
+    f->projection = std::async(std::launch::async, [r, camera, tf, s, projects, tiles = &f->tiles] {
+      return r->project(camera, tf, s, projects, *tiles);
+    });
+    frame_ = std::move(f);
+    // Batches that came before the plan.
+    auto early = early_.find(frame_->id);
+    if (early != early_.end()) {
+      for (const auto& b : early->second) take(b);
+    }
+    early_.erase(early_.begin(), early_.upper_bound(frame_->id));
+  }
+
+  void fail(const pb::FramePlan& plan, const std::string& why) {
+    log(kName, "error", (long long)plan.frame_id(), id_, why);
+    pb::WorkerMessage m;
+    auto* r = m.mutable_region_image();
+    r->set_frame_id(plan.frame_id());
+    r->set_worker(plan.worker());
+    r->mutable_error()->set_code(pb::ERROR_CODE_INTERNAL);
+    r->mutable_error()->set_message(why);
+    send_coordinator(m);
+    frame_.reset();
+  }
+
+  zmq::socket_t& peer(const std::string& endpoint) {
+    auto it = peers_.find(endpoint);
+    if (it == peers_.end()) {
+      auto s = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::push);
+      s->set(zmq::sockopt::linger, 0);
+      s->set(zmq::sockopt::sndhwm, 0);
+      s->connect(endpoint);
+      it = peers_.emplace(endpoint, std::move(s)).first;
+    }
+    return *it->second;
+  }
+
+  void step_frame() {
+    Frame& f = *frame_;
+    if (!f.projected &&
+        f.projection.wait_for(std::chrono::seconds(0)) == std::future_status::ready) {
+      auto stats = f.projection.get();
+      if (!stats.ok()) {
+        fail(f.plan, stats.message());
+        return;
+      }
+      f.projected = true;
+      f.projected_ms = now_ms();
+      project_stats_ = *stats;
+      // Every worker gets one batch from us, its pieces and the `last` mark (none may be empty).
+      const int n = f.plan.regions_size();
+      std::vector<pb::PeerMessage> batches(n);
+      for (int w = 0; w < n; ++w) {
+        auto* b = batches[w].mutable_tile_batch();
+        b->set_frame_id(f.id);
+        b->set_from_worker(f.plan.worker());
+        b->set_last(true);
+      }
+      for (const BrickTile& t : f.tiles) {
+        std::vector<TilePiece> pieces = split_tile(t, f.layout.regions, f.settings.mode);
+        for (int w = 0; w < n; ++w) {
+          if (pieces[w].rgba.empty()) continue;
+          auto* p = batches[w].mutable_tile_batch()->add_pieces();
+          p->set_brick(pieces[w].brick);
+          to_proto(pieces[w].rect, p->mutable_rect());
+          p->set_rgba(pieces[w].rgba.data(), pieces[w].rgba.size() * 2);
+        }
+      }
+      for (int w = 0; w < n; ++w) {
+        zmq::message_t m = pack(batches[w]);
+        if (w != f.plan.worker()) f.tile_bytes += int64_t(m.size());
+        (void)peer(f.plan.tile_endpoints(w)).send(std::move(m), zmq::send_flags::dontwait);
+      }
+    }
+    if (f.projected && f.lasts == f.plan.regions_size()) {
+      double t0 = now_ms();
+      ImageRGBA region = composite_region(f.pieces, f.layout, f.plan.worker(), f.settings.mode,
+                                          f.settings.threads);
+      double composite_ms = now_ms() - t0;
+      pb::WorkerMessage m;
+      auto* r = m.mutable_region_image();
+      r->set_frame_id(f.id);
+      r->set_worker(f.plan.worker());
+      to_proto(f.layout.regions[f.plan.worker()], r->mutable_rect());
+      std::vector<uint16_t> halves = encode_region(region, f.settings.mode);
+      r->set_rgba(halves.data(), halves.size() * 2);
+      for (const BrickTile& t : f.tiles) {
+        r->add_bricks(t.brick);
+        r->add_brick_cost_ns(t.cost_ns);
+      }
+      to_proto(project_stats_, r->mutable_stats());
+      WorkerStats ws;
+      ws.worker = f.plan.worker();
+      ws.project_ms = f.projected_ms - f.started_ms;
+      ws.composite_ms = composite_ms;
+      ws.tile_bytes = f.tile_bytes;
+      ws.bricks = int(f.tiles.size());
+      to_proto(ws, r->mutable_worker_stats());
+      send_coordinator(m);
+      frame_.reset();
+    } else if (now_ms() - f.started_ms > 30000) {
+      fail(f.plan, "gave up waiting for tile pieces from the other workers");
+    }
+  }
+
+  const WorkerOptions& o_;
+  const std::atomic<bool>& stop_;
+  zmq::context_t ctx_;
+  std::unique_ptr<zmq::socket_t> coordinator_;
+  zmq::socket_t peers_in_;
+  std::string endpoint_;
+  std::map<std::string, std::unique_ptr<zmq::socket_t>> peers_;
+  std::map<std::string, Dataset> datasets_;
+  std::map<uint64_t, std::vector<pb::TileBatch>> early_;
+  std::unique_ptr<Frame> frame_;
+  FrameStats project_stats_;
+  int id_ = -1;
+  double heard_ms_ = 0;
+  int64_t malformed_ = 0;
+};
+
+}  // namespace
+
+int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
+  try {
+    Worker w(options, stop);
+    return w.run();
+  } catch (const zmq::error_t& e) {
+    log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
+    return 1;
+  }
+}
+
+}  // namespace ra

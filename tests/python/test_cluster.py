@@ -1,0 +1,217 @@
+"""The render cluster as real processes on loopback: a coordinator and workers started by
+rendasunder-cluster, frames requested by rendasunder-render --coordinator, compared with the
+single-process render of the same inputs."""
+
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import zmq
+
+ROOT = Path(__file__).resolve().parents[2]
+BIN = Path(os.environ.get("RENDASUNDER_BUILD", ROOT / "build")) / "bin"
+ENV = {**os.environ, "ASAN_OPTIONS": "exitcode=86", "UBSAN_OPTIONS": "halt_on_error=1:exitcode=87"}
+
+
+def ct_head():
+    for d in (ROOT.parent / "shared" / "data", ROOT / "data"):
+        if (d / "invesalius_cranium_ct" / "meta.json").exists():
+            return d / "invesalius_cranium_ct"
+    pytest.skip("no CT head dataset (run scripts/setup.sh)")
+
+
+def free_port_pair():
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port < 65000:
+            with socket.socket() as s2:
+                try:
+                    s2.bind(("127.0.0.1", port + 1))
+                    return port
+                except OSError:
+                    continue
+
+
+class Cluster:
+    def __init__(self, tmp_path, workers=3, replication=1, threshold=0.8):
+        self.data = tmp_path / "data"
+        self.data.mkdir(exist_ok=True)
+        link = self.data / "ct"
+        if not link.exists():
+            link.symlink_to(ct_head())
+        self.port = free_port_pair()
+        self.log = open(tmp_path / f"cluster_{self.port}.log", "w")
+        self.proc = subprocess.Popen(
+            [str(BIN / "rendasunder-cluster"), "--workers", str(workers), "--threads", "1",
+             "--replication", str(replication), "--lb-threshold", str(threshold),
+             "--data", str(self.data), "--port", str(self.port)],
+            stdout=self.log, stderr=subprocess.STDOUT, env=ENV)
+        self.url = f"tcp://127.0.0.1:{self.port}"
+        deadline = time.time() + 30
+        while time.time() < deadline:  # ready once every worker has registered
+            if self.render(tmp_path / "ready.ppm", "--size", "16x12", check=False).returncode == 0:
+                text = Path(self.log.name).read_text()
+                if text.count("worker joined") >= workers:
+                    return
+            time.sleep(0.3)
+        raise RuntimeError("cluster did not come up:\n" + Path(self.log.name).read_text())
+
+    def render(self, out, *args, check=True):
+        r = subprocess.run(
+            [str(BIN / "rendasunder-render"), "--coordinator", self.url, "--dataset", "ct",
+             "--data", str(self.data), "--tf", "bone", "--timeout", "30", "--out", str(out),
+             *map(str, args)], capture_output=True, text=True, env=ENV, timeout=120)
+        if check:
+            assert r.returncode == 0, r.stderr
+        return r
+
+    def worker_pids(self):
+        pattern = f"rendasunder-worker --coordinator tcp://127.0.0.1:{self.port + 1} "
+        out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout
+        return [int(p) for p in out.split()]
+
+    def stop(self):
+        self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(timeout=10)
+        self.log.close()
+
+
+def local(out, *args):
+    r = subprocess.run([str(BIN / "rendasunder-render"), "--meta", str(ct_head() / "meta.json"),
+                        "--tf", "bone", "--out", str(out), *map(str, args)],
+                       capture_output=True, text=True, env=ENV, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def ppm(path):
+    data = Path(path).read_bytes()
+    magic, size, maxval, pixels = data.split(b"\n", 3)
+    return size, pixels
+
+
+def max_difference(a, b):
+    (sa, pa), (sb, pb) = ppm(a), ppm(b)
+    assert sa == sb
+    return max(abs(x - y) for x, y in zip(pa, pb))
+
+
+def cameras(n, seed=1):
+    rng = random.Random(seed)
+    return [("--orbit", rng.uniform(0, 360), rng.uniform(-80, 80), rng.uniform(0.3, 3),
+             "--fov", rng.uniform(25, 70)) for _ in range(n)]
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    c = Cluster(tmp_path)
+    yield c
+    c.stop()
+
+
+def test_frames_match_the_single_process_render(cluster, tmp_path):
+    for i, cam in enumerate(cameras(20)):
+        args = (*cam, "--size", "160x120", "--ert", "1")
+        got = cluster.render(tmp_path / f"c{i}.ppm", *args)
+        assert got.returncode == 0
+        want = local(tmp_path / f"l{i}.ppm", *args)
+        assert max_difference(tmp_path / f"c{i}.ppm", want) <= 1, cam
+
+
+def test_stats_carry_the_cluster_figures(cluster, tmp_path):
+    r = cluster.render(tmp_path / "s.jpg", "--orbit", 30, 20, 2, "--size", "200x150", "--stats")
+    line = json.loads(r.stdout.splitlines()[0])
+    for key in ("ms", "samples", "plan_ms", "encode_ms", "tile_bytes", "estimated_balance",
+                "measured_balance", "workers"):
+        assert key in line
+    assert len(line["workers"]) == 3
+    assert (tmp_path / "s.jpg").read_bytes()[:2] == b"\xff\xd8"
+
+
+def test_replication_and_threshold_leave_the_picture_alone(tmp_path):
+    images = {}
+    moved = 0
+    for name, r, threshold in (("r1", 1, 0.8), ("r3", 3, 0.8), ("moving", 1, 0.95)):
+        c = Cluster(tmp_path, replication=r, threshold=threshold)
+        try:
+            for i, cam in enumerate(cameras(6, seed=2)):
+                out = tmp_path / f"{name}_{i}.ppm"
+                res = c.render(out, *cam, "--size", "128x96", "--stats")
+                moved += json.loads(res.stdout)["bricks_moved"] if name == "moving" else 0
+                images.setdefault(i, []).append(out)
+        finally:
+            c.stop()
+    for outs in images.values():
+        assert max_difference(outs[0], outs[1]) <= 1
+        assert max_difference(outs[0], outs[2]) <= 1
+    assert moved > 0
+
+
+def test_a_killed_worker_is_survived(cluster, tmp_path):
+    pids = cluster.worker_pids()
+    assert len(pids) == 3, pids
+    frames = cameras(12, seed=3)
+    start = time.time()
+    recovered_at = None
+    for i, cam in enumerate(frames):
+        if i == 3:
+            os.kill(pids[0], signal.SIGKILL)
+            killed = time.time()
+        args = (*cam, "--size", "128x96")
+        cluster.render(tmp_path / f"k{i}.ppm", *args)
+        if i == 3:
+            recovered_at = time.time() - killed
+        assert max_difference(tmp_path / f"k{i}.ppm", local(tmp_path / f"kl{i}.ppm", *args)) <= 1
+    print(f"frame after the kill arrived {recovered_at:.2f} s later; run took {time.time() - start:.1f} s")
+    assert "is silent: removed" in Path(cluster.log.name).read_text()
+
+
+def test_garbage_on_every_socket_is_dropped(cluster, tmp_path):
+    ctx = zmq.Context.instance()
+    for port in (cluster.port, cluster.port + 1):
+        s = ctx.socket(zmq.DEALER)
+        s.setsockopt(zmq.LINGER, 0)
+        s.connect(f"tcp://127.0.0.1:{port}")
+        s.send(b"\x00\xff garbage \x12\x34")
+        s.send(b"\x0a\x05ab")                    # a truncated protobuf
+        s.send_multipart([b"two", b"frames"])
+        s.close()
+        with socket.create_connection(("127.0.0.1", port)) as raw:  # not even ZeroMQ
+            raw.sendall(os.urandom(4096))
+    time.sleep(0.3)
+    cluster.render(tmp_path / "after.ppm", "--orbit", 10, 10, 2, "--size", "64x48")
+
+
+def test_bad_requests_get_errors(cluster, tmp_path):
+    r = subprocess.run([str(BIN / "rendasunder-render"), "--coordinator", cluster.url, "--dataset",
+                        "nope", "--data", str(cluster.data), "--out", str(tmp_path / "x.png")],
+                       capture_output=True, text=True, env=ENV)
+    assert r.returncode == 1 and "nope" in r.stderr
+    ctx = zmq.Context.instance()
+    s = ctx.socket(zmq.DEALER)
+    s.setsockopt(zmq.LINGER, 0)
+    s.connect(cluster.url)
+    s.send(b"not a frame request")
+    assert s.poll(5000), "no error reply to a malformed request"
+    reply = s.recv()  # a FrameResult whose Error names the problem
+    assert b"frame request" in reply, reply
+    s.close()
+
+
+def test_no_cluster_is_a_clear_error(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "ct").symlink_to(ct_head())
+    r = subprocess.run([str(BIN / "rendasunder-render"), "--coordinator",
+                        f"tcp://127.0.0.1:{free_port_pair()}", "--dataset", "ct", "--data", str(data),
+                        "--timeout", "1", "--out", str(tmp_path / "x.png")],
+                       capture_output=True, text=True, env=ENV)
+    assert r.returncode == 1 and "no answer" in r.stderr
