@@ -215,3 +215,47 @@ def test_no_cluster_is_a_clear_error(tmp_path):
                         "--timeout", "1", "--out", str(tmp_path / "x.png")],
                        capture_output=True, text=True, env=ENV)
     assert r.returncode == 1 and "no answer" in r.stderr
+
+
+def test_workers_survive_a_coordinator_restart(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "ct").symlink_to(ct_head())
+    port = free_port_pair()
+    log = open(tmp_path / "restart.log", "w")
+
+    def coordinator():
+        return subprocess.Popen([str(BIN / "rendasunder-coordinator"), "--data", str(data),
+                                 "--port", str(port)], stdout=log, stderr=subprocess.STDOUT, env=ENV)
+
+    def frame(name):
+        return subprocess.run([str(BIN / "rendasunder-render"), "--coordinator",
+                               f"tcp://127.0.0.1:{port}", "--dataset", "ct", "--data", str(data),
+                               "--size", "64x48", "--timeout", "5", "--out", str(tmp_path / name)],
+                              capture_output=True, text=True, env=ENV)
+
+    def until_ok(name):
+        deadline = time.time() + 20
+        while time.time() < deadline:
+            if frame(name).returncode == 0:
+                return True
+            time.sleep(0.3)
+        return False
+
+    c = coordinator()
+    workers = [subprocess.Popen([str(BIN / "rendasunder-worker"), "--coordinator",
+                                 f"tcp://127.0.0.1:{port + 1}", "--data", str(data), "--threads", "1"],
+                                stdout=log, stderr=subprocess.STDOUT, env=ENV) for _ in range(2)]
+    try:
+        assert until_ok("before.png")
+        c.kill()
+        c.wait()
+        c = coordinator()
+        assert until_ok("after.png"), Path(log.name).read_text()
+        assert "reconnecting" in Path(log.name).read_text()
+    finally:
+        for p in [c, *workers]:
+            p.send_signal(signal.SIGTERM)
+        for p in [c, *workers]:
+            p.wait(timeout=10)
+        log.close()
