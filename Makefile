@@ -13,13 +13,10 @@ build: setup
 	@cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
 	@cmake --build $(BUILD)
 
-# For now: a picture of the bundled dataset (the CT head, face towards +Y, top towards +Z) from
-# the command-line renderer.
+# A local render cluster with the bundled dataset: renders ct_head.png through it, then stays up
+# until Ctrl-C (PORT, WORKERS and RENDASUNDER_DATA override the defaults).
 run: build
-	@$(BUILD)/bin/rendasunder-render --meta $(DATA)/invesalius_cranium_ct/meta.json --tf bone \
-	  --shading --eye 330 560 150 --center 122 122 75 --up 0 0 1 --size 800x600 \
-	  --out ct_head.png --stats
-	@echo "wrote ct_head.png"
+	@bash scripts/run.sh
 
 # Unit and image tests, the same again under AddressSanitizer and UndefinedBehaviorSanitizer,
 # then the Python tests (the CLI as a process, also sanitized; the dataset fetcher).

@@ -68,7 +68,7 @@ class Coordinator {
     while (!stop_) {
       zmq::pollitem_t items[] = {{clients_.handle(), 0, ZMQ_POLLIN, 0},
                                  {workers_.handle(), 0, ZMQ_POLLIN, 0}};
-      zmq::poll(items, 2, std::chrono::milliseconds(o_.heartbeat_ms / 2));
+      ra::poll(items, 2, std::chrono::milliseconds(o_.heartbeat_ms / 2));
       if (items[0].revents & ZMQ_POLLIN) on_clients();
       if (items[1].revents & ZMQ_POLLIN) on_workers();
       double t = now_ms();

@@ -4,6 +4,7 @@
 
 #include <google/protobuf/message.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <string>
@@ -21,6 +22,16 @@ inline zmq::message_t pack(const google::protobuf::Message& m) {
   zmq::message_t out(m.ByteSizeLong());
   m.SerializeToArray(out.data(), int(out.size()));
   return out;
+}
+
+// zmq::poll that treats a signal (EINTR) as a timeout: the caller's loop then sees its stop flag.
+inline int poll(zmq::pollitem_t* items, size_t n, std::chrono::milliseconds timeout) {
+  try {
+    return zmq::poll(items, n, timeout);
+  } catch (const zmq::error_t& e) {
+    if (e.num() == EINTR) return 0;
+    throw;
+  }
 }
 
 inline double now_ms() {

@@ -53,7 +53,7 @@ class Worker {
     while (!stop_) {
       zmq::pollitem_t items[] = {{coordinator_->handle(), 0, ZMQ_POLLIN, 0},
                                  {peers_in_.handle(), 0, ZMQ_POLLIN, 0}};
-      zmq::poll(items, 2, std::chrono::milliseconds(frame_ && !frame_->projected ? 2 : o_.heartbeat_ms / 2));
+      ra::poll(items, 2, std::chrono::milliseconds(frame_ && !frame_->projected ? 2 : o_.heartbeat_ms / 2));
       if (items[0].revents & ZMQ_POLLIN) on_coordinator();
       if (items[1].revents & ZMQ_POLLIN) on_peer();
       if (frame_) step_frame();
