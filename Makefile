@@ -29,7 +29,7 @@ test: build
 	  ctest --output-on-failure -j2
 	@$(PY) -m pytest -q tests/python
 	@RENDASUNDER_BUILD=$(ASAN_BUILD) $(PY) -m pytest -q tests/python/test_render_cli.py \
-	  tests/python/test_cluster.py
+	  tests/python/test_cluster.py tests/python/test_cluster_hosts.py
 
 bench: build
 	@bash bench/run.sh
