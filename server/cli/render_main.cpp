@@ -334,7 +334,8 @@ int render_through_cluster(const Options& o) {
       nlohmann::json workers = nlohmann::json::array();
       for (const ra::WorkerStats& w : c.workers)
         workers.push_back({{"worker", w.worker}, {"project_ms", w.project_ms},
-                           {"composite_ms", w.composite_ms}, {"tile_bytes", w.tile_bytes},
+                           {"composite_ms", w.composite_ms}, {"transfer_ms", w.transfer_ms},
+                           {"tile_bytes", w.tile_bytes},
                            {"bricks", w.bricks}});
       j["workers"] = workers;
       std::printf("%s\n", j.dump().c_str());

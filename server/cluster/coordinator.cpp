@@ -281,6 +281,13 @@ class Coordinator {
       for (const std::string& id : f->workers) plan->add_tile_endpoints(links_[id].tile_endpoint);
       for (int b : f->plan.front_to_back) plan->add_front_to_back(b);
       for (int b : f->plan.projects[w]) plan->add_projects(b);
+      for (const Transfer& t : f->plan.assignment.transfers)
+        if (t.from == w || t.to == w) {
+          auto* x = plan->add_transfers();
+          x->set_brick(t.brick);
+          x->set_from_worker(t.from);
+          x->set_to_worker(t.to);
+        }
       for (const Eviction& e : f->plan.assignment.evictions)
         if (e.worker == w) plan->add_evictions(e.brick);
       send_worker(f->workers[w], m);

@@ -4,6 +4,7 @@
 #include <cstring>
 #include <future>
 #include <map>
+#include <set>
 #include <memory>
 #include <thread>
 
@@ -29,13 +30,17 @@ struct Frame {
   pb::FramePlan plan;
   FramePlan layout;  // regions and ranks, as the compositing step wants them
   RenderSettings settings;
+  Dataset* dataset = nullptr;
+  std::vector<int> projects;
+  std::set<int> awaiting;  // bricks to project that another worker is sending
+  bool launched = false;   // the projection is running
   std::future<Result<FrameStats>> projection;
   std::vector<BrickTile> tiles;
   std::vector<TilePiece> pieces;
   int lasts = 0;  // workers that sent their last batch
   bool projected = false;
-  double started_ms = 0, projected_ms = 0;
-  int64_t tile_bytes = 0;
+  double started_ms = 0, projected_ms = 0, transfer_ms = 0;
+  int64_t tile_bytes = 0, brick_bytes = 0;
 };
 
 class Worker {
@@ -115,15 +120,18 @@ class Worker {
     zmq::message_t msg;
     while (peers_in_.recv(msg, zmq::recv_flags::dontwait)) {
       pb::PeerMessage m;
-      if (!parse(msg, m) || !m.has_tile_batch()) {
+      if (!parse(msg, m) || !(m.has_tile_batch() || m.has_brick_transfer())) {
         ++malformed_;
         log(kName, "warning", -1, id_, "dropped a malformed message from a peer");
         continue;
       }
-      const pb::TileBatch& b = m.tile_batch();
-      if (frame_ && b.frame_id() == frame_->id) take(b);
-      else if (!frame_ || b.frame_id() > frame_->id) early_[b.frame_id()].push_back(b);
-      // else: a batch of an abandoned frame
+      uint64_t frame = m.has_tile_batch() ? m.tile_batch().frame_id() : m.brick_transfer().frame_id();
+      if (frame_ && frame == frame_->id) {
+        if (m.has_tile_batch()) take(m.tile_batch());
+        else receive_brick(m.brick_transfer());
+      } else if (!frame_ || frame > frame_->id) {
+        early_[frame].push_back(std::move(m));
+      }  // else: from an abandoned frame
     }
   }
 
@@ -184,33 +192,98 @@ class Worker {
       int b = plan.front_to_back(i);
       if (b >= 0 && b < int(f->layout.rank.size())) f->layout.rank[b] = i;
     }
-    // Bricks this worker is to hold: loaded from the dataset file (the thesis' alternative to a
-    // transfer when the disk is as near as the network); then the evictions.
-    std::vector<int> projects(plan.projects().begin(), plan.projects().end());
-    for (int b : projects) {
-      if (Status st = d->volume->load(b); !st.ok()) {
-        fail(plan, st.message());
+    f->dataset = d;
+    f->projects.assign(plan.projects().begin(), plan.projects().end());
+    // Transfers first (§6.2): send what others will project, await what this worker will.
+    for (const pb::Transfer& t : plan.transfers()) {
+      if (t.from_worker() == plan.worker()) send_brick(*f, t);
+      else if (t.to_worker() == plan.worker()) f->awaiting.insert(t.brick());
+    }
+    // Bricks nobody sends come from the dataset file: the first time a worker holds them.
+    for (int b : f->projects)
+      if (!f->awaiting.count(b)) {
+        if (Status st = d->volume->load(b); !st.ok()) {
+          fail(plan, st.message());
+          return;
+        }
+      }
+    // Evictions after the sends, never a brick this frame projects.
+    for (int b : plan.evictions())
+      if (std::find(f->projects.begin(), f->projects.end(), b) == f->projects.end() && b >= 0 &&
+          b < int(d->volume->bricks().size()))
+        d->volume->evict(b);
+    frame_ = std::move(f);
+    // Pieces and bricks that came before the plan.
+    auto early = early_.find(frame_->id);
+    if (early != early_.end())
+      for (const auto& m : early->second) {
+        if (m.has_tile_batch()) take(m.tile_batch());
+        else receive_brick(m.brick_transfer());
+      }
+    early_.erase(early_.begin(), early_.upper_bound(frame_->id));
+    launch_if_ready();
+  }
+
+  void send_brick(Frame& f, const pb::Transfer& t) {
+    BrickedVolume& v = *f.dataset->volume;
+    if (t.brick() < 0 || t.brick() >= int(v.bricks().size()) || t.to_worker() < 0 ||
+        t.to_worker() >= f.plan.tile_endpoints_size())
+      return;
+    if (Status st = v.load(t.brick()); !st.ok()) {  // the plan says it holds it; make it so
+      log(kName, "error", (long long)f.id, id_, st.message());
+      return;
+    }
+    pb::PeerMessage m;
+    auto* b = m.mutable_brick_transfer();
+    b->set_frame_id(f.id);
+    b->set_dataset(f.plan.dataset());
+    b->set_brick(t.brick());
+    b->set_from_worker(f.plan.worker());
+    const Brick& brick = v.bricks()[t.brick()];
+    b->set_voxels(v.voxels<uint8_t>(brick), v.brick_bytes(brick));
+    zmq::message_t msg = pack(m);
+    f.brick_bytes += int64_t(msg.size());
+    (void)peer(f.plan.tile_endpoints(t.to_worker())).send(std::move(msg), zmq::send_flags::dontwait);
+  }
+
+  void receive_brick(const pb::BrickTransfer& b) {
+    Frame& f = *frame_;
+    if (!f.awaiting.count(b.brick()) || b.dataset() != f.plan.dataset()) return;
+    Status st = f.dataset->volume->install(b.brick(),
+                                           reinterpret_cast<const uint8_t*>(b.voxels().data()),
+                                           b.voxels().size());
+    if (!st.ok()) {
+      ++malformed_;
+      log(kName, "warning", (long long)f.id, id_, st.message());
+      return;  // it is loaded from the file when the wait runs out
+    }
+    f.awaiting.erase(b.brick());
+  }
+
+  // Projection starts once every awaited brick is here; a sender that does not deliver within
+  // two seconds is replaced by the dataset file.
+  void launch_if_ready() {
+    Frame& f = *frame_;
+    if (f.launched) return;
+    if (!f.awaiting.empty() && now_ms() - f.started_ms < 2000) return;
+    for (int b : f.awaiting) {
+      log(kName, "warning", (long long)f.id, id_,
+          "brick " + std::to_string(b) + " did not arrive; loading it from the dataset file");
+      if (Status st = f.dataset->volume->load(b); !st.ok()) {
+        fail(f.plan, st.message());
         return;
       }
     }
-    for (int b : plan.evictions())
-      if (std::find(projects.begin(), projects.end(), b) == projects.end() && b >= 0 &&
-          b < int(d->volume->bricks().size()))
-        d->volume->evict(b);
-    Camera camera = from_proto(plan.camera());
-    TransferFunction tf = from_proto(plan.transfer_function().body());
-    Renderer* r = d->renderer.get();
-    RenderSettings s = f->settings;
-    f->projection = std::async(std::launch::async, [r, camera, tf, s, projects, tiles = &f->tiles] {
-      return r->project(camera, tf, s, projects, *tiles);
-    });
-    frame_ = std::move(f);
-    // Batches that came before the plan.
-    auto early = early_.find(frame_->id);
-    if (early != early_.end()) {
-      for (const auto& b : early->second) take(b);
-    }
-    early_.erase(early_.begin(), early_.upper_bound(frame_->id));
+    f.awaiting.clear();
+    f.transfer_ms = now_ms() - f.started_ms;
+    Camera camera = from_proto(f.plan.camera());
+    TransferFunction tf = from_proto(f.plan.transfer_function().body());
+    Renderer* r = f.dataset->renderer.get();
+    f.projection = std::async(std::launch::async,
+                              [r, camera, tf, s = f.settings, projects = f.projects, tiles = &f.tiles] {
+                                return r->project(camera, tf, s, projects, *tiles);
+                              });
+    f.launched = true;
   }
 
   void fail(const pb::FramePlan& plan, const std::string& why) {
@@ -238,8 +311,10 @@ class Worker {
   }
 
   void step_frame() {
+    launch_if_ready();
+    if (!frame_) return;
     Frame& f = *frame_;
-    if (!f.projected &&
+    if (f.launched && !f.projected &&
         f.projection.wait_for(std::chrono::seconds(0)) == std::future_status::ready) {
       auto stats = f.projection.get();
       if (!stats.ok()) {
@@ -293,7 +368,8 @@ class Worker {
       to_proto(project_stats_, r->mutable_stats());
       WorkerStats ws;
       ws.worker = f.plan.worker();
-      ws.project_ms = f.projected_ms - f.started_ms;
+      ws.project_ms = f.projected_ms - f.started_ms - f.transfer_ms;
+      ws.transfer_ms = f.transfer_ms;
       ws.composite_ms = composite_ms;
       ws.tile_bytes = f.tile_bytes;
       ws.bricks = int(f.tiles.size());
@@ -313,7 +389,7 @@ class Worker {
   std::string endpoint_;
   std::map<std::string, std::unique_ptr<zmq::socket_t>> peers_;
   std::map<std::string, Dataset> datasets_;
-  std::map<uint64_t, std::vector<pb::TileBatch>> early_;
+  std::map<uint64_t, std::vector<pb::PeerMessage>> early_;
   std::unique_ptr<Frame> frame_;
   FrameStats project_stats_;
   int id_ = -1;

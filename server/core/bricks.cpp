@@ -135,6 +135,18 @@ Status BrickedVolume::load(int brick) {
   return {};
 }
 
+Status BrickedVolume::install(int brick, const uint8_t* stored, size_t bytes) {
+  if (brick < 0 || brick >= int(bricks_.size()))
+    return Status::error("brick " + std::to_string(brick) + " is not in the volume");
+  if (bytes != brick_bytes(bricks_[brick]))
+    return Status::error("brick " + std::to_string(brick) + " arrived with " + std::to_string(bytes) +
+                         " bytes, not " + std::to_string(brick_bytes(bricks_[brick])));
+  if (block_) return {};  // every brick is here already
+  if (!data_[brick]) data_[brick] = allocate_brick(bytes);
+  std::memcpy(data_[brick], stored, bytes);
+  return {};
+}
+
 void BrickedVolume::evict(int brick) {
   if (block_ || !data_[brick]) return;  // bricks built from memory stay
   std::free(data_[brick]);

@@ -52,6 +52,8 @@ class BrickedVolume {
   // Bricks of an opened file come and go (not while a frame renders): load reads the brick's
   // voxels from the file, evict frees them. A volume built from memory has every brick resident.
   Status load(int brick);
+  // Takes a brick's stored voxels (as voxels<T>() gives them) from elsewhere: another worker.
+  Status install(int brick, const uint8_t* stored, size_t bytes);
   void evict(int brick);
   bool resident(int brick) const { return data_[brick] != nullptr; }
   size_t resident_bytes() const;
