@@ -10,4 +10,5 @@ if ! "$PY" -c "import matplotlib, vtk" 2>/dev/null; then
 fi
 "$PY" chapter4.py
 "$PY" chapter5.py
+"$PY" chapter6.py
 "$PY" vtk_peer.py

@@ -305,8 +305,9 @@ int render_through_cluster(const Options& o) {
     req.camera = cams[i];
     req.settings = o.render;
     req.transfer_function = {"cli", 1, tf};
-    req.format = ends_with(o.out, ".jpg") || ends_with(o.out, ".jpeg") ? ra::ImageFormat::jpeg
-                                                                        : ra::ImageFormat::png;
+    // Lossless for .png and .ppm; JPEG otherwise, as the cluster streams frames.
+    req.format = ends_with(o.out, ".png") || ends_with(o.out, ".ppm") ? ra::ImageFormat::png
+                                                                      : ra::ImageFormat::jpeg;
     req.jpeg_quality = o.quality;
     (void)socket.send(zmq::buffer(ra::encode_frame_request(req)), zmq::send_flags::none);
     zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};

@@ -551,7 +551,7 @@ void Renderer::with_kernel(const Frame& f, F&& fn) {
 // Everything a frame needs before the first ray: settings checked, sample table, ray mask,
 // rays, which bricks the transfer function hides, and the screen footprints.
 Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
-                       Frame& f, FrameStats& stats) {
+                       Frame& f, FrameStats& stats, bool rays) {
   if (Status st = validate(camera); !st.ok()) return st;
   if (Status st = validate(s); !st.ok()) return st;
   Vec3 sp = volume_.spacing();
@@ -568,13 +568,13 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   build_ray_mask(s.width, s.height, s.resolution_level, cast_);
   f.cast = cast_.data();
   static const bool cpu_has_packets = packets_supported();
-  const bool packets = s.packets && cpu_has_packets && s.mode == Mode::composite;
+  const bool packets = rays && s.packets && cpu_has_packets && s.mode == Mode::composite;
   if (packets) {
     half_table(f.table, half_table_);
     f.k.half_table = half_table_.data();
     update_occupancy(f.table, s.skip_empty);
   }
-  if (packets || s.partition == Partition::object_blocked) {
+  if (rays && (packets || s.partition == Partition::object_blocked)) {
     // A pixel's ray meets many bricks: make it once.
     rays_.resize(size_t(s.width) * s.height);
 #pragma omp parallel for num_threads(f.threads) schedule(static)
@@ -666,7 +666,7 @@ Result<Renderer::Footprints> Renderer::footprints(const Camera& camera,
                                                   const RenderSettings& s) {
   Frame f(s, camera);
   FrameStats stats;
-  if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
+  if (Status st = begin(camera, tf, s, f, stats, /*rays=*/false); !st.ok()) return st;
   Footprints out;
   out.rect = footprints_;
   for (size_t b = 0; b < footprints_.size(); ++b)

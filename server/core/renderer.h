@@ -120,8 +120,9 @@ class Renderer {
   // Calls fn.template operator()<T, Shade, M>() for the frame's voxel type and kernel.
   template <class F>
   void with_kernel(const Frame& f, F&& fn);
+  // rays: also make the rays and the kernel's tables (not needed for footprints alone).
   Status begin(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
-               Frame& f, FrameStats& stats);
+               Frame& f, FrameStats& stats, bool rays = true);
   template <class T>
   PacketCount march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
                        PixelRect r, Rgba* acc, int stride) const;
