@@ -130,7 +130,9 @@ class Worker {
         if (m.has_tile_batch()) take(m.tile_batch());
         else receive_brick(m.brick_transfer());
       } else if (!frame_ || frame > frame_->id) {
+        // Pieces that came before their plan; a bounded number of frames, the oldest dropped.
         early_[frame].push_back(std::move(m));
+        while (early_.size() > 8) early_.erase(early_.begin());
       }  // else: from an abandoned frame
     }
   }
