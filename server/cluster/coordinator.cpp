@@ -56,6 +56,10 @@ class Coordinator {
         workers_(ctx_, zmq::socket_type::router) {
     clients_.set(zmq::sockopt::linger, 0);
     workers_.set(zmq::sockopt::linger, 0);
+    // libzmq refuses larger frames before allocating them: a peer announcing a huge frame is
+    // disconnected, not obeyed.
+    clients_.set(zmq::sockopt::maxmsgsize, int64_t(kMaxFrameRequestBytes));
+    workers_.set(zmq::sockopt::maxmsgsize, int64_t(kMaxMessageBytes));
     clients_.bind("tcp://" + o.bind + ":" + std::to_string(o.port));
     workers_.bind("tcp://" + o.bind + ":" + std::to_string(o.port + 1));
     log(kName, "info", -1, -1,

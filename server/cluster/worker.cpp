@@ -48,6 +48,7 @@ class Worker {
   Worker(const WorkerOptions& o, const std::atomic<bool>& stop)
       : o_(o), stop_(stop), peers_in_(ctx_, zmq::socket_type::pull) {
     peers_in_.set(zmq::sockopt::rcvhwm, 0);
+    peers_in_.set(zmq::sockopt::maxmsgsize, int64_t(kMaxMessageBytes));  // no huge allocations
     peers_in_.bind("tcp://" + o.host + ":*");
     endpoint_ = peers_in_.get(zmq::sockopt::last_endpoint);
   }
@@ -81,6 +82,7 @@ class Worker {
   void connect() {
     coordinator_ = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::dealer);
     coordinator_->set(zmq::sockopt::linger, 0);
+    coordinator_->set(zmq::sockopt::maxmsgsize, int64_t(kMaxMessageBytes));
     coordinator_->connect(o_.coordinator);
     pb::WorkerMessage m;
     auto* r = m.mutable_registration();

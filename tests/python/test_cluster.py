@@ -5,6 +5,7 @@ single-process render of the same inputs."""
 import json
 import os
 import random
+import re
 import signal
 import socket
 import subprocess
@@ -176,9 +177,13 @@ def test_a_killed_worker_is_survived(cluster, tmp_path):
 
 def test_garbage_on_every_socket_is_dropped(cluster, tmp_path):
     ctx = zmq.Context.instance()
-    for port in (cluster.port, cluster.port + 1):
-        s = ctx.socket(zmq.DEALER)
-        s.setsockopt(zmq.LINGER, 0)
+    tile_ports = [int(p) for p in re.findall(r"tiles at tcp://127\.0\.0\.1:(\d+)",
+                                             Path(cluster.log.name).read_text())]
+    assert len(tile_ports) >= 3
+    for port in (cluster.port, cluster.port + 1, *tile_ports):
+        kind = zmq.PUSH if port in tile_ports else zmq.DEALER
+        s = ctx.socket(kind)
+        s.setsockopt(zmq.LINGER, 200)
         s.connect(f"tcp://127.0.0.1:{port}")
         s.send(b"\x00\xff garbage \x12\x34")
         s.send(b"\x0a\x05ab")                    # a truncated protobuf
