@@ -551,7 +551,7 @@ void Renderer::with_kernel(const Frame& f, F&& fn) {
 // Everything a frame needs before the first ray: settings checked, sample table, ray mask,
 // rays, which bricks the transfer function hides, and the screen footprints.
 Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
-                       Frame& f, FrameStats& stats, bool rays) {
+                       Frame& f, FrameStats& stats, bool rays, const std::vector<int>* only) {
   if (Status st = validate(camera); !st.ok()) return st;
   if (Status st = validate(s); !st.ok()) return st;
   Vec3 sp = volume_.spacing();
@@ -574,15 +574,6 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
     f.k.half_table = half_table_.data();
     update_occupancy(f.table, s.skip_empty);
   }
-  if (rays && (packets || s.partition == Partition::object_blocked)) {
-    // A pixel's ray meets many bricks: make it once.
-    rays_.resize(size_t(s.width) * s.height);
-#pragma omp parallel for num_threads(f.threads) schedule(static)
-    for (int y = 0; y < s.height; ++y)
-      for (int x = 0; x < s.width; ++x)
-        if (cast_[size_t(y) * s.width + x]) rays_[size_t(y) * s.width + x] = f.ray(x, y);
-    f.rays = rays_.data();
-  }
   stats.threads = f.threads;
   const auto& bricks = volume_.bricks();
   f.visible.assign(bricks.size(), 1);
@@ -593,6 +584,26 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
         ++stats.bricks_skipped;
       }
   find_footprints(f);
+  if (rays && (packets || s.partition == Partition::object_blocked)) {
+    // A pixel's ray meets many bricks: make it once, and only where the frame's bricks (all, or
+    // a worker's share) cover the screen.
+    std::vector<int> lo(s.height, s.width), hi(s.height, 0);
+    auto cover = [&](const PixelRect& r) {
+      for (int y = r.y0; y < r.y1; ++y) lo[y] = std::min(lo[y], r.x0), hi[y] = std::max(hi[y], r.x1);
+    };
+    if (only) {
+      for (int b : *only)
+        if (b >= 0 && b < int(footprints_.size())) cover(footprints_[b]);
+    } else {
+      cover({0, 0, s.width, s.height});
+    }
+    rays_.resize(size_t(s.width) * s.height);
+#pragma omp parallel for num_threads(f.threads) schedule(static)
+    for (int y = 0; y < s.height; ++y)
+      for (int x = lo[y]; x < hi[y]; ++x)
+        if (cast_[size_t(y) * s.width + x]) rays_[size_t(y) * s.width + x] = f.ray(x, y);
+    f.rays = rays_.data();
+  }
   return {};
 }
 
@@ -681,7 +692,7 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
   auto start = Clock::now();
   Frame f(s, camera);
   FrameStats stats;
-  if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
+  if (Status st = begin(camera, tf, s, f, stats, /*rays=*/true, &bricks); !st.ok()) return st;
   for (int b : bricks) {
     if (b < 0 || b >= int(volume_.bricks().size()))
       return Status::error("brick " + std::to_string(b) + " is not in the volume");

@@ -120,9 +120,11 @@ class Renderer {
   // Calls fn.template operator()<T, Shade, M>() for the frame's voxel type and kernel.
   template <class F>
   void with_kernel(const Frame& f, F&& fn);
-  // rays: also make the rays and the kernel's tables (not needed for footprints alone).
+  // rays: also make the rays and the kernel's tables (not needed for footprints alone); only:
+  // the bricks the frame projects, if not all (rays are made where their footprints are).
   Status begin(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
-               Frame& f, FrameStats& stats, bool rays = true);
+               Frame& f, FrameStats& stats, bool rays = true,
+               const std::vector<int>* only = nullptr);
   template <class T>
   PacketCount march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
                        PixelRect r, Rgba* acc, int stride) const;
