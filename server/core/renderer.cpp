@@ -711,10 +711,13 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
 
 void Renderer::finish(const TransferFunction& tf, const RenderSettings& s,
                       ImageRGBA& image) const {
+  // Per frame on the coordinator: nothing to do for a full-resolution composite frame.
+  if (s.mode != Mode::mip && s.resolution_level <= 0) return;
   Vec3 sp = volume_.spacing();
   float voxel = std::min({sp.x, sp.y, sp.z});
-  SampleTable table =
-      build_sample_table(tf, volume_.bits(), volume_.value_max(), s.step * voxel, voxel);
+  SampleTable table;
+  if (s.mode == Mode::mip)
+    table = build_sample_table(tf, volume_.bits(), volume_.value_max(), s.step * voxel, voxel);
   std::vector<uint8_t> cast;
   build_ray_mask(s.width, s.height, s.resolution_level, cast);
   finish_image(s.mode, table, s.resolution_level, cast, image);
