@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -41,6 +42,7 @@ rendering:
   --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)
   --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm (grayscale)
+  --print-presets BITS               print every preset for BITS-bit data as one JSON object
 output:
   --out FILE.png|.ppm|.jpg           one frame (with --suite: a pattern such as f%03d.png)
   --quality Q                        JPEG quality (90)
@@ -115,6 +117,16 @@ Options parse(int argc, char** argv) {
     std::string f = a.next_flag();
     if (f == "--help" || f == "-h") {
       std::fputs(kUsage, stdout);
+      std::exit(0);
+    }
+    if (f == "--print-presets") {
+      int bits = a.integer(f);
+      if (bits != 8 && bits != 16) fail("--print-presets needs 8 or 16", 2);
+      std::string out = "{";
+      for (const auto& name : ra::transfer_function_presets())
+        out += (out.size() > 1 ? ", \"" : "\"") + name + "\": " +
+               ra::transfer_function_to_json(*ra::transfer_function_preset(name, (1 << bits) - 1));
+      std::printf("%s}\n", out.c_str());
       std::exit(0);
     }
     if (f == "--meta") o.meta = a.value(f);
@@ -304,7 +316,10 @@ int render_through_cluster(const Options& o) {
     req.dataset = o.dataset;
     req.camera = cams[i];
     req.settings = o.render;
-    req.transfer_function = {"cli", 1, tf};
+    // Named by its content: (id, version) must identify one body for every client.
+    req.transfer_function = {"cli-" + std::to_string(std::hash<std::string>{}(
+                                          ra::transfer_function_to_json(tf))),
+                             1, tf};
     // Lossless for .png and .ppm; JPEG otherwise, as the cluster streams frames.
     req.format = ends_with(o.out, ".png") || ends_with(o.out, ".ppm") ? ra::ImageFormat::png
                                                                       : ra::ImageFormat::jpeg;

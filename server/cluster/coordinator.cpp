@@ -4,6 +4,8 @@
 #include <map>
 #include <memory>
 #include <numeric>
+#include <set>
+#include <utility>
 
 #include "codec.h"
 #include "frame.h"
@@ -15,11 +17,16 @@ namespace {
 
 constexpr const char* kName = "rendasunder-coordinator";
 
+// Transfer functions are cached by (id, version): a client sends a body once per version.
+using TfKey = std::pair<std::string, uint64_t>;
+constexpr size_t kMaxTransferFunctions = 1024;
+
 struct WorkerLink {
   std::string identity;  // ZeroMQ routing id
   std::string tile_endpoint;
   int threads = 1;
   double heard_ms = 0;
+  std::set<TfKey> tfs_sent;  // bodies it has been sent (it caches them)
 };
 
 struct Dataset {
@@ -32,8 +39,10 @@ struct Dataset {
 
 struct Pending {
   std::string client;
+  std::string session;  // the unit of fairness: the client's socket and its session id
   FrameRequest request;
   double arrived_ms = 0;
+  int attempts = 0;  // times it was planned again
 };
 
 // The frame being rendered.
@@ -42,6 +51,7 @@ struct InFlight {
   Pending request;
   std::vector<std::string> workers;  // identities, index = worker in the plan
   FramePlan plan;
+  TransferFunction tf;
   std::vector<ImageRGBA> regions;
   std::vector<bool> received;
   ClusterStats cluster;
@@ -138,12 +148,15 @@ class Coordinator {
         reply_error(client, 0, pb::ERROR_CODE_INVALID_REQUEST, request.message());
         continue;
       }
-      if (int(queue_.size()) >= o_.max_pending) {
+      const std::string session = client + "/" + request->session;
+      int of_session = int(std::count_if(queue_.begin(), queue_.end(),
+                                         [&](const Pending& p) { return p.session == session; }));
+      if (int(queue_.size()) >= o_.max_pending || of_session >= o_.max_pending_per_session) {
         reply_error(client, request->request_id, pb::ERROR_CODE_OVERLOADED,
                     "too many frames pending; retry later");
         continue;
       }
-      queue_.push_back({client, std::move(*request), now_ms()});
+      queue_.push_back({client, session, std::move(*request), now_ms()});
     }
   }
 
@@ -160,6 +173,7 @@ class Coordinator {
       if (m.has_registration()) {
         WorkerLink& w = links_[id];
         w.identity = id;
+        w.tfs_sent.clear();
         w.tile_endpoint = m.registration().tile_endpoint();
         w.threads = m.registration().threads();
         w.heard_ms = now_ms();
@@ -194,12 +208,16 @@ class Coordinator {
         ++it;
       }
     }
-    if (lost_in_frame) {
-      Pending again = std::move(frame_->request);
-      frame_.reset();
-      queue_.push_front(std::move(again));
-      ++replans_;
-    }
+    if (lost_in_frame) replan();
+  }
+
+  // The frame in flight starts again, before anything else queued.
+  void replan() {
+    Pending again = std::move(frame_->request);
+    ++again.attempts;
+    frame_.reset();
+    queue_.push_front(std::move(again));
+    ++replans_;
   }
 
   Dataset* dataset(const std::string& id, std::string& why) {
@@ -222,9 +240,35 @@ class Coordinator {
     return &datasets_.emplace(id, std::move(d)).first->second;
   }
 
+  // A body sent with a request is the truth for its (id, version), even if it differs from what
+  // was cached (a client that reuses a name): workers then get it again.
+  void remember(const TfKey& key, const TransferFunction& body) {
+    auto it = tfs_.find(key);
+    if (it != tfs_.end()) {
+      if (transfer_function_to_json(it->second) == transfer_function_to_json(body)) return;
+      it->second = body;
+      for (auto& [id, link] : links_) link.tfs_sent.erase(key);
+      return;
+    }
+    if (tfs_.size() >= kMaxTransferFunctions) {
+      tfs_.erase(tf_order_.front());
+      tf_order_.pop_front();
+    }
+    tfs_.emplace(key, body);
+    tf_order_.push_back(key);
+  }
+
+  // Sessions take turns: the next frame is the oldest request of the session served longest ago;
+  // a frame planned again goes first.
   void start_next() {
-    Pending p = std::move(queue_.front());
-    queue_.pop_front();
+    auto next = queue_.begin();
+    if (next->attempts == 0)
+      for (auto it = queue_.begin(); it != queue_.end(); ++it)
+        if (served_[it->session] < served_[next->session]) next = it;
+    Pending p = std::move(*next);
+    queue_.erase(next);
+    served_[p.session] = ++turns_;
+    if (served_.size() > 4096) served_.clear();  // forget departed sessions now and then
     const FrameRequest& req = p.request;
     if (links_.empty()) {
       reply_error(p.client, req.request_id, pb::ERROR_CODE_UNAVAILABLE, "no workers are connected");
@@ -236,11 +280,13 @@ class Coordinator {
       reply_error(p.client, req.request_id, pb::ERROR_CODE_UNKNOWN_DATASET, why);
       return;
     }
-    if (req.transfer_function.body) tfs_[req.transfer_function.id] = *req.transfer_function.body;
-    auto tf = tfs_.find(req.transfer_function.id);
+    const TfKey key{req.transfer_function.id, req.transfer_function.version};
+    if (req.transfer_function.body) remember(key, *req.transfer_function.body);
+    auto tf = tfs_.find(key);
     if (tf == tfs_.end()) {
       reply_error(p.client, req.request_id, pb::ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION,
-                  "transfer function '" + req.transfer_function.id + "' not known: send its body");
+                  "transfer function '" + key.first + "' version " + std::to_string(key.second) +
+                      " not known: send its body");
       return;
     }
     auto f = std::make_unique<InFlight>();
@@ -279,8 +325,11 @@ class Coordinator {
       plan->set_brick_edge(d->volume->edge());
       to_proto(req.camera, plan->mutable_camera());
       to_proto(req.settings, plan->mutable_settings());
-      plan->mutable_transfer_function()->set_id(req.transfer_function.id);
-      to_proto(tf->second, plan->mutable_transfer_function()->mutable_body());
+      plan->mutable_transfer_function()->set_id(key.first);
+      plan->mutable_transfer_function()->set_version(key.second);
+      WorkerLink& link = links_[f->workers[w]];
+      if (link.tfs_sent.insert(key).second)
+        to_proto(tf->second, plan->mutable_transfer_function()->mutable_body());
       for (const PixelRect& r : f->plan.regions) to_proto(r, plan->add_regions());
       for (const std::string& id : f->workers) plan->add_tile_endpoints(links_[id].tile_endpoint);
       for (int b : f->plan.front_to_back) plan->add_front_to_back(b);
@@ -296,6 +345,7 @@ class Coordinator {
         if (e.worker == w) plan->add_evictions(e.brick);
       send_worker(f->workers[w], m);
     }
+    f->tf = tf->second;
     f->request = std::move(p);
     frame_ = std::move(f);
   }
@@ -304,6 +354,14 @@ class Coordinator {
     if (!frame_ || r.frame_id() != frame_->frame_id) return;  // late, from a re-planned frame
     const int w = r.worker();
     if (w < 0 || w >= int(frame_->workers.size()) || frame_->received[w]) return;
+    if (r.has_error() && r.error().code() == pb::ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION &&
+        frame_->request.attempts < 3) {
+      // The worker lost a body we sent (it restarted, or the plan was dropped): plan again with
+      // every body resent to it.
+      links_[frame_->workers[w]].tfs_sent.clear();
+      replan();
+      return;
+    }
     if (r.has_error()) {
       finish_with_error(pb::ERROR_CODE_INTERNAL, "worker " + std::to_string(w) + ": " +
                                                      r.error().message());
@@ -341,7 +399,7 @@ class Coordinator {
     ImageRGBA image;
     image.resize(req.settings.width, req.settings.height);
     assemble(f.regions, f.plan.regions, image);
-    d.renderer->finish(tfs_.at(req.transfer_function.id), req.settings, image);
+    d.renderer->finish(f.tf, req.settings, image);
     double t0 = now_ms();
     Image8 rgb = to_rgb8(image, {0, 0, 0});
     auto bytes = req.format == ImageFormat::png
@@ -385,8 +443,11 @@ class Coordinator {
   zmq::socket_t clients_, workers_;
   std::map<std::string, WorkerLink> links_;
   std::map<std::string, Dataset> datasets_;
-  std::map<std::string, TransferFunction> tfs_;
+  std::map<TfKey, TransferFunction> tfs_;
+  std::deque<TfKey> tf_order_;  // oldest first, for eviction
   std::deque<Pending> queue_;
+  std::map<std::string, uint64_t> served_;  // session -> turn it was last served
+  uint64_t turns_ = 0;
   std::unique_ptr<InFlight> frame_;
   uint64_t frames_ = 0;
   int64_t malformed_ = 0, replans_ = 0;

@@ -17,7 +17,8 @@ struct CoordinatorOptions {
   int jpeg_quality = 90;
   int heartbeat_ms = 250;
   int liveness = 4;        // intervals without a message before a worker is dead
-  int max_pending = 16;    // queued frame requests beyond which clients are told to retry
+  int max_pending = 64;    // queued frame requests beyond which clients are told to retry
+  int max_pending_per_session = 4;
 };
 
 int run_coordinator(const CoordinatorOptions& options, const std::atomic<bool>& stop);

@@ -30,6 +30,7 @@ struct Frame {
   pb::FramePlan plan;
   FramePlan layout;  // regions and ranks, as the compositing step wants them
   RenderSettings settings;
+  TransferFunction tf;
   Dataset* dataset = nullptr;
   std::vector<int> projects;
   std::set<int> awaiting;  // bricks to project that another worker is sending
@@ -183,11 +184,25 @@ class Worker {
     f->plan = plan;
     f->started_ms = now_ms();
     auto settings = from_proto(plan.settings());
+    // The coordinator sends a transfer function's body the first time this worker needs it.
+    const auto& ref = plan.transfer_function();
+    const std::pair<std::string, uint64_t> key{ref.id(), ref.version()};
+    if (ref.has_body()) {
+      if (tfs_.size() >= 256) tfs_.clear();
+      tfs_[key] = from_proto(ref.body());
+    }
+    auto tf = tfs_.find(key);
+    if (tf == tfs_.end()) {
+      fail(plan, "transfer function '" + key.first + "' version " + std::to_string(key.second) +
+                     " was never sent", pb::ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION);
+      return;
+    }
     Dataset* d = dataset(plan.dataset(), plan.brick_edge());
-    if (!settings.ok() || !d || !plan.transfer_function().has_body()) {
+    if (!settings.ok() || !d) {
       fail(plan, settings.ok() ? "cannot serve dataset '" + plan.dataset() + "'" : settings.message());
       return;
     }
+    f->tf = tf->second;
     f->settings = *settings;
     f->settings.threads = o_.threads;
     for (const auto& r : plan.regions()) f->layout.regions.push_back(from_proto(r));
@@ -281,7 +296,7 @@ class Worker {
     f.awaiting.clear();
     f.transfer_ms = now_ms() - f.started_ms;
     Camera camera = from_proto(f.plan.camera());
-    TransferFunction tf = from_proto(f.plan.transfer_function().body());
+    TransferFunction tf = f.tf;
     Renderer* r = f.dataset->renderer.get();
     f.projection = std::async(std::launch::async,
                               [r, camera, tf, s = f.settings, projects = f.projects, tiles = &f.tiles] {
@@ -290,13 +305,14 @@ class Worker {
     f.launched = true;
   }
 
-  void fail(const pb::FramePlan& plan, const std::string& why) {
+  void fail(const pb::FramePlan& plan, const std::string& why,
+            pb::ErrorCode code = pb::ERROR_CODE_INTERNAL) {
     log(kName, "error", (long long)plan.frame_id(), id_, why);
     pb::WorkerMessage m;
     auto* r = m.mutable_region_image();
     r->set_frame_id(plan.frame_id());
     r->set_worker(plan.worker());
-    r->mutable_error()->set_code(pb::ERROR_CODE_INTERNAL);
+    r->mutable_error()->set_code(code);
     r->mutable_error()->set_message(why);
     send_coordinator(m);
     frame_.reset();
@@ -393,6 +409,7 @@ class Worker {
   std::string endpoint_;
   std::map<std::string, std::unique_ptr<zmq::socket_t>> peers_;
   std::map<std::string, Dataset> datasets_;
+  std::map<std::pair<std::string, uint64_t>, TransferFunction> tfs_;
   std::map<uint64_t, std::vector<pb::PeerMessage>> early_;
   std::unique_ptr<Frame> frame_;
   FrameStats project_stats_;

@@ -136,6 +136,14 @@ Result<TransferFunction> transfer_function_from_json(const std::string& text) {
   return tf;
 }
 
+std::string transfer_function_to_json(const TransferFunction& tf) {
+  nlohmann::json j = {{"opacity", nlohmann::json::array()}, {"color", nlohmann::json::array()}};
+  for (const auto& p : tf.opacity) j["opacity"].push_back({p.value, p.alpha});
+  for (const auto& p : tf.color) j["color"].push_back({p.value, p.r, p.g, p.b});
+  if (tf.unit_distance > 0) j["unit_distance"] = tf.unit_distance;
+  return j.dump();
+}
+
 Result<TransferFunction> load_transfer_function(const std::string& path) {
   std::ifstream in(path);
   if (!in) return Status::error("cannot open transfer function file '" + path + "'");

@@ -29,6 +29,7 @@ Result<TransferFunction> transfer_function_preset(const std::string& name, int v
 const std::vector<std::string>& transfer_function_presets();
 // {"opacity": [[value, alpha], ...], "color": [[value, r, g, b], ...], "unit_distance": D}
 Result<TransferFunction> transfer_function_from_json(const std::string& text);
+std::string transfer_function_to_json(const TransferFunction& tf);  // the same form
 Result<TransferFunction> load_transfer_function(const std::string& path);
 
 struct Rgba { float r, g, b, a; };

@@ -55,3 +55,19 @@ TEST(TransferFunction, Json) {
 
 }  // namespace
 }  // namespace ra
+
+TEST(TransferFunction, JsonRoundTrip) {
+  auto tf = ra::transfer_function_preset("bone", 255);
+  ASSERT_TRUE(tf.ok());
+  tf->unit_distance = 2;
+  auto back = ra::transfer_function_from_json(ra::transfer_function_to_json(*tf));
+  ASSERT_TRUE(back.ok()) << back.message();
+  ASSERT_EQ(back->opacity.size(), tf->opacity.size());
+  ASSERT_EQ(back->color.size(), tf->color.size());
+  for (size_t i = 0; i < tf->opacity.size(); ++i) {
+    EXPECT_FLOAT_EQ(back->opacity[i].value, tf->opacity[i].value);
+    EXPECT_FLOAT_EQ(back->opacity[i].alpha, tf->opacity[i].alpha);
+  }
+  for (size_t i = 0; i < tf->color.size(); ++i) EXPECT_FLOAT_EQ(back->color[i].g, tf->color[i].g);
+  EXPECT_FLOAT_EQ(back->unit_distance, 2);
+}

@@ -127,6 +127,15 @@ def test_frames_match_the_single_process_render(cluster, tmp_path):
         assert max_difference(tmp_path / f"c{i}.ppm", want) <= 1, cam
 
 
+def test_transfer_functions_are_told_apart(cluster, tmp_path):
+    # Bodies are cached by (id, version) in the coordinator and its workers: two clients with
+    # different transfer functions must each get their own picture.
+    for tf in ("bone", "hot", "bone"):
+        got = cluster.render(tmp_path / f"{tf}.ppm", "--tf", tf, "--size", "96x72") and tmp_path / f"{tf}.ppm"
+        want = local(tmp_path / f"{tf}_local.ppm", "--tf", tf, "--size", "96x72")
+        assert max_difference(got, want) <= 1, tf
+
+
 def test_stats_carry_the_cluster_figures(cluster, tmp_path):
     r = cluster.render(tmp_path / "s.jpg", "--orbit", 30, 20, 2, "--size", "200x150", "--stats")
     line = json.loads(r.stdout.splitlines()[0])

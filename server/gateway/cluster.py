@@ -1,0 +1,182 @@
+"""The gateway's connection to the render cluster's coordinator: FrameRequest out, FrameResult in.
+
+One DEALER socket for the whole gateway; a receiving task hands each FrameResult to the request
+waiting for it. Transfer functions go by (id, version): the body is sent the first time a
+version is used on this connection, and again when the coordinator answers that it does not know
+it (it restarted). A socket monitor tells whether the coordinator is connected, so requests fail
+at once while it is down instead of queueing for it.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from dataclasses import dataclass, field
+
+import zmq
+import zmq.asyncio
+from zmq.utils.monitor import parse_monitor_message
+
+from .errors import ApiError
+from .protocol import render
+
+log = logging.getLogger("rendasunder.gateway")
+
+
+@dataclass
+class TransferFunction:
+    """A transfer function with a name: `id` and `version` identify `body` everywhere."""
+    id: str
+    version: int
+    body: render.TransferFunction
+
+
+@dataclass
+class Frame:
+    image: bytes
+    format: int
+    width: int
+    height: int
+    stats: render.FrameStats
+    render_ms: float  # request sent to result received
+
+
+@dataclass
+class ClusterStatus:
+    connected: bool = False
+    frames: int = 0
+    last_frame_at: float = 0.0
+    workers: list = field(default_factory=list)  # last frame's WorkerStats
+
+
+class Cluster:
+    def __init__(self, endpoint: str, timeout_s: float = 10.0):
+        self.endpoint = endpoint
+        self.timeout_s = timeout_s
+        self.status = ClusterStatus()
+        self._ctx = zmq.asyncio.Context()
+        self._socket: zmq.asyncio.Socket | None = None
+        self._waiting: dict[int, asyncio.Future] = {}
+        self._sent_tfs: set[tuple[str, int]] = set()
+        self._next_id = 0
+        self._tasks: list[asyncio.Task] = []
+        self._connected = asyncio.Event()
+
+    async def start(self) -> None:
+        s = self._ctx.socket(zmq.DEALER)
+        s.setsockopt(zmq.LINGER, 0)
+        s.setsockopt(zmq.IMMEDIATE, 1)   # no queueing for a coordinator that is not there
+        s.setsockopt(zmq.RECONNECT_IVL, 100)
+        s.setsockopt(zmq.RECONNECT_IVL_MAX, 1000)
+        s.setsockopt(zmq.MAXMSGSIZE, 256 << 20)
+        monitor = s.get_monitor_socket(zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED)
+        s.connect(self.endpoint)
+        self._socket = s
+        self._tasks = [asyncio.create_task(self._receive()), asyncio.create_task(self._watch(monitor))]
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            try:
+                await t
+            except (asyncio.CancelledError, Exception):
+                pass
+        if self._socket is not None:
+            self._socket.disable_monitor()
+            self._socket.close(0)
+        self._ctx.term()
+
+    async def wait_connected(self, timeout_s: float) -> bool:
+        try:
+            await asyncio.wait_for(self._connected.wait(), timeout_s)
+            return True
+        except asyncio.TimeoutError:
+            return False
+
+    async def render(self, dataset: str, camera: render.Camera, settings: render.RenderSettings,
+                     tf: TransferFunction, *, png: bool = False, quality: int = 0,
+                     session: str = "", timeout_s: float | None = None) -> Frame:
+        """One frame from the cluster, or an ApiError (UNAVAILABLE when the cluster is down)."""
+        for attempt in range(2):
+            key = (tf.id, tf.version)
+            request = render.FrameRequest(
+                request_id=self._new_id(), dataset=dataset, camera=camera, settings=settings,
+                format=render.IMAGE_FORMAT_PNG if png else render.IMAGE_FORMAT_JPEG,
+                jpeg_quality=quality, session=session)
+            request.transfer_function.id = tf.id
+            request.transfer_function.version = tf.version
+            if key not in self._sent_tfs:
+                request.transfer_function.body.CopyFrom(tf.body)
+            result, ms = await self._exchange(request, timeout_s or self.timeout_s)
+            if result.HasField("error"):
+                if (result.error.code == render.ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION and attempt == 0):
+                    self._sent_tfs.discard(key)
+                    continue
+                raise ApiError(result.error.code, result.error.message)
+            self._sent_tfs.add(key)
+            self.status.frames += 1
+            self.status.last_frame_at = time.time()
+            self.status.workers = list(result.stats.workers)
+            return Frame(result.image, result.format, result.width, result.height, result.stats, ms)
+        raise AssertionError("unreachable")
+
+    # ------------------------------------------------------------------------------------------
+
+    def _new_id(self) -> int:
+        self._next_id += 1
+        return self._next_id
+
+    async def _exchange(self, request: render.FrameRequest,
+                        timeout_s: float) -> tuple[render.FrameResult, float]:
+        if not self.status.connected:
+            raise ApiError(render.ERROR_CODE_UNAVAILABLE,
+                           f"the render cluster at {self.endpoint} is not reachable")
+        future = asyncio.get_running_loop().create_future()
+        self._waiting[request.request_id] = future
+        t0 = time.perf_counter()
+        try:
+            try:
+                await self._socket.send(request.SerializeToString(), flags=zmq.NOBLOCK)
+            except zmq.Again:
+                raise ApiError(render.ERROR_CODE_UNAVAILABLE,
+                               f"the render cluster at {self.endpoint} is not reachable")
+            try:
+                result = await asyncio.wait_for(future, timeout_s)
+            except asyncio.TimeoutError:
+                raise ApiError(render.ERROR_CODE_UNAVAILABLE,
+                               f"the render cluster did not answer within {timeout_s:g} s")
+            return result, (time.perf_counter() - t0) * 1e3
+        finally:
+            self._waiting.pop(request.request_id, None)
+
+    async def _receive(self) -> None:
+        while True:
+            data = await self._socket.recv()
+            result = render.FrameResult()
+            try:
+                result.ParseFromString(data)
+            except Exception:
+                log.warning("dropped a malformed reply from the coordinator (%d bytes)", len(data))
+                continue
+            future = self._waiting.get(result.request_id)
+            if future is not None and not future.done():
+                future.set_result(result)
+
+    async def _watch(self, monitor) -> None:
+        while True:
+            event = parse_monitor_message(await monitor.recv_multipart())
+            if event["event"] == zmq.EVENT_CONNECTED:
+                self.status.connected = True
+                self._connected.set()
+                log.info("connected to the render cluster at %s", self.endpoint)
+            elif event["event"] == zmq.EVENT_DISCONNECTED:
+                self.status.connected = False
+                self._connected.clear()
+                self._sent_tfs.clear()  # a new coordinator knows none of them
+                log.warning("lost the render cluster at %s", self.endpoint)
+                # Whatever was in flight will not come back: fail it now, not at its timeout.
+                for future in list(self._waiting.values()):
+                    if not future.done():
+                        future.set_exception(ApiError(render.ERROR_CODE_UNAVAILABLE,
+                                                      "the render cluster went away mid-frame"))

@@ -1,0 +1,53 @@
+"""Gateway configuration, from the environment (every name starts with RENDASUNDER_)."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _env(name: str, default: str) -> str:
+    return os.environ.get("RENDASUNDER_" + name, default)
+
+
+@dataclass
+class Config:
+    coordinator: str = "tcp://127.0.0.1:7000"      # RENDASUNDER_COORDINATOR
+    data_dir: Path = ROOT / "data"                  # RENDASUNDER_DATA: dataset folders
+    default_dataset: str = "invesalius_cranium_ct"  # RENDASUNDER_DEFAULT_DATASET: /readyz waits for it
+    build_dir: Path = ROOT / "build"                # RENDASUNDER_BUILD: bin/ and python/
+    database: Path = ROOT / "var" / "gateway.sqlite3"  # RENDASUNDER_DB: flight paths, jobs
+    jobs_dir: Path = ROOT / "var" / "jobs"          # RENDASUNDER_JOBS: offline render outputs
+    client_dir: Path = ROOT / "client-web" / "dist" # RENDASUNDER_CLIENT: the built browser client
+    flightpath_dir: Path = ROOT / "flightpaths"     # built-in suites
+    token: str = ""                                 # RENDASUNDER_TOKEN: bearer token, empty = none
+    cors_origins: list[str] = field(default_factory=list)  # RENDASUNDER_CORS_ORIGINS, comma separated
+    max_width: int = 4096                           # RENDASUNDER_MAX_SIZE=WxH
+    max_height: int = 4096
+    frame_timeout_s: float = 10.0                   # a frame not back by then: cluster unavailable
+    target_fps: float = 20.0                        # RENDASUNDER_TARGET_FPS: held while moving
+    still_after_s: float = 0.15                     # no camera update for this long: refine
+    job_share: float = 0.25                         # RENDASUNDER_JOB_SHARE: of the cluster, with live sessions
+    max_message_bytes: int = 64 * 1024              # WebSocket messages from clients
+    flood_messages_per_s: int = 400                 # beyond: coalesced; 3 s of it: closed
+    in_flight_per_session: int = 2
+
+    @classmethod
+    def from_env(cls) -> "Config":
+        c = cls()
+        c.coordinator = _env("COORDINATOR", c.coordinator)
+        c.data_dir = Path(_env("DATA", str(c.data_dir))).resolve()
+        c.default_dataset = _env("DEFAULT_DATASET", c.default_dataset)
+        c.build_dir = Path(_env("BUILD", str(c.build_dir))).resolve()
+        c.database = Path(_env("DB", str(c.database)))
+        c.jobs_dir = Path(_env("JOBS", str(c.jobs_dir)))
+        c.client_dir = Path(_env("CLIENT", str(c.client_dir)))
+        c.token = _env("TOKEN", "")
+        c.cors_origins = [o.strip() for o in _env("CORS_ORIGINS", "").split(",") if o.strip()]
+        w, _, h = _env("MAX_SIZE", f"{c.max_width}x{c.max_height}").partition("x")
+        c.max_width, c.max_height = int(w), int(h)
+        c.target_fps = float(_env("TARGET_FPS", str(c.target_fps)))
+        c.job_share = float(_env("JOB_SHARE", str(c.job_share)))
+        return c

@@ -1,0 +1,144 @@
+"""The datasets a gateway offers: the folders of its data directory that hold a meta.json.
+
+The dataset id is the folder name, as for the coordinator. meta.json is read the way the core's
+read_meta reads it (raw_file, dims, dtype uint8|uint16, spacing_mm or spacing). The value
+histogram is computed once per dataset, from at most ~16 M voxels spread over the whole volume.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ApiError, invalid
+from .protocol import render
+
+ID = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")  # a folder name, never a path
+HISTOGRAM_BINS = 256
+_HISTOGRAM_SAMPLES = 16 << 20
+
+
+def check_id(value: str, what: str) -> str:
+    if not ID.match(value) or ".." in value:
+        raise invalid(f"{what} '{value[:64]}' is not a valid id (letters, digits, _ . -)")
+    return value
+
+
+@dataclass
+class Dataset:
+    id: str
+    dims: tuple[int, int, int]
+    spacing: tuple[float, float, float]
+    bits: int
+    raw: Path
+    bytes: int
+    modality: str = ""
+    _histogram: list[int] | None = None
+
+    @property
+    def value_max(self) -> int:
+        return (1 << self.bits) - 1
+
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions of the first and last voxel centres (the core's VolumeBox)."""
+        hi = (np.array(self.dims, float) - 1) * np.array(self.spacing, float)
+        return np.zeros(3), hi
+
+    def histogram(self) -> list[int]:
+        """Counts of voxel values in HISTOGRAM_BINS equal bins over [0, value_max]."""
+        if self._histogram is None:
+            dtype = np.uint8 if self.bits == 8 else np.dtype("<u2")
+            v = np.memmap(self.raw, dtype=dtype, mode="r", shape=self.dims[::-1])
+            stride = max(1, math.ceil((v.size / _HISTOGRAM_SAMPLES) ** (1 / 3)))
+            sample = np.asarray(v[::stride, ::stride, ::stride]).ravel()
+            counts, _ = np.histogram(sample, bins=HISTOGRAM_BINS, range=(0, self.value_max + 1))
+            self._histogram = (counts * stride**3).astype(int).tolist()
+        return self._histogram
+
+    def summary(self) -> dict:
+        return {"id": self.id, "dims": list(self.dims), "spacing": list(self.spacing),
+                "bits": self.bits, "bytes": self.bytes, "modality": self.modality}
+
+    def details(self) -> dict:
+        lo, hi = self.box()
+        return {**self.summary(), "value_max": self.value_max,
+                "box": {"lo": lo.tolist(), "hi": hi.tolist()},
+                "histogram": {"bins": HISTOGRAM_BINS, "range": [0, self.value_max + 1],
+                              "counts": self.histogram()}}
+
+
+def read_dataset(folder: Path) -> Dataset:
+    """One dataset from its folder, or a ValueError naming what is wrong with its meta.json."""
+    meta_path = folder / "meta.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{meta_path}: {e}")
+    if not isinstance(meta, dict) or not isinstance(meta.get("raw_file"), str):
+        raise ValueError(f"{meta_path}: missing string 'raw_file'")
+    dims = meta.get("dims")
+    if not (isinstance(dims, list) and len(dims) == 3 and all(isinstance(d, int) and d >= 2 for d in dims)):
+        raise ValueError(f"{meta_path}: 'dims' must be an array of 3 integers")
+    bits = {"uint8": 8, "uint16": 16}.get(meta.get("dtype", "uint8"))
+    if bits is None:
+        raise ValueError(f"{meta_path}: unsupported dtype '{meta.get('dtype')}' (uint8 or uint16)")
+    spacing = meta.get("spacing_mm", meta.get("spacing", [1, 1, 1]))
+    if not (isinstance(spacing, list) and len(spacing) == 3 and
+            all(isinstance(s, (int, float)) and s > 0 and math.isfinite(s) for s in spacing)):
+        raise ValueError(f"{meta_path}: spacing must be 3 positive numbers")
+    raw = folder / meta["raw_file"]
+    expected = dims[0] * dims[1] * dims[2] * bits // 8
+    size = raw.stat().st_size if raw.exists() else -1
+    if size != expected:
+        raise ValueError(f"{raw}: {size} bytes on disk, {expected} expected from dims and dtype"
+                         if size >= 0 else f"{raw}: missing")
+    return Dataset(folder.name, tuple(dims), tuple(float(s) for s in spacing), bits, raw, expected,
+                   str(meta.get("modality", "")))
+
+
+class Catalogue:
+    """Datasets by id, re-read when the data directory changes."""
+
+    def __init__(self, data_dir: Path):
+        self.data_dir = data_dir
+        self._lock = threading.Lock()
+        self._by_id: dict[str, Dataset] = {}
+        self._problems: dict[str, str] = {}
+        self.refresh()
+
+    def refresh(self) -> None:
+        found, problems = {}, {}
+        if self.data_dir.is_dir():
+            for folder in sorted(self.data_dir.iterdir()):
+                if (folder / "meta.json").exists() and ID.match(folder.name):
+                    old = self._by_id.get(folder.name)
+                    try:
+                        found[folder.name] = old if old else read_dataset(folder)
+                    except (ValueError, OSError) as e:
+                        problems[folder.name] = str(e)
+        with self._lock:
+            self._by_id, self._problems = found, problems
+
+    def all(self) -> list[Dataset]:
+        with self._lock:
+            return list(self._by_id.values())
+
+    def get(self, dataset_id: str) -> Dataset:
+        check_id(dataset_id, "dataset")
+        with self._lock:
+            d = self._by_id.get(dataset_id)
+            problem = self._problems.get(dataset_id)
+        if d is None:
+            self.refresh()
+            with self._lock:
+                d = self._by_id.get(dataset_id)
+                problem = self._problems.get(dataset_id)
+        if d is None:
+            why = f": {problem}" if problem else ""
+            raise ApiError(render.ERROR_CODE_UNKNOWN_DATASET, f"unknown dataset '{dataset_id}'{why}")
+        return d

@@ -1,0 +1,137 @@
+"""What the REST routes, the WebSocket sessions and the offline jobs share: the configuration,
+the datasets, the presets, the cluster connection, the store and the metrics, plus the
+validation of render parameters that every door applies the same way."""
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+
+from . import cameras
+from .cluster import Cluster, Frame, TransferFunction
+from .config import Config
+from .datasets import Catalogue, Dataset
+from .errors import ApiError, invalid
+from .metrics import Metrics
+from .protocol import render
+from .store import Store
+from .transfer_functions import Presets, named, validate_json
+
+log = logging.getLogger("rendasunder.gateway")
+
+MODES = {"composite": render.MODE_COMPOSITE, "mip": render.MODE_MIP}
+
+
+class Service:
+    def __init__(self, config: Config):
+        self.config = config
+        self.datasets = Catalogue(config.data_dir)
+        self.presets = Presets(config.build_dir / "bin" / "rendasunder-render")
+        self.cluster = Cluster(config.coordinator, config.frame_timeout_s)
+        self.store = Store(config.database)
+        self.metrics = Metrics()
+        self.builtin_paths = cameras.builtin_paths(config.flightpath_dir)
+        self.ready = False           # the default dataset has rendered through the cluster
+        self.ready_reason = "starting"
+        self.live_sessions = 0
+        self.last_live_frame = 0.0   # time.time() of the last live frame, for the jobs' share
+        self._probe: asyncio.Task | None = None
+
+    async def start(self) -> None:
+        await self.cluster.start()
+        self._probe = asyncio.create_task(self._readiness())
+
+    async def stop(self) -> None:
+        if self._probe:
+            self._probe.cancel()
+        await self.cluster.stop()
+        self.store.close()
+
+    async def _readiness(self) -> None:
+        """Ready once the default dataset (or the first one) renders a small frame."""
+        while True:
+            try:
+                ds = self.default_dataset()
+                await self.render(ds, cameras.orbit(ds.box(), 30, 20, 3), self.settings(64, 48),
+                                  self.preset("grayscale", ds), kind="probe", timeout_s=30)
+                if not self.ready:
+                    log.info("ready: dataset '%s' renders through the cluster", ds.id)
+                self.ready, self.ready_reason = True, ""
+                await asyncio.sleep(5)
+            except ApiError as e:
+                self.ready, self.ready_reason = False, e.message
+                await asyncio.sleep(0.5)
+
+    def default_dataset(self) -> Dataset:
+        try:
+            return self.datasets.get(self.config.default_dataset)
+        except ApiError:
+            every = self.datasets.all()
+            if not every:
+                raise ApiError(render.ERROR_CODE_UNAVAILABLE,
+                               f"no datasets in {self.config.data_dir}")
+            return every[0]
+
+    # -- validation shared by every door --------------------------------------------------------
+
+    def check_size(self, width, height) -> tuple[int, int]:
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in (width, height)):
+            raise invalid("width and height must be integers")
+        if width < 1 or height < 1:
+            raise invalid(f"image size {width}x{height} must be at least 1x1")
+        if width > self.config.max_width or height > self.config.max_height:
+            raise ApiError(render.ERROR_CODE_TOO_LARGE,
+                           f"image size {width}x{height} exceeds the maximum "
+                           f"{self.config.max_width}x{self.config.max_height}")
+        return width, height
+
+    @staticmethod
+    def check_quality(quality) -> int:
+        if not isinstance(quality, int) or isinstance(quality, bool) or not 1 <= quality <= 100:
+            raise invalid(f"quality must be an integer from 1 to 100, not {quality!r}")
+        return quality
+
+    def settings(self, width: int, height: int, *, step: float | None = None, shading=False,
+                 mode: str = "composite", level: int = 0, ert: float | None = None) -> render.RenderSettings:
+        width, height = self.check_size(width, height)
+        s = render.RenderSettings(width=width, height=height, shading=bool(shading),
+                                  resolution_level=level)
+        if mode not in MODES:
+            raise invalid(f"mode must be one of {', '.join(MODES)}, not '{str(mode)[:32]}'")
+        s.mode = MODES[mode]
+        if step is not None:
+            if not isinstance(step, (int, float)) or not math.isfinite(step) or not 0.01 <= step <= 100:
+                raise invalid("step must be between 0.01 and 100 voxels")
+            s.step = float(step)
+        if ert is not None:
+            if not isinstance(ert, (int, float)) or not math.isfinite(ert) or not 0 < ert <= 1:
+                raise invalid("ert (early termination opacity) must be in (0, 1]")
+            s.ert = float(ert)
+        return s
+
+    def preset(self, name: str, ds: Dataset) -> TransferFunction:
+        body = self.presets.get(name, ds.bits)
+        return TransferFunction(f"preset-{name}-{ds.bits}", 1, named(body).body)
+
+    def transfer_function(self, tf, ds: Dataset) -> TransferFunction:
+        """A preset name or the CLI's JSON form."""
+        if tf is None:
+            return self.preset("grayscale", ds)
+        if isinstance(tf, str):
+            return self.preset(tf, ds)
+        return named(validate_json(tf))
+
+    async def render(self, ds: Dataset, camera: dict, settings: render.RenderSettings,
+                     tf: TransferFunction, *, png=False, quality=0, session="", kind="snapshot",
+                     timeout_s=None) -> Frame:
+        t0 = time.perf_counter()
+        try:
+            frame = await self.cluster.render(ds.id, cameras.to_proto(camera), settings, tf, png=png,
+                                              quality=quality, session=session, timeout_s=timeout_s)
+        except ApiError as e:
+            self.metrics.errors.labels(render.ErrorCode.Name(e.code)).inc()
+            raise
+        if kind != "probe":
+            self.metrics.frame(kind, time.perf_counter() - t0, frame.stats)
+        return frame

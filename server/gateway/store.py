@@ -1,0 +1,140 @@
+"""Saved flight paths and offline render jobs, in SQLite (one file; survives restarts).
+
+Flight paths are stored in world space: {"t": seconds, "camera": {eye, center, up, fov, ...}} per
+keyframe. The thesis' suites are built in, read-only, and listed beside the saved ones.
+"""
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+import uuid
+from pathlib import Path
+
+from .errors import ApiError, invalid, not_found
+from .protocol import render
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS flight_paths (
+  id TEXT PRIMARY KEY,
+  name TEXT NOT NULL,
+  dataset TEXT,
+  keyframes TEXT NOT NULL,
+  created REAL NOT NULL,
+  updated REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS jobs (
+  id TEXT PRIMARY KEY,
+  spec TEXT NOT NULL,
+  status TEXT NOT NULL,
+  done INTEGER NOT NULL DEFAULT 0,
+  total INTEGER NOT NULL,
+  error TEXT,
+  created REAL NOT NULL,
+  finished REAL
+);
+"""
+
+MAX_NAME = 200
+
+
+def check_name(name) -> str:
+    if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME:
+        raise invalid(f"a name must be a non-empty string of at most {MAX_NAME} characters")
+    return name.strip()
+
+
+class Store:
+    def __init__(self, path: Path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.executescript(_SCHEMA)
+        self._lock = threading.Lock()
+
+    def close(self) -> None:
+        self._db.close()
+
+    def _rows(self, sql: str, *args) -> list[sqlite3.Row]:
+        with self._lock:
+            cur = self._db.execute(sql, args)
+            cur.row_factory = sqlite3.Row
+            return cur.fetchall()
+
+    # -- flight paths ----------------------------------------------------------------------------
+
+    def create_path(self, name: str, keyframes: list[dict], dataset: str | None) -> dict:
+        now = time.time()
+        pid = uuid.uuid4().hex
+        self._rows("INSERT INTO flight_paths VALUES (?, ?, ?, ?, ?, ?)", pid, check_name(name),
+                   dataset, json.dumps(keyframes), now, now)
+        return self.get_path(pid)
+
+    def list_paths(self) -> list[dict]:
+        return [self._path(r, with_keyframes=False)
+                for r in self._rows("SELECT * FROM flight_paths ORDER BY created")]
+
+    def get_path(self, pid: str) -> dict:
+        rows = self._rows("SELECT * FROM flight_paths WHERE id = ?", pid)
+        if not rows:
+            raise not_found(f"no flight path '{pid[:64]}'")
+        return self._path(rows[0], with_keyframes=True)
+
+    def rename_path(self, pid: str, name: str) -> dict:
+        self.get_path(pid)
+        self._rows("UPDATE flight_paths SET name = ?, updated = ? WHERE id = ?", check_name(name),
+                   time.time(), pid)
+        return self.get_path(pid)
+
+    def delete_path(self, pid: str) -> None:
+        self.get_path(pid)
+        self._rows("DELETE FROM flight_paths WHERE id = ?", pid)
+
+    @staticmethod
+    def _path(r: sqlite3.Row, with_keyframes: bool) -> dict:
+        keyframes = json.loads(r["keyframes"])
+        out = {"id": r["id"], "name": r["name"], "dataset": r["dataset"], "builtin": False,
+               "space": "world", "frames": len(keyframes),
+               "duration": keyframes[-1]["t"] if keyframes else 0.0,
+               "created": r["created"], "updated": r["updated"]}
+        if with_keyframes:
+            out["keyframes"] = keyframes
+        return out
+
+    # -- jobs ------------------------------------------------------------------------------------
+
+    def create_job(self, spec: dict, total: int) -> dict:
+        jid = uuid.uuid4().hex
+        self._rows("INSERT INTO jobs (id, spec, status, total, created) VALUES (?, ?, 'queued', ?, ?)",
+                   jid, json.dumps(spec), total, time.time())
+        return self.get_job(jid)
+
+    def get_job(self, jid: str) -> dict:
+        rows = self._rows("SELECT * FROM jobs WHERE id = ?", jid)
+        if not rows:
+            raise not_found(f"no render job '{jid[:64]}'")
+        return self._job(rows[0])
+
+    def list_jobs(self) -> list[dict]:
+        return [self._job(r) for r in self._rows("SELECT * FROM jobs ORDER BY created")]
+
+    def update_job(self, jid: str, **fields) -> None:
+        if fields.get("status") in ("done", "failed", "cancelled"):
+            fields["finished"] = time.time()
+        sets = ", ".join(f"{k} = ?" for k in fields)
+        self._rows(f"UPDATE jobs SET {sets} WHERE id = ?", *fields.values(), jid)
+
+    def unfinished_jobs(self) -> list[dict]:
+        return [self._job(r) for r in
+                self._rows("SELECT * FROM jobs WHERE status IN ('queued', 'running') ORDER BY created")]
+
+    @staticmethod
+    def _job(r: sqlite3.Row) -> dict:
+        return {"id": r["id"], **json.loads(r["spec"]), "status": r["status"], "done": r["done"],
+                "total": r["total"], "error": r["error"], "created": r["created"],
+                "finished": r["finished"]}
+
+
+def conflict(message: str) -> ApiError:
+    return ApiError(render.ERROR_CODE_CONFLICT, message)

@@ -1,0 +1,96 @@
+"""Transfer functions: the core's presets (asked of `rendasunder-render --print-presets`, so
+there is one definition of each), the CLI's JSON form, and conversion to protobuf.
+
+JSON form, as the CLI reads it: {"opacity": [[value, alpha], ...], "color": [[value, r, g, b], ...],
+"unit_distance": D}.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+from pathlib import Path
+
+from .cluster import TransferFunction
+from .errors import ApiError, invalid
+from .protocol import render
+
+MAX_POINTS = 4096  # kMaxTransferFunctionPoints
+
+
+def validate_json(doc) -> dict:
+    """The core's validate(TransferFunction) on the JSON form; raises an ApiError."""
+    if not isinstance(doc, dict):
+        raise invalid("transfer function must be a JSON object with \"opacity\" and \"color\"")
+    def rows(key, n, what):
+        value = doc.get(key)
+        if not isinstance(value, list) or not value:
+            raise invalid(f"transfer function needs \"{key}\": [{what}, ...]")
+        if len(value) > MAX_POINTS:
+            raise invalid(f"transfer function has more than {MAX_POINTS} {key} points")
+        out = []
+        for row in value:
+            if (not isinstance(row, list) or len(row) != n or
+                    not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in row)):
+                raise invalid(f"{key} points must be [{what}]")
+            if not all(math.isfinite(x) for x in row):
+                raise invalid(f"transfer function {key} must be finite numbers")
+            if not all(0 <= x <= 1 for x in row[1:]):
+                raise invalid(f"transfer function {key} components must be within [0, 1]")
+            out.append([float(x) for x in row])
+        if any(b[0] < a[0] for a, b in zip(out, out[1:])):
+            raise invalid("transfer function points must be sorted by value")
+        return out
+    result = {"opacity": rows("opacity", 2, "value, alpha"), "color": rows("color", 4, "value, r, g, b")}
+    unit = doc.get("unit_distance", 0)
+    if not isinstance(unit, (int, float)) or isinstance(unit, bool) or not math.isfinite(unit):
+        raise invalid("unit_distance must be a finite number")
+    if unit > 0:
+        result["unit_distance"] = float(unit)
+    return result
+
+
+def to_proto(doc: dict) -> render.TransferFunction:
+    p = render.TransferFunction(unit_distance=doc.get("unit_distance", 0))
+    for v, a in doc["opacity"]:
+        p.opacity.add(value=v, alpha=a)
+    for v, r, g, b in doc["color"]:
+        p.color.add(value=v, r=r, g=g, b=b)
+    return p
+
+
+def from_proto(p: render.TransferFunction) -> dict:
+    doc = {"opacity": [[o.value, o.alpha] for o in p.opacity],
+           "color": [[c.value, c.r, c.g, c.b] for c in p.color]}
+    if p.unit_distance > 0:
+        doc["unit_distance"] = p.unit_distance
+    return doc
+
+
+def named(doc: dict) -> TransferFunction:
+    """A transfer function named by its content: the same points are never sent twice."""
+    digest = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:24]
+    return TransferFunction(f"h-{digest}", 1, to_proto(doc))
+
+
+class Presets:
+    """The core's presets for 8- and 16-bit data."""
+
+    def __init__(self, render_binary: Path):
+        self._by_bits = {}
+        for bits in (8, 16):
+            out = subprocess.run([str(render_binary), "--print-presets", str(bits)],
+                                 capture_output=True, text=True, check=True, timeout=30).stdout
+            self._by_bits[bits] = json.loads(out)
+        self.names = list(self._by_bits[8])
+
+    def get(self, name: str, bits: int) -> dict:
+        try:
+            return self._by_bits[bits][name]
+        except KeyError:
+            raise ApiError(render.ERROR_CODE_NOT_FOUND,
+                           f"unknown transfer function preset '{name[:64]}' ({', '.join(self.names)})")
+
+    def all(self, bits: int) -> dict[str, dict]:
+        return dict(self._by_bits[bits])

@@ -1,0 +1,569 @@
+"""The gateway as real processes: python -m gateway in front of a real render cluster
+(rendasunder-cluster on loopback), spoken to over HTTP and WebSocket as a browser or a script
+would."""
+from __future__ import annotations
+
+import json
+import math
+import signal
+import struct
+import subprocess
+import threading
+import time
+import zipfile
+import zlib
+from pathlib import Path
+
+import httpx
+import pytest
+from websockets.exceptions import ConnectionClosed
+
+from gateway_harness import Gateway, Live, camera, free_port, rpb, spb
+from test_cluster import BIN, ENV, Cluster, ct_head, free_port_pair
+
+CT_CENTRE = (122.02, 122.02, 80.25)
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    work = tmp_path_factory.mktemp("gateway")
+    cluster = Cluster(work, workers=2)
+    gateway = Gateway(work, cluster.url, cluster.data)
+    yield cluster, gateway
+    gateway.stop()
+    cluster.stop()
+
+
+@pytest.fixture
+def gw(stack):
+    return stack[1]
+
+
+def png_pixels(data: bytes) -> tuple[int, int, bytes]:
+    """Decodes the 8-bit RGB PNGs the core writes (no palette, no interlace)."""
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    pos, idat, w = 8, b"", 0
+    while pos < len(data):
+        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        chunk = data[pos + 8:pos + 8 + n]
+        if kind == b"IHDR":
+            w, h, depth, colour = struct.unpack(">IIBB", chunk[:10])
+            assert depth == 8 and colour in (2, 6)
+            bpp = 3 if colour == 2 else 4
+        elif kind == b"IDAT":
+            idat += chunk
+        pos += 12 + n
+    raw, stride, out, prev = zlib.decompress(idat), w * bpp, bytearray(), bytearray(w * bpp)
+    for y in range(h):
+        f, line = raw[y * (stride + 1)], bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
+        for i in range(stride):
+            a = line[i - bpp] if i >= bpp else 0
+            b, c = prev[i], prev[i - bpp] if i >= bpp else 0
+            if f == 1: line[i] = (line[i] + a) & 255
+            elif f == 2: line[i] = (line[i] + b) & 255
+            elif f == 3: line[i] = (line[i] + (a + b) // 2) & 255
+            elif f == 4:
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                line[i] = (line[i] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
+        out += line
+        prev = line
+    return w, h, bytes(out)
+
+
+def assert_same_picture(png_a: bytes, png_b: bytes) -> None:
+    """The cluster's own bar (test_cluster.py): the same picture up to 1/255 per channel. Frames
+    of one scene may be planned differently (bricks move as costs are learnt), and tile pieces
+    are half precision, so the last bit of a channel may differ between two plans."""
+    (w, h, a), (w2, h2, b) = png_pixels(png_a), png_pixels(png_b)
+    assert (w, h) == (w2, h2)
+    assert max(abs(x - y) for x, y in zip(a, b)) <= 1
+
+
+def cluster_render(cluster, out: Path, *args) -> bytes:
+    cluster.render(out, *args)
+    return out.read_bytes()
+
+
+# -- REST ---------------------------------------------------------------------------------------
+
+def test_datasets_are_listed_with_their_histogram(gw):
+    r = gw.get("/api/v1/datasets")
+    assert r.status_code == 200
+    (ct,) = [d for d in r.json()["datasets"] if d["id"] == "ct"]
+    assert ct["dims"] == [256, 256, 108] and ct["bits"] == 8 and ct["bytes"] == 256 * 256 * 108
+    assert ct["spacing"] == pytest.approx([0.9570312, 0.9570312, 1.5])
+    counts = ct["histogram"]["counts"]
+    assert len(counts) == 256 and sum(counts) == pytest.approx(ct["bytes"], rel=0.05)
+    assert gw.get("/api/v1/datasets/ct").json()["histogram"]["counts"] == counts
+
+
+def test_presets_come_from_the_core(gw):
+    presets = gw.get("/api/v1/presets").json()["presets"]
+    assert set(presets) == {"grayscale", "bone", "hot", "viridis", "cool-warm"}
+    out = subprocess.run([str(BIN / "rendasunder-render"), "--print-presets", "16"],
+                         capture_output=True, text=True, check=True).stdout
+    assert gw.get("/api/v1/presets?bits=16").json()["presets"] == json.loads(out)
+
+
+def test_snapshot_get_equals_the_cluster_render(stack, tmp_path):
+    cluster, gw = stack
+    r = gw.get("/api/v1/datasets/ct/snapshot", params={
+        "azimuth": 40, "elevation": 25, "distance": 2.5, "width": 240, "height": 180,
+        "format": "png", "tf": "bone", "shading": "true"})
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    want = cluster_render(cluster, tmp_path / "want.png", "--orbit", 40, 25, 2.5, "--size",
+                          "240x180", "--shading")
+    # (The gateway places the orbit camera in double precision, the CLI in single.)
+    assert_same_picture(r.content, want)
+
+
+def test_snapshot_post_equals_the_cluster_render(stack, tmp_path):
+    cluster, gw = stack
+    tf = {"opacity": [[0, 0], [70, 0], [120, 0.3], [255, 0.8]],
+          "color": [[0, 0.1, 0.1, 0.3], [128, 0.9, 0.5, 0.2], [255, 1, 1, 0.9]]}
+    eye, up = [300.0, 420.0, 200.0], [0.0, 0.0, 1.0]
+    r = gw.post("/api/v1/datasets/ct/snapshot", json={
+        "camera": {"eye": eye, "center": list(CT_CENTRE), "up": up, "fov": 40},
+        "tf": tf, "width": 200, "height": 160, "format": "png"})
+    assert r.status_code == 200, r.text
+    (tmp_path / "tf.json").write_text(json.dumps(tf))
+    want = tmp_path / "want.png"
+    subprocess.run([str(BIN / "rendasunder-render"), "--coordinator", cluster.url, "--dataset", "ct",
+                    "--data", str(cluster.data), "--tf", str(tmp_path / "tf.json"),
+                    "--eye", *map(str, eye), "--center", *map(str, CT_CENTRE), "--up", *map(str, up),
+                    "--fov", "40", "--size", "200x160", "--out", str(want)], check=True, env=ENV)
+    assert_same_picture(r.content, want.read_bytes())
+    jpeg = gw.post("/api/v1/datasets/ct/snapshot", json={
+        "camera": {"eye": eye, "center": list(CT_CENTRE), "up": up}, "format": "jpeg",
+        "quality": 50, "width": 64, "height": 48})
+    assert jpeg.headers["content-type"] == "image/jpeg" and jpeg.content[:2] == b"\xff\xd8"
+
+
+CAM = {"eye": [300, 420, 200], "center": list(CT_CENTRE), "up": [0, 0, 1]}
+BAD_REST = [
+    ("get", "/api/v1/datasets/nope", None, 404, "unknown_dataset"),
+    ("get", "/api/v1/datasets/nope/snapshot", None, 404, "unknown_dataset"),
+    ("get", "/api/v1/datasets/..%2F..%2Fetc/snapshot", None, 404, "not_found"),
+    ("get", "/api/v1/datasets/.hidden/snapshot", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?width=100000", None, 413, "too_large"),
+    ("get", "/api/v1/datasets/ct/snapshot?width=0", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?width=abc", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?azimuth=nan", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?distance=inf", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?quality=101", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?format=gif", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?tf=plaid", None, 404, "not_found"),
+    ("get", "/api/v1/datasets/ct/snapshot?mode=xray", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?step=0", None, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "eye": [1, "x", 2]}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "eye": list(CT_CENTRE)}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "up": [0, 0, 0]}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "fov": 190}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "width": 5000, "height": 5000}, 413, "too_large"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": [[0, 2]], "color": [[0, 1, 1, 1]]}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": [[9, 0], [1, 0]], "color": [[0, 1, 1, 1]]}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": "x"}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"nothing": 1}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", "not json", 400, "invalid_request"),
+    ("get", "/api/v1/presets/plaid", None, 404, "not_found"),
+    ("get", "/api/v1/flightpaths/nope", None, 404, "not_found"),
+    ("get", "/api/v1/flightpaths/..%2F..", None, 404, "not_found"),
+    ("patch", "/api/v1/flightpaths/axisorbit", {"name": "mine"}, 409, "conflict"),
+    ("delete", "/api/v1/flightpaths/typicalview", None, 409, "conflict"),
+    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": []}, 400, "invalid_request"),
+    ("post", "/api/v1/flightpaths", {"name": "", "keyframes": [{"t": 0, "camera": CAM}]}, 400, "invalid_request"),
+    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": [{"t": 1, "camera": CAM}, {"t": 0, "camera": CAM}]}, 400, "invalid_request"),
+    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": [{"t": 0, "camera": {**CAM, "eye": [float("nan")] * 3}}]}, 400, "invalid_request"),
+    ("post", "/api/v1/jobs", {"path": "nope"}, 404, "not_found"),
+    ("post", "/api/v1/jobs", {"path": "axisorbit", "width": 801}, 400, "invalid_request"),
+    ("get", "/api/v1/jobs/nope", None, 404, "not_found"),
+    ("get", "/api/v1/no-such-route", None, 404, "not_found"),
+]
+
+
+@pytest.mark.parametrize("method,url,body,status,code", BAD_REST, ids=[f"{m} {u} {i}" for i, (m, u, *_ ) in enumerate(BAD_REST)])
+def test_bad_rest_input_gets_a_coded_error(gw, method, url, body, status, code):
+    kw = {}
+    if isinstance(body, str):
+        kw = {"content": body, "headers": {"content-type": "application/json"}}
+    elif body is not None:
+        kw = {"content": json.dumps(body, allow_nan=True), "headers": {"content-type": "application/json"}}
+    r = httpx.request(method.upper(), gw.url + url, timeout=30, **kw)
+    assert r.status_code == status, r.text
+    err = r.json()["error"]
+    assert err["code"] == code and err["message"] and "Traceback" not in r.text
+    assert gw.get("/healthz").status_code == 200  # still serving
+
+
+def test_metrics_count_frames(gw):
+    gw.get("/api/v1/datasets/ct/snapshot?width=32&height=24")
+    text = gw.get("/metrics").text
+    assert 'rendasunder_frames_total{kind="snapshot"}' in text
+    assert "rendasunder_frame_latency_seconds_bucket" in text
+    assert 'rendasunder_worker_project_ms{worker="0"}' in text
+    assert 'rendasunder_bytes_moved_total{kind="tile"}' in text
+
+
+# -- live sessions ------------------------------------------------------------------------------
+
+def test_a_session_gets_frames_that_follow_the_camera(gw):
+    live = Live(gw.ws_url)
+    try:
+        info = live.hello(width=320, height=240)
+        assert info.dataset.id == "ct" and list(info.dataset.dims) == [256, 256, 108]
+        first = live.until("frame", accept=lambda f: f.refined)
+        assert first.width == 320 and first.height == 240 and first.image[:2] == b"\xff\xd8"
+        live.send(camera=spb.CameraUpdate(camera=camera((40, 60, 300), CT_CENTRE, (0, 1, 0)),
+                                          moving=False, sequence=7, client_time_ms=123.0))
+        second = live.until("frame", accept=lambda f: f.camera_sequence == 7 and f.refined)
+        assert second.client_time_ms == 123.0 and second.image != first.image
+        assert second.camera.eye.z == pytest.approx(300)
+        live.send(ping=spb.Ping(client_time_ms=5))
+        assert live.until("pong").client_time_ms == 5
+    finally:
+        live.close()
+
+
+def test_moving_gives_reduced_frames_then_a_full_one(gw):
+    live = Live(gw.ws_url)
+    try:
+        live.hello(width=480, height=360)
+        live.until("frame", accept=lambda f: f.refined)
+        # A frame rate no renderer here can hold at full resolution: the ladder must step down.
+        live.send(settings=spb.SessionSettings(target_fps=100))
+        frames = []
+        stop = time.time() + 2.5
+        seq = 0
+        while time.time() < stop:
+            seq += 1
+            az = math.radians(seq * 3)
+            eye = (CT_CENTRE[0] + 400 * math.sin(az), CT_CENTRE[1], CT_CENTRE[2] + 400 * math.cos(az))
+            live.send(camera=spb.CameraUpdate(camera=camera(eye, CT_CENTRE, (0, 1, 0)), moving=True,
+                                              sequence=seq))
+            try:
+                while True:
+                    m = live.recv(timeout=0.03)
+                    if m.WhichOneof("body") == "frame":
+                        frames.append(m.frame)
+            except TimeoutError:
+                pass
+        moving = [f for f in frames if f.camera_sequence]
+        assert len(moving) >= 5
+        assert any(f.resolution_level > 0 or f.scale < 1 for f in moving[2:])
+        assert not any(f.refined for f in moving if f.camera_sequence < seq)
+        # Still: refined in steps up to full resolution and the still quality.
+        final = live.until("frame", timeout=20, accept=lambda f: f.refined)
+        assert final.camera_sequence == seq and final.scale == 1 and final.resolution_level == 0
+        assert final.width == 480 and final.quality == 90
+    finally:
+        live.close()
+
+
+def test_bad_session_messages_get_coded_errors_and_the_session_goes_on(gw):
+    live = Live(gw.ws_url)
+    try:
+        live.send(camera=spb.CameraUpdate(camera=camera((1, 2, 3), (0, 0, 0), (0, 1, 0))))
+        assert live.until("error").code == rpb.ERROR_CODE_INVALID_REQUEST  # before hello
+        live.send(hello=spb.Hello(dataset="nope", width=100, height=100))
+        assert live.until("error").code == rpb.ERROR_CODE_UNKNOWN_DATASET
+        live.send(hello=spb.Hello(dataset="../etc", width=100, height=100))
+        assert live.until("error").code == rpb.ERROR_CODE_INVALID_REQUEST
+        live.send(hello=spb.Hello(dataset="ct", width=100000, height=100))
+        assert live.until("error").code == rpb.ERROR_CODE_TOO_LARGE
+        live.hello(width=160, height=120)
+        live.ws.send(b"\xff\xff\xff garbage")
+        assert live.until("error").code == rpb.ERROR_CODE_INVALID_REQUEST
+        live.ws.send("text, not protobuf")
+        assert live.until("error").code == rpb.ERROR_CODE_INVALID_REQUEST
+        live.ws.send(b"\x00" * (200 << 10))
+        assert live.until("error").code == rpb.ERROR_CODE_TOO_LARGE
+        nan = float("nan")
+        live.send(camera=spb.CameraUpdate(camera=camera((nan, 0, 0), CT_CENTRE, (0, 1, 0))))
+        assert "finite" in live.until("error").message
+        live.send(camera=spb.CameraUpdate(camera=camera(CT_CENTRE, CT_CENTRE, (0, 1, 0))))
+        assert "coincide" in live.until("error").message
+        live.send(viewport=spb.Viewport(width=-3, height=10))
+        assert live.until("error").code == rpb.ERROR_CODE_INVALID_REQUEST
+        live.send(settings=spb.SessionSettings(quality=0))
+        assert live.until("error").code == rpb.ERROR_CODE_INVALID_REQUEST
+        live.send(transfer_function=spb.TransferFunctionChange(preset="plaid"))
+        assert live.until("error").code == rpb.ERROR_CODE_NOT_FOUND
+        bad_tf = rpb.TransferFunction()
+        bad_tf.opacity.add(value=0, alpha=5)
+        bad_tf.color.add(value=0, r=1, g=1, b=1)
+        live.send(transfer_function=spb.TransferFunctionChange(body=bad_tf))
+        assert live.until("error").code == rpb.ERROR_CODE_INVALID_REQUEST
+        live.send(joystick=spb.Joystick(yaw=nan))
+        assert live.until("error").code == rpb.ERROR_CODE_INVALID_REQUEST
+        live.send(flight_path=spb.FlightPathControl(action=spb.FlightPathControl.ACTION_PLAY, path="nope"))
+        assert live.until("error").code == rpb.ERROR_CODE_NOT_FOUND
+        # Still serving: a good camera renders.
+        live.send(camera=spb.CameraUpdate(camera=camera((40, 60, 300), CT_CENTRE, (0, 1, 0)), sequence=9))
+        assert live.until("frame", accept=lambda f: f.camera_sequence == 9).refined
+    finally:
+        live.close()
+
+
+def test_a_message_flood_is_coalesced_then_closed(gw):
+    live = Live(gw.ws_url)
+    live.hello(width=64, height=48)
+    stick = spb.ClientMessage(joystick=spb.Joystick()).SerializeToString()  # no reply to read
+    closed = None
+    deadline = time.time() + 15
+    try:
+        while time.time() < deadline:
+            for _ in range(200):
+                live.ws.send(stick)
+            time.sleep(0.05)
+    except ConnectionClosed as e:
+        closed = e
+    if closed is None:
+        try:
+            while True:
+                live.recv(timeout=5)
+        except ConnectionClosed as e:
+            closed = e
+    assert closed.rcvd is not None and closed.rcvd.code == 1008 and "flood" in closed.rcvd.reason
+    assert gw.get("/healthz").status_code == 200
+
+
+def test_joystick_flies_the_camera(gw):
+    live = Live(gw.ws_url)
+    try:
+        info = live.hello(width=64, height=48)
+        start = info.camera.eye
+        live.send(joystick=spb.Joystick(forward=1.0))
+        time.sleep(0.8)
+        live.send(joystick=spb.Joystick())
+        time.sleep(0.3)
+        f = live.until("frame", accept=lambda f: f.refined and f.camera.eye != start)
+        moved = math.dist((f.camera.eye.x, f.camera.eye.y, f.camera.eye.z), (start.x, start.y, start.z))
+        assert moved > 5  # a tenth of the diagonal a second, for most of 0.8 s
+    finally:
+        live.close()
+
+
+# -- flight paths -------------------------------------------------------------------------------
+
+def orbit_keyframes(n, seconds):
+    out = []
+    for i in range(n):
+        az = 2 * math.pi * i / n
+        eye = [CT_CENTRE[0] + 400 * math.sin(az), CT_CENTRE[1], CT_CENTRE[2] + 400 * math.cos(az)]
+        out.append({"t": seconds * i / (n - 1), "camera": {"eye": eye, "center": list(CT_CENTRE),
+                                                           "up": [0, 1, 0], "fov": 30}})
+    return out
+
+
+def test_flight_paths_are_saved_and_survive_a_gateway_restart(stack):
+    cluster, gw = stack
+    listing = gw.get("/api/v1/flightpaths").json()["flightpaths"]
+    builtin = {p["id"]: p for p in listing if p["builtin"]}
+    assert {"axisorbit", "typicalview"} <= set(builtin) and builtin["axisorbit"]["frames"] == 132
+    placed = gw.get("/api/v1/flightpaths/typicalview?dataset=ct").json()
+    assert placed["space"] == "world" and len(placed["keyframes"]) == 150
+    made = gw.post("/api/v1/flightpaths", json={"name": "round the head", "dataset": "ct",
+                                                "keyframes": orbit_keyframes(5, 2.0)})
+    assert made.status_code == 201, made.text
+    pid = made.json()["id"]
+    assert httpx.patch(f"{gw.url}/api/v1/flightpaths/{pid}", json={"name": "renamed"}).json()["name"] == "renamed"
+    gw.stop()
+    gw.start()
+    kept = gw.get(f"/api/v1/flightpaths/{pid}").json()
+    assert kept["name"] == "renamed" and len(kept["keyframes"]) == 5 and kept["duration"] == 2.0
+    assert httpx.delete(f"{gw.url}/api/v1/flightpaths/{pid}").status_code == 204
+    assert gw.get(f"/api/v1/flightpaths/{pid}").status_code == 404
+
+
+def test_playback_delivers_frames_along_the_path(gw):
+    pid = gw.post("/api/v1/flightpaths", json={"name": "p", "keyframes": orbit_keyframes(5, 2.0)}).json()["id"]
+    live = Live(gw.ws_url)
+    try:
+        live.hello(width=96, height=72)
+        A = spb.FlightPathControl
+        # Frame-exact: one full frame every 1/fps of path time, 0 to 2 s at 4 fps = 9 frames.
+        live.send(flight_path=A(action=A.ACTION_PLAY, path=pid, frame_exact=True, fps=4, time_s=0))
+        times = []
+        while len(times) < 9:
+            f = live.until("frame", timeout=30, accept=lambda f: f.HasField("playback") and f.playback.frame_exact)
+            if not times or f.playback.time_s != times[-1]:
+                times.append(round(f.playback.time_s, 6))
+        assert times == [0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0]
+        # The camera at a keyframe time is the keyframe.
+        k = orbit_keyframes(5, 2.0)[2]["camera"]["eye"]
+        # Wall clock, looping, at double speed: frames along the path, time wrapping round.
+        live.send(flight_path=A(action=A.ACTION_PLAY, path=pid, loop=True, speed=2, time_s=0))
+        seen = []
+        deadline = time.time() + 4
+        while time.time() < deadline:
+            f = live.until("frame", timeout=10, accept=lambda f: f.HasField("playback") and not f.playback.frame_exact)
+            seen.append(f.playback.time_s)
+        assert len(seen) >= 5 and any(b < a for a, b in zip(seen, seen[1:]))  # looped
+        live.send(flight_path=A(action=A.ACTION_SEEK, time_s=1.0))
+        live.send(flight_path=A(action=A.ACTION_PAUSE))
+        state = live.until("playback", accept=lambda p: not p.playing)
+        assert state.time_s == pytest.approx(1.0, abs=0.2)
+        live.send(flight_path=A(action=A.ACTION_PLAY, time_s=1.0, frame_exact=True, fps=1))
+        f = live.until("frame", accept=lambda f: f.HasField("playback") and f.playback.frame_exact and f.playback.time_s == 1.0)
+        assert (f.camera.eye.x, f.camera.eye.y, f.camera.eye.z) == pytest.approx(tuple(k), abs=1e-3)
+        live.send(flight_path=A(action=A.ACTION_STOP))
+        assert live.until("playback").path == pid
+    finally:
+        live.close()
+
+
+def test_an_offline_render_gives_a_zip_and_a_playable_mp4(gw, tmp_path):
+    pid = gw.post("/api/v1/flightpaths", json={"name": "short", "keyframes": orbit_keyframes(3, 1.0)}).json()["id"]
+    job = gw.post("/api/v1/jobs", json={"path": pid, "dataset": "ct", "width": 96, "height": 72, "fps": 6})
+    assert job.status_code == 201, job.text
+    jid, total = job.json()["id"], job.json()["total"]
+    assert total == 7
+    deadline = time.time() + 120
+    while (state := gw.get(f"/api/v1/jobs/{jid}").json())["status"] not in ("done", "failed"):
+        assert time.time() < deadline, state
+        time.sleep(0.3)
+    assert state["status"] == "done" and state["done"] == 7, state
+    z = tmp_path / "frames.zip"
+    z.write_bytes(gw.get(state["zip"]).content)
+    with zipfile.ZipFile(z) as f:
+        names = sorted(f.namelist())
+        assert names == [f"{i:05d}.png" for i in range(7)]
+        assert png_pixels(f.read(names[0]))[:2] == (96, 72)
+    mp4 = tmp_path / "video.mp4"
+    mp4.write_bytes(gw.get(state["mp4"]).content)
+    import imageio_ffmpeg
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(mp4), "-f", "null", "-"],
+                           capture_output=True, text=True)
+    assert probe.returncode == 0, probe.stderr
+    frames, _ = imageio_ffmpeg.count_frames_and_secs(str(mp4))
+    assert frames == 7
+
+
+def test_a_render_job_can_be_cancelled(gw):
+    job = gw.post("/api/v1/jobs", json={"path": "axisorbit", "dataset": "ct", "width": 320, "height": 240}).json()
+    r = httpx.delete(f"{gw.url}/api/v1/jobs/{job['id']}").json()
+    assert r["status"] == "cancelled"
+    time.sleep(1)
+    after = gw.get(f"/api/v1/jobs/{job['id']}").json()
+    assert after["status"] == "cancelled" and after["done"] < after["total"]
+    assert gw.get(f"/api/v1/jobs/{job['id']}/video.mp4").json()["error"]["code"] == "conflict"
+
+
+# -- many sessions --------------------------------------------------------------------------------
+
+def test_sixteen_sessions_are_served_fairly(gw):
+    counts = [0] * 16
+    errors = []
+
+    def run(i):
+        try:
+            live = Live(gw.ws_url)
+            live.hello(width=160, height=120)
+            end = time.time() + 20
+            seq = 0
+            while time.time() < end:
+                seq += 1
+                az = math.radians(seq * 5 + i * 20)
+                eye = (CT_CENTRE[0] + 400 * math.sin(az), CT_CENTRE[1], CT_CENTRE[2] + 400 * math.cos(az))
+                live.send(camera=spb.CameraUpdate(camera=camera(eye, CT_CENTRE, (0, 1, 0)), moving=True, sequence=seq))
+                try:
+                    while True:
+                        if live.recv(timeout=0.05).WhichOneof("body") == "frame":
+                            counts[i] += 1
+                except TimeoutError:
+                    pass
+            live.close()
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(repr(e))
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(16)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    mean = sum(counts) / len(counts)
+    print(f"frames per session in 20 s: {counts} (mean {mean:.1f})")
+    assert min(counts) > 0 and min(counts) >= mean / 3, counts
+
+
+# -- faults, security ---------------------------------------------------------------------------
+
+def test_a_session_recovers_from_a_coordinator_restart(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "ct").symlink_to(ct_head())
+    port = free_port_pair()
+    log = open(tmp_path / "restart.log", "w")
+
+    def coordinator():
+        return subprocess.Popen([str(BIN / "rendasunder-coordinator"), "--data", str(data),
+                                 "--port", str(port)], stdout=log, stderr=subprocess.STDOUT, env=ENV)
+
+    c = coordinator()
+    workers = [subprocess.Popen([str(BIN / "rendasunder-worker"), "--coordinator",
+                                 f"tcp://127.0.0.1:{port + 1}", "--data", str(data), "--threads", "1"],
+                                stdout=log, stderr=subprocess.STDOUT, env=ENV) for _ in range(2)]
+    gw = Gateway(tmp_path, f"tcp://127.0.0.1:{port}", data)
+    live = Live(gw.ws_url)
+    try:
+        live.hello(width=96, height=72)
+        live.until("frame", accept=lambda f: f.refined)
+        c.kill()
+        c.wait()
+        live.send(camera=spb.CameraUpdate(camera=camera((40, 60, 300), CT_CENTRE, (0, 1, 0)), sequence=1))
+        err = live.until("error", timeout=30)
+        assert err.code == rpb.ERROR_CODE_UNAVAILABLE
+        r = gw.get("/api/v1/datasets/ct/snapshot?width=32&height=24")
+        assert r.status_code == 503 and r.headers["retry-after"] == "1"
+        assert r.json()["error"]["code"] == "unavailable"
+        c = coordinator()
+        # No new hello, no reconnect by hand: the frame for the last camera arrives.
+        f = live.until("frame", timeout=30, accept=lambda f: f.camera_sequence == 1 and f.refined)
+        assert f.image[:2] == b"\xff\xd8"
+    finally:
+        live.close()
+        gw.stop()
+        for p in [c, *workers]:
+            p.send_signal(signal.SIGTERM)
+        for p in [c, *workers]:
+            p.wait(timeout=10)
+        log.close()
+
+
+def test_no_cluster_is_503_and_not_ready(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "ct").symlink_to(ct_head())
+    gw = Gateway(tmp_path, f"tcp://127.0.0.1:{free_port()}", data, wait_ready=False)
+    try:
+        r = gw.get("/readyz")
+        assert r.status_code == 503 and r.json()["ready"] is False and r.json()["reason"]
+        r = gw.get("/api/v1/datasets/ct/snapshot")
+        assert r.status_code == 503 and r.headers["retry-after"] == "1"
+        assert r.json()["error"]["code"] == "unavailable"
+    finally:
+        gw.stop()
+
+
+def test_a_bearer_token_guards_rest_and_websocket(stack, tmp_path):
+    cluster, _ = stack
+    gw = Gateway(tmp_path, cluster.url, cluster.data, env={"RENDASUNDER_TOKEN": "s3cret"})
+    try:
+        assert gw.get("/api/v1/datasets").status_code == 401
+        assert gw.get("/api/v1/datasets", headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert gw.get("/api/v1/datasets").json()["error"]["code"] == "unauthorized"
+        assert gw.get("/api/v1/datasets", headers={"Authorization": "Bearer s3cret"}).status_code == 200
+        assert gw.get("/healthz").status_code == 200
+        with pytest.raises(Exception):
+            Live(gw.ws_url).hello()
+        live = Live(gw.ws_url + "?token=s3cret")
+        assert live.hello(width=32, height=24).dataset.id == "ct"
+        live.close()
+        # CORS: no origins but the gateway's own by default.
+        r = httpx.options(gw.url + "/api/v1/datasets", headers={
+            "Origin": "http://evil.example", "Access-Control-Request-Method": "GET"})
+        assert "access-control-allow-origin" not in r.headers
+    finally:
+        gw.stop()
