@@ -13,8 +13,8 @@ build: setup
 	@cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
 	@cmake --build $(BUILD)
 
-# A local render cluster with the bundled dataset: renders ct_head.png through it, then stays up
-# until Ctrl-C (PORT, WORKERS and RENDASUNDER_DATA override the defaults).
+# The whole service with the bundled dataset: render cluster and gateway on 127.0.0.1:8000, up
+# until Ctrl-C (PORT, WORKERS, COORDINATOR_PORT and RENDASUNDER_DATA override the defaults).
 run: build
 	@bash scripts/run.sh
 

@@ -16,6 +16,7 @@ APT_PACKAGES=(
   ca-certificates
   libprotobuf-dev protobuf-compiler
   libzmq3-dev cppzmq-dev
+  curl
 )
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

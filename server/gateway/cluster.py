@@ -69,10 +69,11 @@ class Cluster:
         s.setsockopt(zmq.RECONNECT_IVL, 100)
         s.setsockopt(zmq.RECONNECT_IVL_MAX, 1000)
         s.setsockopt(zmq.MAXMSGSIZE, 256 << 20)
-        monitor = s.get_monitor_socket(zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED)
+        self._monitor = s.get_monitor_socket(zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED)
         s.connect(self.endpoint)
         self._socket = s
-        self._tasks = [asyncio.create_task(self._receive()), asyncio.create_task(self._watch(monitor))]
+        self._tasks = [asyncio.create_task(self._receive()),
+                       asyncio.create_task(self._watch(self._monitor))]
 
     async def stop(self) -> None:
         for t in self._tasks:
@@ -84,8 +85,9 @@ class Cluster:
                 pass
         if self._socket is not None:
             self._socket.disable_monitor()
+            self._monitor.close(0)
             self._socket.close(0)
-        self._ctx.term()
+        self._ctx.destroy(linger=0)
 
     async def wait_connected(self, timeout_s: float) -> bool:
         try:

@@ -28,11 +28,14 @@ class Config:
     max_height: int = 4096
     frame_timeout_s: float = 10.0                   # a frame not back by then: cluster unavailable
     target_fps: float = 20.0                        # RENDASUNDER_TARGET_FPS: held while moving
-    still_after_s: float = 0.15                     # no camera update for this long: refine
+    still_after_s: float = 0.25                     # no camera update for this long: refine
     job_share: float = 0.25                         # RENDASUNDER_JOB_SHARE: of the cluster, with live sessions
     max_message_bytes: int = 64 * 1024              # WebSocket messages from clients
     flood_messages_per_s: int = 400                 # beyond: coalesced; 3 s of it: closed
-    in_flight_per_session: int = 2
+    # RENDASUNDER_IN_FLIGHT: frames a session may have out, 1 or 2. The coordinator renders one
+    # frame at a time, so a second only hides the network round trip, and costs a frame time of
+    # latency (bench/gateway.py measures both): 1 unless the link to the cluster is slow.
+    in_flight_per_session: int = 1
 
     @classmethod
     def from_env(cls) -> "Config":
@@ -50,4 +53,7 @@ class Config:
         c.max_width, c.max_height = int(w), int(h)
         c.target_fps = float(_env("TARGET_FPS", str(c.target_fps)))
         c.job_share = float(_env("JOB_SHARE", str(c.job_share)))
+        c.in_flight_per_session = int(_env("IN_FLIGHT", str(c.in_flight_per_session)))
+        if c.in_flight_per_session not in (1, 2):
+            raise ValueError("RENDASUNDER_IN_FLIGHT must be 1 or 2")
         return c

@@ -34,7 +34,8 @@ class Service:
         self.builtin_paths = cameras.builtin_paths(config.flightpath_dir)
         self.ready = False           # the default dataset has rendered through the cluster
         self.ready_reason = "starting"
-        self.live_sessions = 0
+        self.sessions: set = set()   # live Session objects
+        self.rung_costs: dict[tuple, list[float]] = {}  # dynamic resolution, learnt (session.py)
         self.last_live_frame = 0.0   # time.time() of the last live frame, for the jobs' share
         self._probe: asyncio.Task | None = None
 
@@ -62,6 +63,9 @@ class Service:
             except ApiError as e:
                 self.ready, self.ready_reason = False, e.message
                 await asyncio.sleep(0.5)
+
+    def moving_sessions(self) -> int:
+        return sum(1 for s in self.sessions if s.moving)
 
     def default_dataset(self) -> Dataset:
         try:

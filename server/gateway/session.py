@@ -34,8 +34,12 @@ from .transfer_functions import to_proto as tf_proto, validate_json, from_proto 
 
 log = logging.getLogger("rendasunder.gateway")
 
-# (image scale, core resolution level): best first. Costs are learnt per rung.
-LADDER = [(1.0, 0), (1.0, 1), (1.0, 2), (1.0, 3), (0.5, 1), (0.5, 3), (0.25, 3)]
+# (image scale, core resolution level): best first, each casting fewer rays than the one before.
+# Costs are learnt per rung as frames come back.
+LADDER = [(1.0, 0), (1.0, 1), (1.0, 2), (1.0, 3), (0.5, 2), (0.5, 3), (0.25, 3)]
+# Share of a full frame's rays cast at each core level (server/core/dynamic_resolution.h: bands of
+# 1/4, 5/16 and 7/16 of the screen at strides 2^clamp(band + level - 2, 0, 2)).
+RAY_SHARE = [1.0, 0.672, 0.355, 0.109]
 MOVING_QUALITY = 60
 TICK_S = 1 / 60
 
@@ -130,7 +134,6 @@ class Session:
         self.sent_version = -1
         self.in_flight = 0
         self.rung = 0
-        self.cost_ms = [0.0] * len(LADDER)   # learnt render time per rung (0: unknown)
         self.stick: dict | None = None
         self.playback: Playback | None = None
         self.frame_sequence = 0
@@ -145,7 +148,7 @@ class Session:
     # -- the loops ----------------------------------------------------------------------------
 
     async def run(self) -> None:
-        self.service.live_sessions += 1
+        self.service.sessions.add(self)
         self.service.metrics.sessions.inc()
         try:
             async with anyio.create_task_group() as tg:
@@ -155,7 +158,7 @@ class Session:
                 await self._receive_loop()
                 tg.cancel_scope.cancel()
         finally:
-            self.service.live_sessions -= 1
+            self.service.sessions.discard(self)
             self.service.metrics.sessions.dec()
             try:
                 self.service.metrics.session_fps.remove(self.id)
@@ -236,9 +239,16 @@ class Session:
                                 moving=self.playback.playing)
                 if not self.playback.playing:
                     await self.send(spb.ServerMessage(playback=self.playback.state()))
-            if self.moving and now - self.last_move > self.config.still_after_s:
+            if self.moving and now - self.last_move > self.still_after():
                 self.moving = False
                 self.wake.set()
+
+    def still_after(self) -> float:
+        """The pause that counts as having stopped: the configured one, or two frame intervals
+        when frames come slower than that (a busy cluster), so that a user still moving is not
+        given full-resolution frames between two updates."""
+        interval = 2.0 / len(self.sent_times) if self.sent_times else 0.0
+        return max(self.config.still_after_s, 2 * interval)
 
     async def _render_loop(self) -> None:
         while True:
@@ -253,22 +263,31 @@ class Session:
 
     # -- deciding what to render --------------------------------------------------------------
 
+    @property
+    def cost_ms(self) -> list[float]:
+        """Learnt render time per rung, shared by every session that renders the same kind of
+        frame (a new session starts from what the others learnt). 0: not known yet."""
+        key = (self.dataset.id, self.width, self.height, self.step, self.shading, self.mode)
+        return self.service.rung_costs.setdefault(key, [0.0] * len(LADDER))
+
     def predicted_ms(self, rung: int) -> float:
         if self.cost_ms[rung]:
             return self.cost_ms[rung]
         known = [(r, c) for r, c in enumerate(self.cost_ms) if c]
         if not known:
-            return 0.0
+            return math.inf  # nothing known: start at the cheapest rung and learn from there
         r, c = min(known, key=lambda rc: abs(rc[0] - rung))
         return c * self._work(rung) / self._work(r)
 
     @staticmethod
     def _work(rung: int) -> float:
         scale, level = LADDER[rung]
-        return scale * scale / (1 + level)  # rays cast, roughly (Fig. 2.7 halves them per level)
+        return scale * scale * RAY_SHARE[level]
 
     def choose_rung(self) -> int:
-        budget = 1000 / self.target_fps
+        # The cluster renders one frame at a time for all sessions in turn: to hold its frame
+        # rate, each moving session's frame must fit its share of the frame interval.
+        budget = 1000 / self.target_fps / max(1, self.service.moving_sessions())
         for r in range(len(LADDER)):
             if self.predicted_ms(r) <= budget:
                 return r
@@ -333,8 +352,10 @@ class Session:
         t1 = time.perf_counter()
         if self.unavailable:
             self.unavailable = False
-        c = self.cost_ms[job.rung]
-        self.cost_ms[job.rung] = frame.render_ms if not c else 0.7 * c + 0.3 * frame.render_ms
+        # The cluster's own time on the frame, not the round trip: queueing behind other frames
+        # is not a cost of the rung.
+        took, c = frame.stats.ms or frame.render_ms, self.cost_ms[job.rung]
+        self.cost_ms[job.rung] = took if not c else 0.7 * c + 0.3 * took
         self.in_flight -= 1
         self.wake.set()
         if job.version < self.sent_version:
@@ -410,7 +431,6 @@ class Session:
             self.stick = stick
         elif kind == "viewport":
             self.width, self.height = self.service.check_size(m.viewport.width, m.viewport.height)
-            self.cost_ms = [0.0] * len(LADDER)
             self.changed()
         elif kind == "transfer_function":
             self.set_transfer_function(m.transfer_function)
@@ -426,7 +446,6 @@ class Session:
         self.camera = (cameras.validate(cameras.from_proto(h.camera)) if h.HasField("camera")
                        else cameras.orbit(ds.box(), 30, 20, 2.2))
         self.tf = self.tf or self.service.preset("bone" if "ct" in ds.id.lower() else "grayscale", ds)
-        self.cost_ms = [0.0] * len(LADDER)
         info = spb.SessionInfo(session=self.id, presets=self.service.presets.names,
                                max_width=self.config.max_width, max_height=self.config.max_height,
                                target_fps=self.target_fps, camera=cameras.to_proto(self.camera))
