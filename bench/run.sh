@@ -12,3 +12,4 @@ fi
 "$PY" chapter5.py
 "$PY" chapter6.py
 "$PY" vtk_peer.py
+"$PY" gateway.py

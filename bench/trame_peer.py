@@ -135,7 +135,7 @@ class Wslink:
                 continue
             if m["id"].startswith(f"publish:{IMAGE_TOPIC}:"):
                 r = m["result"]
-                self.images.append({"t": time.monotonic(), "bytes": len(r["image"]),
+                self.images.append({"t": time.monotonic(), "jpeg": r["image"],
                                     "stale": bool(r["stale"]), "size": list(r["size"])})
             elif m["id"] in self.pending:
                 fut = self.pending.pop(m["id"])
@@ -194,7 +194,7 @@ async def drive(port, seconds, hz):
             await c.call("viewport.image.push.original.size", view, *SIZE)
             await c.call("viewport.image.push.quality", view, STILL_QUALITY, 1)
             await c.call("viewport.image.push", {"view": view, "size": list(SIZE)})
-            first_image = (await c.image_after(t))["t"] - t
+            still = await c.image_after(t)
 
             # The drag: x runs 0.1 -> 0.9 -> 0.1 ..., 4 pixels (1 degree of azimuth) per move.
             await c.call("viewport.image.push.quality", view, INTERACTIVE_QUALITY, 1)
@@ -214,7 +214,8 @@ async def drive(port, seconds, hz):
             await c.call("viewport.image.push", {"view": view, "size": list(SIZE)})
             await c.image_after(t_up)
             c.reader.cancel()
-            return {"first_image_s": first_image, "t0": t0, "t_up": t_up, "sent": sent,
+            return {"first_image_s": still["t"] - t, "still": still["jpeg"], "t0": t0,
+                    "t_up": t_up, "sent": sent,
                     "images": [im for im in c.images if t0 < im["t"] <= t_up]}
 
 
