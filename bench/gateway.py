@@ -90,6 +90,8 @@ def main():
     p.add_argument("--seconds", type=float, default=10)
     p.add_argument("--size", default="800x600")
     p.add_argument("--in-flight", default="1,2", help="frames in flight per session to compare")
+    p.add_argument("--target-fps", type=float, default=20,
+                   help="the frame rate the sessions' dynamic resolution holds (1: full resolution)")
     a = p.parse_args()
     width, height = map(int, a.size.split("x"))
     meta = largest_real_dataset()
@@ -114,7 +116,8 @@ def main():
     try:
         for in_flight in [int(x) for x in a.in_flight.split(",")]:
             gw = Gateway(work, f"tcp://127.0.0.1:{port}", data, dataset=dataset,
-                         env={"RENDASUNDER_IN_FLIGHT": str(in_flight)})
+                         env={"RENDASUNDER_IN_FLIGHT": str(in_flight),
+                              "RENDASUNDER_TARGET_FPS": str(a.target_fps)})
             try:
                 for n in [int(x) for x in a.sessions.split(",")]:
                     results = asyncio.run(run_sessions(gw.ws_url, n, dataset, centre, radius,
@@ -122,7 +125,8 @@ def main():
                     frames = [f for fr, _ in results for f in fr]
                     fps = [r for _, r in results]
                     lat = [f["latency_ms"] for f in frames]
-                    row = {"sessions": n, "in_flight": in_flight, "frames": len(frames),
+                    row = {"sessions": n, "in_flight": in_flight, "target_fps": a.target_fps,
+                           "frames": len(frames),
                            "fps_per_session": statistics.mean(fps), "fps_min_session": min(fps),
                            "fps_total": sum(fps),
                            "latency_p50_ms": percentile(lat, 50), "latency_p95_ms": percentile(lat, 95),
@@ -147,7 +151,7 @@ def main():
         cluster.wait(timeout=20)
     out = OUT / "gateway.csv"
     write_csv(out, rows, list(rows[0]))
-    print(f"dataset {dataset} {m['dims']}, {a.size}, target 20 fps; CSV {out.relative_to(ROOT)}")
+    print(f"dataset {dataset} {m['dims']}, {a.size}, target {a.target_fps:g} fps; CSV {out.relative_to(ROOT)}")
     print("reproduce: " + command_text([sys.executable, str(Path(__file__)), *sys.argv[1:]]))
 
 

@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 PY=../.venv/bin/python
-if ! "$PY" -c "import matplotlib, vtk" 2>/dev/null; then
+if ! "$PY" -c "import matplotlib, vtk, trame, trame_vtk" 2>/dev/null; then
   echo "bench: installing bench/requirements.txt into .venv" >&2
   "$PY" -m pip install -q -r requirements.txt
 fi
@@ -13,3 +13,4 @@ fi
 "$PY" chapter6.py
 "$PY" vtk_peer.py
 "$PY" gateway.py
+"$PY" trame_peer.py

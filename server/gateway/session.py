@@ -134,6 +134,7 @@ class Session:
         self.sent_version = -1
         self.in_flight = 0
         self.rung = 0
+        self.explored_at = 0.0
         self.stick: dict | None = None
         self.playback: Playback | None = None
         self.frame_sequence = 0
@@ -197,6 +198,9 @@ class Session:
                 await self.handle(m)
             except ApiError as e:
                 await self.error(e)
+            except Exception:  # a bug: logged, answered, and the session goes on
+                log.exception("session %s: internal error on a %s message", self.id, m.WhichOneof("body"))
+                await self.error(ApiError(render.ERROR_CODE_INTERNAL, "internal error (logged)"))
 
     def _count_message(self) -> bool:
         """Floods: beyond flood_messages_per_s a second the rest of that second is dropped
@@ -276,8 +280,16 @@ class Session:
         known = [(r, c) for r, c in enumerate(self.cost_ms) if c]
         if not known:
             return math.inf  # nothing known: start at the cheapest rung and learn from there
-        r, c = min(known, key=lambda rc: abs(rc[0] - rung))
-        return c * self._work(rung) / self._work(r)
+        # Between two learnt rungs: linear in the rays cast (a frame has a fixed cost too).
+        # Beyond them: as the nearest, taking half its cost as fixed and half as the rays'.
+        w = self._work(rung)
+        above = [(self._work(r), c) for r, c in known if self._work(r) > w]
+        below = [(self._work(r), c) for r, c in known if self._work(r) < w]
+        if above and below:
+            (w0, c0), (w1, c1) = max(below), min(above)
+            return c0 + (c1 - c0) * (w - w0) / (w1 - w0)
+        w0, c0 = min(above) if above else max(below)
+        return c0 * (0.5 + 0.5 * w / w0)
 
     @staticmethod
     def _work(rung: int) -> float:
@@ -288,10 +300,15 @@ class Session:
         # The cluster renders one frame at a time for all sessions in turn: to hold its frame
         # rate, each moving session's frame must fit its share of the frame interval.
         budget = 1000 / self.target_fps / max(1, self.service.moving_sessions())
-        for r in range(len(LADDER)):
-            if self.predicted_ms(r) <= budget:
-                return r
-        return len(LADDER) - 1
+        best = next((r for r in range(len(LADDER)) if self.predicted_ms(r) <= budget), len(LADDER) - 1)
+        # Costs beyond the learnt rungs are guesses: now and then, try the next better rung once,
+        # if the guess is within twice the budget, to learn its cost.
+        now = time.perf_counter()
+        if (best > 0 and not self.cost_ms[best - 1] and self.predicted_ms(best - 1) <= 2 * budget
+                and now - self.explored_at > 1.0):
+            self.explored_at = now
+            return best - 1
+        return best
 
     def next_job(self) -> Job | None:
         if self.camera is None or self.tf is None or self.unavailable:
@@ -328,6 +345,16 @@ class Session:
                    self.client_time_ms, self.playback.state() if self.playback else None)
 
     async def _render(self, job: Job) -> None:
+        try:
+            await self._render_job(job)
+        except Exception:  # a bug: logged, answered, and the session goes on
+            log.exception("session %s: internal error rendering a frame", self.id)
+            await self.error(ApiError(render.ERROR_CODE_INTERNAL, "internal error (logged)"))
+        finally:
+            self.in_flight -= 1
+            self.wake.set()
+
+    async def _render_job(self, job: Job) -> None:
         t0 = time.perf_counter()
         scale, level = LADDER[job.rung]
         w, h = max(1, round(self.width * scale)), max(1, round(self.height * scale))
@@ -338,7 +365,6 @@ class Session:
                                               png=job.quality == 0, quality=job.quality,
                                               session=self.id, kind="live")
         except ApiError as e:
-            self.in_flight -= 1
             if e.code in (render.ERROR_CODE_UNAVAILABLE, render.ERROR_CODE_OVERLOADED):
                 if not self.unavailable:
                     await self.error(e)
@@ -356,8 +382,6 @@ class Session:
         # is not a cost of the rung.
         took, c = frame.stats.ms or frame.render_ms, self.cost_ms[job.rung]
         self.cost_ms[job.rung] = took if not c else 0.7 * c + 0.3 * took
-        self.in_flight -= 1
-        self.wake.set()
         if job.version < self.sent_version:
             return  # a newer picture is already on screen
         self.sent_version = job.version
@@ -379,7 +403,9 @@ class Session:
         now = time.monotonic()
         self.sent_times = [t for t in self.sent_times if now - t < 2] + [now]
         self.service.metrics.session_fps.labels(self.id).set(len(self.sent_times) / 2)
-        if self.playback and self.playback.frame_exact and self.playback.playing and job.final:
+        pb = self.playback
+        if (pb and pb.frame_exact and pb.playing and job.playback is not None and
+                job.playback.frame_exact and job.playback.time_s == pb.time):
             self.playback.advance_frame()
             self.set_camera(self.playback.path.at(self.playback.time), moving=False)
 
