@@ -12,6 +12,7 @@ setup:
 build: setup
 	@cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
 	@cmake --build $(BUILD)
+	@cd client-web && npm run --silent build >/dev/null
 
 # The whole service with the bundled dataset: render cluster and gateway on 127.0.0.1:8000, up
 # until Ctrl-C (PORT, WORKERS, COORDINATOR_PORT and RENDASUNDER_DATA override the defaults).
@@ -21,6 +22,7 @@ run: build
 # Unit and image tests, the same again under AddressSanitizer and UndefinedBehaviorSanitizer,
 # then the Python tests (the CLI as a process, also sanitized; the dataset fetcher).
 test: build
+	@cd client-web && npm test --silent
 	@cd $(BUILD) && ctest --output-on-failure -j2
 	@cmake -S . -B $(ASAN_BUILD) -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
 	  -DRENDASUNDER_SANITIZE=ON >/dev/null

@@ -17,6 +17,7 @@ APT_PACKAGES=(
   libprotobuf-dev protobuf-compiler
   libzmq3-dev cppzmq-dev
   curl
+  chromium fonts-liberation
 )
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -1,0 +1,146 @@
+// The view: the server's frame drawn over the whole canvas, three.js overlays drawn on top with
+// the camera the frame was rendered from (so they stay in step with the picture), and the
+// three.js camera the user steers, which is the one source of camera state.
+import * as THREE from "three";
+import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+import { Box, Cam, centre, length, sub, V3 } from "./camera";
+
+export const MAX_PIXEL_RATIO = 2;
+
+export class Viewer {
+  readonly renderer: THREE.WebGLRenderer;
+  readonly camera = new THREE.PerspectiveCamera(30, 1, 0.1, 1e6); // what the user steers
+  controls: OrbitControls;
+  // Orbit-control events, for the page: the user started, moved or stopped moving the camera.
+  onStart = () => {};
+  onChange = () => {};
+  onEnd = () => {};
+  private readonly frameScene = new THREE.Scene();
+  private readonly frameCamera = new THREE.OrthographicCamera(-1, 1, 1, -1, 0, 1);
+  private readonly frameMaterial = new THREE.MeshBasicMaterial({ depthTest: false, depthWrite: false });
+  private frameTexture: THREE.Texture | null = null;
+  private readonly overlay = new THREE.Scene();
+  private readonly overlayCamera = new THREE.PerspectiveCamera(30, 1, 0.1, 1e6); // the frame's
+  private readonly gizmoScene = new THREE.Scene();
+  private readonly gizmoCamera = new THREE.PerspectiveCamera(40, 1, 0.1, 10);
+  private box: THREE.LineSegments | null = null;
+  showBox = true;
+
+  constructor(private readonly element: HTMLElement) {
+    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    this.renderer.autoClear = false;
+    element.appendChild(this.renderer.domElement);
+    this.frameScene.add(new THREE.Mesh(new THREE.PlaneGeometry(2, 2), this.frameMaterial));
+    this.frameMaterial.visible = false;
+    this.controls = this.makeControls();
+    this.gizmoScene.add(new THREE.AxesHelper(1));
+    this.resize();
+  }
+
+  // OrbitControls take their orbit axis from camera.up when made, so a new up needs new controls.
+  private makeControls(): OrbitControls {
+    const c = new OrbitControls(this.camera, this.renderer.domElement);
+    c.enableDamping = false;
+    c.zoomSpeed = 1.5;
+    c.addEventListener("start", () => this.onStart());
+    c.addEventListener("change", () => this.onChange());
+    c.addEventListener("end", () => this.onEnd());
+    return c;
+  }
+
+  // The viewport in device pixels (pixel ratio capped): what the server renders at.
+  resize(): { width: number; height: number } {
+    const ratio = Math.min(window.devicePixelRatio || 1, MAX_PIXEL_RATIO);
+    const w = this.element.clientWidth, h = this.element.clientHeight;
+    this.renderer.setPixelRatio(ratio);
+    this.renderer.setSize(w, h, false);
+    this.camera.aspect = this.overlayCamera.aspect = w / Math.max(h, 1);
+    this.camera.updateProjectionMatrix();
+    this.overlayCamera.updateProjectionMatrix();
+    return { width: Math.max(1, Math.round(w * ratio)), height: Math.max(1, Math.round(h * ratio)) };
+  }
+
+  setVolume(box: Box): void {
+    if (this.box) this.overlay.remove(this.box);
+    const size = sub(box.hi, box.lo);
+    const edges = new THREE.EdgesGeometry(new THREE.BoxGeometry(size[0], size[1], size[2]));
+    this.box = new THREE.LineSegments(edges, new THREE.LineBasicMaterial({ color: 0x5c8aa8, transparent: true, opacity: 0.6 }));
+    this.box.position.set(...centre(box));
+    this.overlay.add(this.box);
+    const diagonal = length(size);
+    this.camera.near = this.overlayCamera.near = diagonal / 1000;
+    this.camera.far = this.overlayCamera.far = diagonal * 100;
+  }
+
+  // The user's camera as the core has it.
+  get cam(): Cam {
+    const p = this.camera.position, t = this.controls.target, u = this.camera.up;
+    return { eye: [p.x, p.y, p.z], center: [t.x, t.y, t.z], up: [u.x, u.y, u.z], fov: this.camera.fov };
+  }
+
+  set cam(c: Cam) {
+    const up = new THREE.Vector3(...c.up).normalize();
+    const newAxis = up.angleTo(this.camera.up) > 1e-3;
+    this.camera.position.set(...c.eye);
+    this.camera.up.copy(up);
+    this.camera.fov = c.fov;
+    this.camera.lookAt(...c.center);
+    this.camera.updateProjectionMatrix();
+    if (newAxis && this.controls.enabled) this.orbit(true);
+    this.controls.target.set(...c.center);
+  }
+
+  // Orbit mode on (mouse orbits around the target, about the camera's up) or off (fly mode).
+  orbit(on: boolean): void {
+    const target = this.controls.target.clone();
+    this.controls.dispose();
+    this.controls = this.makeControls();
+    this.controls.target.copy(target);
+    this.controls.enabled = on;
+  }
+
+  // A decoded frame and the camera it shows.
+  showFrame(image: ImageBitmap, shown: Cam): void {
+    const texture = new THREE.Texture(image);
+    texture.colorSpace = THREE.SRGBColorSpace;
+    texture.minFilter = THREE.LinearFilter;
+    texture.magFilter = THREE.LinearFilter; // reduced frames are upsampled smoothly
+    texture.generateMipmaps = false;
+    texture.flipY = false; // flipped when decoded
+    texture.needsUpdate = true;
+    this.frameTexture?.dispose();
+    (this.frameTexture?.image as ImageBitmap | undefined)?.close?.();
+    this.frameTexture = texture;
+    this.frameMaterial.map = texture;
+    this.frameMaterial.visible = true;
+    this.frameMaterial.needsUpdate = true;
+    this.overlayCamera.position.set(...shown.eye);
+    this.overlayCamera.up.set(...shown.up);
+    this.overlayCamera.fov = shown.fov;
+    this.overlayCamera.lookAt(...shown.center);
+    this.overlayCamera.updateProjectionMatrix();
+  }
+
+  draw(): void {
+    const r = this.renderer;
+    r.setScissorTest(false);
+    r.clear();
+    r.render(this.frameScene, this.frameCamera);
+    if (this.showBox && this.box) r.render(this.overlay, this.overlayCamera);
+    // Orientation gizmo in the lower right corner, turning with the user's camera.
+    const size = 90, w = this.element.clientWidth;
+    const dir = new THREE.Vector3().subVectors(this.camera.position, this.controls.target).normalize();
+    this.gizmoCamera.position.copy(dir.multiplyScalar(3));
+    this.gizmoCamera.up.copy(this.camera.up);
+    this.gizmoCamera.lookAt(0, 0, 0);
+    r.setViewport(w - size - 8, 8, size, size);
+    r.setScissor(w - size - 8, 8, size, size);
+    r.setScissorTest(true);
+    r.clearDepth();
+    r.render(this.gizmoScene, this.gizmoCamera);
+    r.setScissorTest(false);
+    r.setViewport(0, 0, w, this.element.clientHeight);
+  }
+}
+
+export const asV3 = (v: THREE.Vector3): V3 => [v.x, v.y, v.z];
