@@ -84,6 +84,9 @@ function onMessage(m: ServerMessage): void {
       playbackState(m.body.value.playing, m.body.value.timeS, m.body.value.durationS);
       break;
     case "sessionInfo":
+      // A new session (after a reconnect) numbers its frames from 1 again.
+      decoding = decoding.then(() => { shownSequence = 0n; });
+      break;
     case "pong":
     case undefined:
       break;
