@@ -94,6 +94,7 @@ function onMessage(m: ServerMessage): void {
 }
 
 let shownSequence = 0n;
+let lastFrame: Frame | null = null;
 async function showFrame(f: Frame): Promise<void> {
   if (f.sequence <= shownSequence) return;
   const t0 = performance.now();
@@ -110,7 +111,30 @@ async function showFrame(f: Frame): Promise<void> {
     applyingServerCamera = false;
     playbackState(f.playback.playing, f.playback.timeS, f.playback.durationS);
   }
+  lastFrame = f;
+  drawTint(f);
   hud.frame(f, performance.now() - t0);
+}
+
+// The thesis' cover picture: each brick's screen footprint tinted by the worker that rendered it,
+// drawn back to front so nearer bricks' tints lie on top.
+const WORKER_COLOURS = ["#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#bfef45"];
+function drawTint(f: Frame): void {
+  const layer = $<HTMLCanvasElement>("tint-layer");
+  const g = layer.getContext("2d");
+  if (!g) return;
+  layer.width = layer.clientWidth;
+  layer.height = layer.clientHeight;
+  g.clearRect(0, 0, layer.width, layer.height);
+  if (!$<HTMLInputElement>("tint").checked || !f.stats) return;
+  const sx = layer.width / f.width, sy = layer.height / f.height;
+  g.globalAlpha = 0.18;
+  for (const b of [...f.stats.footprints].reverse()) {
+    const r = b.rect;
+    if (!r) continue;
+    g.fillStyle = WORKER_COLOURS[b.worker % WORKER_COLOURS.length];
+    g.fillRect(r.x0 * sx, r.y0 * sy, (r.x1 - r.x0) * sx, (r.y1 - r.y0) * sy);
+  }
 }
 
 // -- the loop: keys, gamepad, recording, drawing ----------------------------------------------
@@ -235,7 +259,7 @@ const hud = {
       `${(f.image.length / 1024).toFixed(1)} kB · render ${f.renderMs.toFixed(0)} ms · decode ${decodeMs.toFixed(1)} ms<br>` +
       `balance ${(s?.measuredBalance ?? 1).toFixed(2)}` +
       workers.map((w) => `<div>worker ${w.worker}: ${w.projectMs.toFixed(1)} ms</div>` +
-        `<div class="bar" style="width:${(100 * w.projectMs) / max}%"></div>`).join("");
+        `<div class="bar" style="width:${(100 * w.projectMs) / max}%;background:${WORKER_COLOURS[w.worker % WORKER_COLOURS.length]}"></div>`).join("");
   },
   draw(now: number): void {
     this.times = this.times.filter((t) => now - t < 1000);
@@ -285,6 +309,7 @@ function defaultCamera(box: ReturnType<typeof volumeBox>, zUp: boolean): Cam {
 
 $<HTMLSelectElement>("dataset").addEventListener("change", (e) => chooseDataset((e.target as HTMLSelectElement).value));
 $<HTMLInputElement>("shading").addEventListener("change", sendSettings);
+$<HTMLInputElement>("tint").addEventListener("change", () => lastFrame && drawTint(lastFrame));
 $<HTMLInputElement>("box").addEventListener("change", (e) => (viewer.showBox = (e.target as HTMLInputElement).checked));
 tf.onChange = sendTf;
 $<HTMLSelectElement>("preset").addEventListener("change", (e) => {

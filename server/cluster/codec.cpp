@@ -171,6 +171,13 @@ void to_proto(const ClusterStats& s, pb::FrameStats* out) {
   out->set_bricks_moved(s.bricks_moved);
   out->set_estimated_balance(s.estimated_balance);
   out->set_measured_balance(s.measured_balance);
+  out->clear_footprints();
+  for (const BrickFootprint& f : s.footprints) {
+    auto* x = out->add_footprints();
+    x->set_brick(f.brick);
+    x->set_worker(f.worker);
+    to_proto(f.rect, x->mutable_rect());
+  }
 }
 FrameStats frame_stats_from_proto(const pb::FrameStats& s) {
   FrameStats out;
@@ -199,6 +206,7 @@ ClusterStats cluster_stats_from_proto(const pb::FrameStats& s) {
   out.bricks_moved = s.bricks_moved();
   out.estimated_balance = s.estimated_balance();
   out.measured_balance = s.measured_balance();
+  for (const auto& f : s.footprints()) out.footprints.push_back({f.brick(), f.worker(), from_proto(f.rect())});
   return out;
 }
 

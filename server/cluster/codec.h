@@ -55,6 +55,12 @@ struct WorkerStats {
   int bricks = 0;          // bricks it projected
 };
 
+// A projected brick's screen rectangle and the worker that projected it.
+struct BrickFootprint {
+  int brick = -1, worker = -1;
+  PixelRect rect;
+};
+
 // The cluster's figures for a frame, beside the core's FrameStats.
 struct ClusterStats {
   double plan_ms = 0, encode_ms = 0;
@@ -62,6 +68,7 @@ struct ClusterStats {
   int64_t tile_bytes = 0, brick_bytes = 0;
   int bricks_moved = 0;
   double estimated_balance = 1, measured_balance = 1;
+  std::vector<BrickFootprint> footprints;  // front to back
 };
 
 void to_proto(Vec3 v, pb::Vec3* out);

@@ -192,6 +192,7 @@ TEST(Codec, FrameStatsRoundTrip) {
   c.bricks_moved = 4;
   c.estimated_balance = 0.97;
   c.measured_balance = 0.91;
+  c.footprints = {{7, 1, {0, 16, 128, 96}}, {3, 0, {40, 0, 200, 150}}};
 
   pb::FrameStats msg;
   to_proto(s, &msg);
@@ -227,6 +228,11 @@ TEST(Codec, FrameStatsRoundTrip) {
   }
   EXPECT_EQ(d.tile_bytes, c.tile_bytes);
   EXPECT_EQ(d.brick_bytes, c.brick_bytes);
+  ASSERT_EQ(d.footprints.size(), 2u);
+  EXPECT_EQ(d.footprints[0].brick, 7);
+  EXPECT_EQ(d.footprints[0].worker, 1);
+  EXPECT_EQ(d.footprints[1].rect.x1, 200);
+  EXPECT_EQ(d.footprints[1].rect.y1, 150);
   EXPECT_EQ(d.bricks_moved, c.bricks_moved);
   EXPECT_EQ(d.estimated_balance, c.estimated_balance);
   EXPECT_EQ(d.measured_balance, c.measured_balance);

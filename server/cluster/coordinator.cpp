@@ -308,6 +308,9 @@ class Coordinator {
     }
     f->plan = plan_frame(*fp, req.settings.width, req.settings.height, d->cost, d->holdings,
                          o_.lb_threshold);
+    for (int b : f->plan.front_to_back)
+      if (f->plan.assignment.worker[b] >= 0)
+        f->cluster.footprints.push_back({b, f->plan.assignment.worker[b], fp->rect[b]});
     f->planned_ms = now_ms();
     f->cluster.plan_ms = f->planned_ms - f->started_ms;
     f->cluster.estimated_balance = f->plan.assignment.estimated_balance;

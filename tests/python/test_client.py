@@ -116,6 +116,12 @@ def test_first_frame_and_an_orbit_drag(stack, browser):
     p.shot("02_after_drag")
     assert p.camera()["eye"] != cam0["eye"]
     assert difference(before, p.thumbnail()) > 3, "the drag did not change the picture"
+    p.page.check("#tint")
+    tinted = p.page.evaluate("""() => {
+      const c = document.querySelector('#tint-layer'), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+      let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i]) n++; return n / (d.length / 4); }""")
+    p.shot("02b_worker_tint")
+    assert tinted > 0.05, "no brick footprints tinted"
     assert not p.errors, p.errors
 
 

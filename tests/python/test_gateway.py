@@ -214,6 +214,10 @@ def test_a_session_gets_frames_that_follow_the_camera(gw):
         assert info.dataset.id == "ct" and list(info.dataset.dims) == [256, 256, 108]
         first = live.until("frame", accept=lambda f: f.refined)
         assert first.width == 320 and first.height == 240 and first.image[:2] == b"\xff\xd8"
+        # Every projected brick's rectangle and its worker, for the client's worker tint.
+        fps = first.stats.footprints
+        assert fps and {f.worker for f in fps} <= {0, 1}
+        assert all(0 <= f.rect.x0 < f.rect.x1 <= 320 and 0 <= f.rect.y0 < f.rect.y1 <= 240 for f in fps)
         live.send(camera=spb.CameraUpdate(camera=camera((40, 60, 300), CT_CENTRE, (0, 1, 0)),
                                           moving=False, sequence=7, client_time_ms=123.0))
         second = live.until("frame", accept=lambda f: f.camera_sequence == 7 and f.refined)
