@@ -14,3 +14,4 @@ fi
 "$PY" vtk_peer.py
 "$PY" gateway.py
 "$PY" trame_peer.py
+"$PY" client.py

@@ -28,13 +28,17 @@ let playing = false;
 // -- the session ------------------------------------------------------------------------------
 
 const connection = new Connection(hello, onMessage, onState);
-(window as unknown as { rendasunder: object }).rendasunder = {
+const probe = {
   // For tests and the console: the camera, the last frame's figures and the connection.
   get camera() { return viewer.cam; },
   get frames() { return hud.frames; },
   get last() { return hud.last; },
   get state() { return connection.state; },
+  // Per frame on screen: camera sent to frame drawn (input to photon), decode and draw times.
+  samples: [] as { latencyMs: number; decodeMs: number; drawMs: number; bytes: number }[],
 };
+(window as unknown as { rendasunder: typeof probe }).rendasunder = probe;
+let unseen: { clientTimeMs: number; decodeMs: number; bytes: number } | null = null; // shown, not drawn yet
 
 function hello(): void {
   if (!dataset) return;
@@ -112,6 +116,7 @@ async function showFrame(f: Frame): Promise<void> {
     playbackState(f.playback.playing, f.playback.timeS, f.playback.durationS);
   }
   lastFrame = f;
+  if (f.cameraSequence) unseen = { clientTimeMs: f.clientTimeMs, decodeMs: performance.now() - t0, bytes: f.image.length };
   drawTint(f);
   hud.frame(f, performance.now() - t0);
 }
@@ -159,7 +164,16 @@ function tick(now: number): void {
     sendCamera(false);
   }
   if (recording) recorder.add(now, viewer.cam);
-  viewer.draw();
+  // Draw only when something changed: on a software-rendered browser a full-screen redraw every
+  // animation frame takes the CPU the frames need.
+  const drawStart = performance.now();
+  if (viewer.dirty) viewer.draw();
+  if (unseen) {
+    const end = performance.now();
+    probe.samples.push({ latencyMs: end - unseen.clientTimeMs, decodeMs: unseen.decodeMs, drawMs: end - drawStart, bytes: unseen.bytes });
+    if (probe.samples.length > 5000) probe.samples.splice(0, 1000);
+    unseen = null;
+  }
   hud.draw(now);
   requestAnimationFrame(tick);
 }
@@ -310,7 +324,10 @@ function defaultCamera(box: ReturnType<typeof volumeBox>, zUp: boolean): Cam {
 $<HTMLSelectElement>("dataset").addEventListener("change", (e) => chooseDataset((e.target as HTMLSelectElement).value));
 $<HTMLInputElement>("shading").addEventListener("change", sendSettings);
 $<HTMLInputElement>("tint").addEventListener("change", () => lastFrame && drawTint(lastFrame));
-$<HTMLInputElement>("box").addEventListener("change", (e) => (viewer.showBox = (e.target as HTMLInputElement).checked));
+$<HTMLInputElement>("box").addEventListener("change", (e) => {
+  viewer.showBox = (e.target as HTMLInputElement).checked;
+  viewer.dirty = true;
+});
 tf.onChange = sendTf;
 $<HTMLSelectElement>("preset").addEventListener("change", (e) => {
   tf.state.preset = (e.target as HTMLSelectElement).value;

@@ -25,6 +25,9 @@ export class Viewer {
   private readonly gizmoCamera = new THREE.PerspectiveCamera(40, 1, 0.1, 10);
   private box: THREE.LineSegments | null = null;
   showBox = true;
+  // Something on screen changed since the last draw: a frame, the size, an overlay toggle. The
+  // user's camera alone does not redraw: the picture and its overlays move when its frame comes.
+  dirty = true;
 
   constructor(private readonly element: HTMLElement) {
     this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
@@ -57,6 +60,7 @@ export class Viewer {
     this.camera.aspect = this.overlayCamera.aspect = w / Math.max(h, 1);
     this.camera.updateProjectionMatrix();
     this.overlayCamera.updateProjectionMatrix();
+    this.dirty = true;
     return { width: Math.max(1, Math.round(w * ratio)), height: Math.max(1, Math.round(h * ratio)) };
   }
 
@@ -67,6 +71,7 @@ export class Viewer {
     this.box = new THREE.LineSegments(edges, new THREE.LineBasicMaterial({ color: 0x5c8aa8, transparent: true, opacity: 0.6 }));
     this.box.position.set(...centre(box));
     this.overlay.add(this.box);
+    this.dirty = true;
     const diagonal = length(size);
     this.camera.near = this.overlayCamera.near = diagonal / 1000;
     this.camera.far = this.overlayCamera.far = diagonal * 100;
@@ -119,9 +124,11 @@ export class Viewer {
     this.overlayCamera.fov = shown.fov;
     this.overlayCamera.lookAt(...shown.center);
     this.overlayCamera.updateProjectionMatrix();
+    this.dirty = true;
   }
 
   draw(): void {
+    this.dirty = false;
     const r = this.renderer;
     r.setScissorTest(false);
     r.clear();
