@@ -69,8 +69,58 @@ function sendTf(): void {
 }
 
 function sendSettings(): void {
-  connection.send({ case: "settings", value: { shading: $<HTMLInputElement>("shading").checked } });
+  connection.send({ case: "settings", value: { shading: $<HTMLInputElement>("shading").checked, clip: clipProto() } });
 }
+
+// The clip plane: facing the camera when turned on (or on "⟂ view"), cutting away the near side,
+// at a depth from the volume's centre in half diagonals.
+let clipNormal: [number, number, number] | null = null;
+function clipOffset(): number {
+  if (!dataset || !clipNormal) return 0;
+  const box = volumeBox(dataset.dims, dataset.spacing);
+  const c = box.hi.map((v) => v / 2);
+  const depth = Number($<HTMLInputElement>("clip-depth").value) / 100;
+  return clipNormal[0] * c[0] + clipNormal[1] * c[1] + clipNormal[2] * c[2] + depth * length(box.hi) / 2;
+}
+function clipProto() {
+  const n = clipNormal ?? [0, 0, 0];
+  return { normal: { x: n[0], y: n[1], z: n[2] }, offset: clipOffset() };
+}
+function updateClip(face = false): void {
+  if (!dataset) return;
+  const on = $<HTMLInputElement>("clip").checked;
+  if (on && (face || !clipNormal)) {
+    const f = sub(viewer.cam.center, viewer.cam.eye), n = length(f);
+    clipNormal = [-f[0] / n, -f[1] / n, -f[2] / n];
+  }
+  if (!on) clipNormal = null;
+  viewer.setClip(clipNormal, clipOffset(), volumeBox(dataset.dims, dataset.spacing));
+  sendSettings();
+}
+$<HTMLInputElement>("clip").addEventListener("change", () => updateClip());
+$<HTMLInputElement>("clip-depth").addEventListener("input", () => updateClip());
+$("clip-face").addEventListener("click", () => {
+  $<HTMLInputElement>("clip").checked = true;
+  updateClip(true);
+});
+// Alt-drag on the view moves the plane along its normal.
+let clipDrag: { y: number; depth: number } | null = null;
+$("viewport").addEventListener("pointerdown", (e) => {
+  if (!e.altKey || !clipNormal) return;
+  clipDrag = { y: e.clientY, depth: Number($<HTMLInputElement>("clip-depth").value) };
+  viewer.controls.enabled = false;
+}, { capture: true });
+window.addEventListener("pointermove", (e) => {
+  if (!clipDrag) return;
+  const depth = Math.max(-100, Math.min(100, clipDrag.depth + (clipDrag.y - e.clientY) / 2));
+  $<HTMLInputElement>("clip-depth").value = String(Math.round(depth));
+  updateClip();
+});
+window.addEventListener("pointerup", () => {
+  if (!clipDrag) return;
+  clipDrag = null;
+  viewer.controls.enabled = !flyMode;
+});
 
 let decoding = Promise.resolve();
 function onMessage(m: ServerMessage): void {

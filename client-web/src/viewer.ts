@@ -24,6 +24,9 @@ export class Viewer {
   private readonly gizmoScene = new THREE.Scene();
   private readonly gizmoCamera = new THREE.PerspectiveCamera(40, 1, 0.1, 10);
   private box: THREE.LineSegments | null = null;
+  private readonly clipPlane = new THREE.Mesh(
+    new THREE.PlaneGeometry(1, 1),
+    new THREE.MeshBasicMaterial({ color: 0x7fb2ff, transparent: true, opacity: 0.12, side: THREE.DoubleSide, depthWrite: false }));
   showBox = true;
   // Something on screen changed since the last draw: a frame, the size, an overlay toggle. The
   // user's camera alone does not redraw: the picture and its overlays move when its frame comes.
@@ -37,6 +40,8 @@ export class Viewer {
     this.frameMaterial.visible = false;
     this.controls = this.makeControls();
     this.gizmoScene.add(new THREE.AxesHelper(1));
+    this.clipPlane.visible = false;
+    this.overlay.add(this.clipPlane);
     this.resize();
   }
 
@@ -104,6 +109,20 @@ export class Viewer {
     this.controls.enabled = on;
   }
 
+  // The clip plane (keeps dot(normal, p) <= offset) drawn across the volume, or none.
+  setClip(normal: V3 | null, offset: number, box: Box): void {
+    this.clipPlane.visible = normal !== null;
+    if (normal) {
+      const n = new THREE.Vector3(...normal).normalize();
+      const c = new THREE.Vector3(...centre(box));
+      const size = 2 * length(sub(box.hi, box.lo));
+      this.clipPlane.scale.set(size, size, 1);
+      this.clipPlane.position.copy(c.addScaledVector(n, offset - n.dot(c)));
+      this.clipPlane.lookAt(this.clipPlane.position.clone().add(n));
+    }
+    this.dirty = true;
+  }
+
   // A decoded frame and the camera it shows.
   showFrame(image: ImageBitmap, shown: Cam): void {
     const texture = new THREE.Texture(image);
@@ -133,7 +152,10 @@ export class Viewer {
     r.setScissorTest(false);
     r.clear();
     r.render(this.frameScene, this.frameCamera);
-    if (this.showBox && this.box) r.render(this.overlay, this.overlayCamera);
+    if ((this.showBox && this.box) || this.clipPlane.visible) {
+      if (this.box) this.box.visible = this.showBox;
+      r.render(this.overlay, this.overlayCamera);
+    }
     // Orientation gizmo in the lower right corner, turning with the user's camera.
     const size = 90, w = this.element.clientWidth;
     const dir = new THREE.Vector3().subVectors(this.camera.position, this.controls.target).normalize();

@@ -41,6 +41,7 @@ rendering:
   --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (16)  --no-skip-empty
   --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)
+  --clip NX NY NZ OFFSET             keep only the world points p with dot(N, p) <= OFFSET
   --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm (grayscale)
   --print-presets BITS               print every preset for BITS-bit data as one JSON object
 output:
@@ -163,6 +164,11 @@ Options parse(int argc, char** argv) {
     else if (f == "--no-skip-empty") o.render.skip_empty = false;
     else if (f == "--no-packets") o.render.packets = false;
     else if (f == "--shading") o.render.shading = true;
+    else if (f == "--clip") {
+      ra::Vec3 n = a.vec3(f);
+      o.render.clip = {n, a.number(f)};
+      if (!o.render.clip.enabled()) fail("--clip needs a non-zero normal", 2);
+    }
     else if (f == "--resolution-level") o.render.resolution_level = a.integer(f);
     else if (f == "--partition") {
       std::string v = a.value(f);

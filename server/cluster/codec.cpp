@@ -110,6 +110,10 @@ void to_proto(const RenderSettings& s, pb::RenderSettings* out) {
     case Partition::bisection: out->set_partition(pb::PARTITION_BISECTION); break;
   }
   out->set_tile_size(s.tile_size);
+  if (s.clip.enabled()) {
+    to_proto(s.clip.normal, out->mutable_clip()->mutable_normal());
+    out->mutable_clip()->set_offset(s.clip.offset);
+  }
 }
 Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
   RenderSettings out;  // the defaults for absent fields
@@ -136,6 +140,7 @@ Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
     default: return Status::error("unknown partition " + std::to_string(int(s.partition())));
   }
   if (s.has_tile_size()) out.tile_size = s.tile_size();
+  if (s.has_clip()) out.clip = {from_proto(s.clip().normal()), s.clip().offset()};
   return out;
 }
 

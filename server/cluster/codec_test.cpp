@@ -44,6 +44,7 @@ RenderSettings test_settings() {
   s.tile_size = 32;
   s.skip_empty = false;
   s.packets = false;
+  s.clip = {{0, 0.6f, 0.8f}, 42.5f};
   return s;
 }
 
@@ -100,6 +101,9 @@ void expect_eq(const RenderSettings& a, const RenderSettings& b) {
   EXPECT_EQ(a.tile_size, b.tile_size);
   EXPECT_EQ(a.skip_empty, b.skip_empty);
   EXPECT_EQ(a.packets, b.packets);
+  EXPECT_EQ(a.clip.normal.y, b.clip.normal.y);
+  EXPECT_EQ(a.clip.normal.z, b.clip.normal.z);
+  EXPECT_EQ(a.clip.offset, b.clip.offset);
 }
 
 // Through the message and through bytes, as a peer would receive it.

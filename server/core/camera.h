@@ -17,6 +17,15 @@ struct Camera {
   bool orthographic() const { return ortho_height > 0; }
 };
 
+// A clipping plane in world units: the renderer keeps the points p with dot(normal, p) <= offset
+// and cuts the rest away. A zero normal: no clipping.
+struct ClipPlane {
+  Vec3 normal{0, 0, 0};
+  float offset = 0;
+
+  bool enabled() const { return normal.x != 0 || normal.y != 0 || normal.z != 0; }
+};
+
 // NaN, infinite, degenerate (eye at centre, up along the view) and out-of-range cameras.
 Status validate(const Camera& c);
 

@@ -14,6 +14,7 @@
 #include <limits>
 
 #include "bricks.h"
+#include "camera.h"
 #include "transfer_function.h"
 
 namespace ra {
@@ -24,7 +25,8 @@ enum class Mode { composite, mip };
 struct Ray {
   Vec3 o, d, inv_d;  // origin, direction and 1/direction in voxel units per world unit
   Vec3 world_dir;    // unit world direction, for shading
-  float t_min = 0;   // near plane
+  float t_min = 0;   // near plane (and the clip plane, when the ray leaves its clipped side)
+  float t_max = 1e30f;  // the clip plane, when the ray enters its clipped side
 };
 
 inline Ray make_ray(Vec3 origin_world, Vec3 dir_world, Vec3 inv_spacing, float t_min) {
@@ -38,6 +40,15 @@ inline Ray make_ray(Vec3 origin_world, Vec3 dir_world, Vec3 inv_spacing, float t
 }
 
 constexpr float kFar = 1e30f;
+
+// Keeps the part of a ray (origin o, unit direction d, world units) on the kept side of a clip
+// plane: dot(normal, p) <= offset.
+inline void clip(Ray& r, Vec3 o, Vec3 d, const ClipPlane& c) {
+  float side = dot(c.normal, o) - c.offset, speed = dot(c.normal, d);
+  if (speed > 0) r.t_max = std::min(r.t_max, -side / speed);   // enters the clipped side
+  else if (speed < 0) r.t_min = std::max(r.t_min, -side / speed);  // leaves it
+  else if (side > 0) r.t_min = kFar;                             // parallel, all clipped
+}
 
 // The ray's t-range inside the slab [lo, hi) of axis a (half-open in t as well).
 inline void slab(const Ray& r, int a, float lo, float hi, float& t0, float& t1) {
@@ -61,8 +72,9 @@ inline void slab(const Ray& r, int a, float lo, float hi, float& t0, float& t1) 
 struct SampleRange { int k0 = 0, k1 = 0; };
 
 // inv_step = 1 / step, the same float everywhere, so every brick rounds alike.
-inline SampleRange sample_range(float t0, float t1, float t_min, float inv_step) {
-  t0 = std::max(t0, t_min);
+inline SampleRange sample_range(float t0, float t1, const Ray& r, float inv_step) {
+  t0 = std::max(t0, r.t_min);
+  t1 = std::min(t1, r.t_max);
   if (!(t0 < t1)) return {};
   // Clamp before converting: an axis-parallel ray's slabs are infinite.
   float k0 = std::ceil(std::clamp(t0 * inv_step, -1e9f, 1e9f));

@@ -61,6 +61,8 @@ Status validate(const RenderSettings& s) {
                          std::to_string(kMaxResolutionLevel));
   if (s.threads < 0 || s.threads > 1024) return Status::error("thread count must be 0..1024");
   if (s.tile_size < 1 || s.tile_size > 1024) return Status::error("tile size must be 1..1024");
+  if (!finite(s.clip.normal) || !std::isfinite(s.clip.offset))
+    return Status::error("clip plane normal and offset must be finite numbers");
   return {};
 }
 
@@ -80,7 +82,9 @@ struct Renderer::Frame {
   Ray ray(int x, int y) const {
     Vec3 o, d;
     view.ray(float(x), float(y), o, d);
-    return make_ray(o, d, inv_spacing, view.near_t(d));
+    Ray r = make_ray(o, d, inv_spacing, view.near_t(d));
+    if (s.clip.enabled()) clip(r, o, d, s.clip);
+    return r;
   }
 };
 
@@ -98,6 +102,7 @@ static Rgba trace(const BrickedVolume& v, const Ray& r, const KernelParams& k,
     t_out = std::min(t_out, s1);
   }
   const float t_start = std::max(t_in, r.t_min);
+  t_out = std::min(t_out, r.t_max);
   if (!(t_start < t_out)) return acc;
   // The brick holding t_start: per axis the slab whose t-range contains it, by the same slab
   // expressions brick_interval uses, so the walk agrees exactly with the object partition.
@@ -127,7 +132,7 @@ static Rgba trace(const BrickedVolume& v, const Ray& r, const KernelParams& k,
     float t0, t1;
     brick_interval(v, brick, r, t0, t1);
     if (visible[b]) {
-      SampleRange range = sample_range(t0, t1, r.t_min, k.inv_step);
+      SampleRange range = sample_range(t0, t1, r, k.inv_step);
       if (range.k0 < range.k1) {
         BrickSampler<T> sampler(v, brick);
         int n = M == Mode::mip ? march_mip(sampler, r, range, k, acc)
@@ -326,7 +331,7 @@ PacketCount Renderer::march_region(const Frame& f, const Brick& brick, const Bri
         const Ray& ray = f.rays[pixel];
         float t0, t1;
         brick_interval(volume_, brick, ray, t0, t1);
-        SampleRange range = sample_range(t0, t1, ray.t_min, f.k.inv_step);
+        SampleRange range = sample_range(t0, t1, ray, f.k.inv_step);
         if (range.k0 >= range.k1) continue;
         Vec3 o = ray.o - sampler.origin;
         p.ox[l] = o.x, p.oy[l] = o.y, p.oz[l] = o.z;
@@ -478,7 +483,7 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
             const Ray& ray = f.rays[size_t(y) * W + x];
             float t0r, t1r;
             brick_interval(volume_, bricks[b], ray, t0r, t1r);
-            SampleRange range = sample_range(t0r, t1r, ray.t_min, f.k.inv_step);
+            SampleRange range = sample_range(t0r, t1r, ray, f.k.inv_step);
             if (range.k0 >= range.k1) continue;
             Rgba& acc = tile.pixels[size_t(y - r.y0) * r.width() + (x - r.x0)];
             taken += M == Mode::mip ? march_mip(sampler, ray, range, f.k, acc)

@@ -37,6 +37,7 @@ struct RenderSettings {
   int tile_size = 16;        // pixels per side of an image tile (image-tiled and bisection cells)
   bool skip_empty = true;    // skip bricks and macrocells the transfer function hides
   bool packets = true;       // AVX-512 packets of 16 rays where the CPU has them (composite mode)
+  ClipPlane clip;            // none by default
 };
 
 Status validate(const RenderSettings& s);

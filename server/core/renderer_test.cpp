@@ -73,6 +73,48 @@ TEST(Renderer, HomogeneousCubeGivesClosedFormOpacity) {
   }
 }
 
+// The same slab cut by clip planes: half its depth kept, seen from the kept side (the ray enters
+// the clipped side at z = 16) and from the clipped side (it leaves it there); and a side cut.
+TEST(Renderer, ClipPlanesCutExactly) {
+  Volume v = filled({33, 33, 33}, 200);
+  const float alpha = 0.05f;
+  const float half = 1 - std::pow(1 - alpha, 16.f), full = 1 - std::pow(1 - alpha, 32.f);
+  Camera c;
+  c.eye = {16, 16, 42};
+  c.center = {16, 16, 0};
+  c.ortho_height = 40;
+  for (int edge : {0, 8, 5})
+    for (Partition p : kPartitions)
+      for (bool packets : {true, false}) {
+        BrickedVolume b(v, edge);
+        Renderer r(b);
+        RenderSettings s;
+        s.width = s.height = 41;
+        s.ert = 1;
+        s.partition = p;
+        s.packets = packets;
+        s.threads = 2;
+        ImageRGBA img;
+        const std::string what = "edge " + std::to_string(edge) + " " + partition_name(p) +
+                                 (packets ? " packets" : " scalar");
+        for (ClipPlane plane : {ClipPlane{{0, 0, 1}, 16}, ClipPlane{{0, 0, -1}, -16}}) {
+          s.clip = plane;
+          ASSERT_TRUE(r.render(c, constant_tf(alpha), s, img).ok());
+          for (int y = 12; y <= 28; ++y)
+            for (int x = 12; x <= 28; ++x) ASSERT_NEAR(img.at(x, y).a, half, 2e-3) << what;
+        }
+        s.clip = {{1, 0, 0}, 16};  // keeps world x <= 16
+        ASSERT_TRUE(r.render(c, constant_tf(alpha), s, img).ok());
+        for (int y = 12; y <= 28; ++y) {
+          for (int x = 12; x <= 18; ++x) ASSERT_NEAR(img.at(x, y).a, full, 1e-3) << what;
+          for (int x = 22; x <= 28; ++x) ASSERT_EQ(img.at(x, y).a, 0) << what;
+        }
+      }
+  RenderSettings bad;
+  bad.clip = {{std::nanf(""), 0, 1}, 0};
+  EXPECT_FALSE(validate(bad).ok());
+}
+
 TEST(Renderer, EmptyVolumeGivesTheBackground) {
   Volume v = filled({16, 16, 16}, 0);
   BrickedVolume b(v, 4);

@@ -40,6 +40,11 @@ class CameraBody(BaseModel):
     near: float = 0
 
 
+class ClipBody(BaseModel):
+    normal: list[float] = Field(min_length=3, max_length=3)
+    offset: float = 0
+
+
 class SnapshotBody(BaseModel):
     camera: CameraBody
     tf: str | dict[str, Any] | None = Field(None, description="a preset name or the CLI's JSON form")
@@ -50,6 +55,7 @@ class SnapshotBody(BaseModel):
     step: float | None = None
     shading: bool = False
     mode: Literal["composite", "mip"] = "composite"
+    clip: ClipBody | None = Field(None, description="keep the world points p with dot(normal, p) <= offset")
 
 
 def create_app(config: Config | None = None) -> FastAPI:
@@ -166,13 +172,14 @@ def create_app(config: Config | None = None) -> FastAPI:
     # -- snapshots -------------------------------------------------------------------------------
 
     async def snapshot(ds_id: str, camera: dict, tf, width: int, height: int, fmt: str,
-                       quality: int, step=None, shading=False, mode="composite") -> Response:
+                       quality: int, step=None, shading=False, mode="composite",
+                       clip=None) -> Response:
         ds = service.datasets.get(ds_id)
         camera = cameras.validate(camera)
         if fmt not in IMAGE_TYPES:
             raise invalid(f"format must be png or jpeg, not '{str(fmt)[:16]}'")
         service.check_quality(quality)
-        settings = service.settings(width, height, step=step, shading=shading, mode=mode)
+        settings = service.settings(width, height, step=step, shading=shading, mode=mode, clip=clip)
         frame = await service.render(ds, camera, settings, service.transfer_function(tf, ds),
                                      png=fmt == "png", quality=quality, session="rest")
         return Response(frame.image, media_type=IMAGE_TYPES[fmt],
@@ -201,9 +208,10 @@ def create_app(config: Config | None = None) -> FastAPI:
               responses={200: {"content": {"image/png": {}, "image/jpeg": {}}}})
     async def snapshot_post(dataset_id: str, body: SnapshotBody):
         """A full camera (world units, the CLI's --eye/--center/--up/--fov) and transfer function."""
+        clip = (body.clip.normal, body.clip.offset) if body.clip else None
         return await snapshot(dataset_id, body.camera.model_dump(), body.tf, body.width,
                               body.height, body.format, body.quality, body.step, body.shading,
-                              body.mode)
+                              body.mode, clip)
 
     # -- flight paths ----------------------------------------------------------------------------
 

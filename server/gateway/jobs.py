@@ -27,6 +27,16 @@ log = logging.getLogger("rendasunder.gateway")
 MAX_FRAMES = 100_000
 
 
+def clip_of(settings: dict):
+    """settings["clip"] = {"normal": [x, y, z], "offset": d}, as in a snapshot request."""
+    c = settings.get("clip")
+    if c is None:
+        return None
+    if not isinstance(c, dict):
+        raise invalid("clip must be {\"normal\": [x, y, z], \"offset\": number}")
+    return c.get("normal"), c.get("offset", 0)
+
+
 def ffmpeg() -> str:
     import imageio_ffmpeg
     return imageio_ffmpeg.get_ffmpeg_exe()
@@ -77,7 +87,7 @@ class Jobs:
         if not isinstance(settings, dict):
             raise invalid("settings must be an object")
         s.settings(width, height, step=settings.get("step"), shading=settings.get("shading", False),
-                   mode=settings.get("mode", "composite"))
+                   mode=settings.get("mode", "composite"), clip=clip_of(settings))
         total = int(math.floor(duration * fps + 1e-9)) + 1
         if total > MAX_FRAMES:
             raise invalid(f"{total} frames is more than the limit of {MAX_FRAMES}")
@@ -129,7 +139,8 @@ class Jobs:
             tf = s.transfer_function(job["tf"], ds)
             st = job["settings"]
             settings = s.settings(job["width"], job["height"], step=st.get("step"),
-                                  shading=st.get("shading", False), mode=st.get("mode", "composite"))
+                                  shading=st.get("shading", False), mode=st.get("mode", "composite"),
+                                  clip=clip_of(st))
             done = job["done"]
             while done < job["total"]:
                 if jid in self._cancelled:

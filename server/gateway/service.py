@@ -23,6 +23,17 @@ log = logging.getLogger("rendasunder.gateway")
 MODES = {"composite": render.MODE_COMPOSITE, "mip": render.MODE_MIP}
 
 
+def check_clip(clip) -> tuple[list[float], float]:
+    """A clip plane ([nx, ny, nz], offset): keeps the points p with dot(n, p) <= offset."""
+    try:
+        normal, offset = [float(v) for v in clip[0]], float(clip[1])
+    except (TypeError, ValueError, IndexError):
+        raise invalid("clip must be {\"normal\": [x, y, z], \"offset\": number}")
+    if len(normal) != 3 or not all(math.isfinite(v) for v in [*normal, offset]):
+        raise invalid("clip plane normal and offset must be finite numbers")
+    return normal, offset
+
+
 class Service:
     def __init__(self, config: Config):
         self.config = config
@@ -97,7 +108,8 @@ class Service:
         return quality
 
     def settings(self, width: int, height: int, *, step: float | None = None, shading=False,
-                 mode: str = "composite", level: int = 0, ert: float | None = None) -> render.RenderSettings:
+                 mode: str = "composite", level: int = 0, ert: float | None = None,
+                 clip: tuple | None = None) -> render.RenderSettings:
         width, height = self.check_size(width, height)
         s = render.RenderSettings(width=width, height=height, shading=bool(shading),
                                   resolution_level=level)
@@ -112,6 +124,10 @@ class Service:
             if not isinstance(ert, (int, float)) or not math.isfinite(ert) or not 0 < ert <= 1:
                 raise invalid("ert (early termination opacity) must be in (0, 1]")
             s.ert = float(ert)
+        if clip is not None:
+            normal, offset = check_clip(clip)
+            s.clip.normal.x, s.clip.normal.y, s.clip.normal.z = normal
+            s.clip.offset = offset
         return s
 
     def preset(self, name: str, ds: Dataset) -> TransferFunction:

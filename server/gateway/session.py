@@ -29,7 +29,7 @@ from . import cameras
 from .cluster import TransferFunction
 from .errors import ApiError, invalid
 from .protocol import render, session as spb
-from .service import Service
+from .service import Service, check_clip
 from .transfer_functions import to_proto as tf_proto, validate_json, from_proto as tf_json
 
 log = logging.getLogger("rendasunder.gateway")
@@ -127,6 +127,7 @@ class Session:
         self.target_fps = self.config.target_fps
         self.still_quality = 90
         self.lossless = False
+        self.clip: tuple | None = None  # (normal, offset)
         self.version = 0           # bumped by every change of what the picture shows
         self.requested = (-1, -1)  # (version, rung) last asked for
         self.refine: list[int] = []  # rungs still to render for a still scene, final last
@@ -360,7 +361,7 @@ class Session:
         w, h = max(1, round(self.width * scale)), max(1, round(self.height * scale))
         try:
             settings = self.service.settings(w, h, step=self.step, shading=self.shading,
-                                             mode=self.mode, level=level)
+                                             mode=self.mode, level=level, clip=self.clip)
             frame = await self.service.render(self.dataset, job.camera, settings, self.tf,
                                               png=job.quality == 0, quality=job.quality,
                                               session=self.id, kind="live")
@@ -508,6 +509,10 @@ class Session:
             self.still_quality = self.service.check_quality(s.quality)
         if s.HasField("lossless"):
             self.lossless = s.lossless
+        if s.HasField("clip"):
+            n = s.clip.normal
+            normal, offset = check_clip(([n.x, n.y, n.z], s.clip.offset))
+            self.clip = (normal, offset) if any(normal) else None
         self.changed()
 
     async def flight_path(self, c: spb.FlightPathControl) -> None:

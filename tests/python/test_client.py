@@ -253,3 +253,28 @@ def test_a_gateway_restart_shows_reconnecting_then_frames(stack, browser):
     p.wait_frames(frames + 1, timeout=30)
     p.page.wait_for_function("document.querySelector('#status').textContent === 'connected'")
     p.shot("09_reconnected")
+
+
+def test_a_clip_plane_cuts_the_picture(stack, browser):
+    _, gw = stack
+    p = Page(browser, gw)
+    p.settle()
+    before = p.thumbnail()
+    frames = p.frames()
+    p.page.check("#clip")
+    p.wait_frames(frames + 1)
+    p.settle()
+    p.shot("10_clip_plane")
+    cut = p.thumbnail()
+    assert difference(before, cut) > 2
+    # Alt-drag upwards moves the plane towards the viewer: more is kept, the picture changes.
+    p.page.keyboard.down("Alt")
+    p.page.mouse.move(300, 400)
+    p.page.mouse.down()
+    p.page.mouse.move(300, 300, steps=5)
+    p.page.mouse.up()
+    p.page.keyboard.up("Alt")
+    assert int(p.page.input_value("#clip-depth")) > 30
+    p.settle()
+    p.shot("11_clip_plane_moved")
+    assert difference(cut, p.thumbnail()) > 1

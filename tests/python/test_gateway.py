@@ -140,6 +140,21 @@ def test_snapshot_post_equals_the_cluster_render(stack, tmp_path):
     assert jpeg.headers["content-type"] == "image/jpeg" and jpeg.content[:2] == b"\xff\xd8"
 
 
+def test_a_clip_plane_cuts_as_the_cli_does(stack, tmp_path):
+    cluster, gw = stack
+    body = {"camera": {"eye": [330, 560, 150], "center": list(CT_CENTRE), "up": [0, 0, 1]},
+            "tf": "bone", "width": 160, "height": 120, "format": "png"}
+    whole = gw.post("/api/v1/datasets/ct/snapshot", json=body)
+    cut = gw.post("/api/v1/datasets/ct/snapshot", json={**body, "clip": {"normal": [0, 1, 0], "offset": 122}})
+    assert cut.status_code == 200, cut.text
+    want = cluster_render(cluster, tmp_path / "cut.png", "--eye", 330, 560, 150, "--center",
+                          *CT_CENTRE, "--up", 0, 0, 1, "--size", "160x120", "--clip", 0, 1, 0, 122)
+    assert_same_picture(cut.content, want)
+    assert png_pixels(cut.content) != png_pixels(whole.content)
+    bad = gw.post("/api/v1/datasets/ct/snapshot", json={**body, "clip": {"normal": [0, 1], "offset": 1}})
+    assert bad.status_code == 400 and bad.json()["error"]["code"] == "invalid_request"
+
+
 CAM = {"eye": [300, 420, 200], "center": list(CT_CENTRE), "up": [0, 0, 1]}
 BAD_REST = [
     ("get", "/api/v1/datasets/nope", None, 404, "unknown_dataset"),
