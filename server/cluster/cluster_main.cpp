@@ -31,7 +31,8 @@ pid_t spawn(const std::vector<std::string>& args) {
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
                "rendasunder-cluster: error: %s\nusage: rendasunder-cluster --workers N "
-               "[--threads T] [--replication R] [--lb-threshold X] --data DIR [--port P]\n",
+               "[--threads T] [--replication R] [--lb-threshold X] [--memory-budget BYTES] --data DIR "
+               "[--port P]\n",
                why.c_str());
   std::exit(2);
 }
@@ -40,7 +41,7 @@ pid_t spawn(const std::vector<std::string>& args) {
 
 int main(int argc, char** argv) {
   int workers = 0, port = 7000;
-  std::string threads = "0", replication = "1", threshold = "0.8", data;
+  std::string threads = "0", replication = "1", threshold = "0.8", budget = "0", data;
   for (int i = 1; i < argc; ++i) {
     std::string f = argv[i];
     if (i + 1 >= argc) usage(f + " needs a value");
@@ -50,6 +51,7 @@ int main(int argc, char** argv) {
     else if (f == "--replication") replication = v;
     else if (f == "--lb-threshold") threshold = v;
     else if (f == "--data") data = v;
+    else if (f == "--memory-budget") budget = v;
     else if (f == "--port") port = std::atoi(v.c_str());
     else usage("unknown option '" + f + "'");
   }
@@ -67,7 +69,7 @@ int main(int argc, char** argv) {
   for (int w = 0; w < workers; ++w)
     children.push_back(spawn({(bin / "rendasunder-worker").string(), "--coordinator",
                               "tcp://127.0.0.1:" + std::to_string(port + 1), "--data", data,
-                              "--threads", threads}));
+                              "--threads", threads, "--memory-budget", budget}));
   int status = 0;
   while (!ra::stop_flag()) {
     if (waitpid(coordinator, &status, WNOHANG) == coordinator) {

@@ -1,6 +1,7 @@
 #include "coordinator.h"
 
 #include <deque>
+#include <limits>
 #include <map>
 #include <memory>
 #include <numeric>
@@ -25,6 +26,7 @@ struct WorkerLink {
   std::string identity;  // ZeroMQ routing id
   std::string tile_endpoint;
   int threads = 1;
+  int64_t memory_budget = 0;  // bytes for brick cache slots; 0: unlimited
   double heard_ms = 0;
   std::set<TfKey> tfs_sent;  // bodies it has been sent (it caches them)
 };
@@ -176,6 +178,7 @@ class Coordinator {
         w.tfs_sent.clear();
         w.tile_endpoint = m.registration().tile_endpoint();
         w.threads = m.registration().threads();
+        w.memory_budget = std::max<int64_t>(0, m.registration().memory_budget_bytes());
         w.heard_ms = now_ms();
         pb::CoordinatorMessage welcome;
         welcome.mutable_welcome()->set_worker(int(links_.size()) - 1);
@@ -258,6 +261,34 @@ class Coordinator {
     tf_order_.push_back(key);
   }
 
+  // The replication factor the workers' memory budgets allow (§6.2: the caches together hold
+  // R x B copies): each worker has budget / (largest brick) slots, the smallest budget for all.
+  // Not even one copy of every brick fitting is an error naming the shortfall.
+  Result<double> replication(const Dataset& d, const std::vector<std::string>& workers) {
+    const int n = int(workers.size()), bricks = int(d.volume->bricks().size());
+    double r = std::clamp(o_.replication, 1.0, double(n));
+    int64_t brick_bytes = 1, slots = std::numeric_limits<int64_t>::max();
+    for (const Brick& b : d.volume->bricks())
+      brick_bytes = std::max<int64_t>(brick_bytes, int64_t(d.volume->brick_bytes(b)));
+    for (const std::string& id : workers)
+      if (int64_t budget = links_[id].memory_budget; budget > 0)
+        slots = std::min(slots, budget / brick_bytes);
+    if (slots == std::numeric_limits<int64_t>::max()) return r;
+    if (slots * n < bricks)
+      return Status::error("the dataset's " + std::to_string(bricks) + " bricks of up to " +
+                           std::to_string(brick_bytes >> 10) + " KiB do not fit in " +
+                           std::to_string(n) + " workers' memory budgets (" +
+                           std::to_string(slots) + " slots each)");
+    double fits = double(slots * n) / bricks;
+    if (fits < r) {
+      log(kName, "warning", -1, -1,
+          "memory budgets hold " + std::to_string(slots) + " bricks a worker: replication " +
+              std::to_string(fits) + " instead of " + std::to_string(r));
+      r = fits;
+    }
+    return r;
+  }
+
   // Sessions take turns: the next frame is the oldest request of the session served longest ago;
   // a frame planned again goes first.
   void start_next() {
@@ -296,8 +327,12 @@ class Coordinator {
     const int n = int(f->workers.size());
     // A changed set of workers starts the caches afresh: round-robin, extra copies for R > 1.
     if (d->placed_on != f->workers) {
-      double r = std::clamp(o_.replication, 1.0, double(n));
-      d->holdings = *initial_placement(int(d->volume->bricks().size()), n, r);
+      auto r = replication(*d, f->workers);
+      if (!r.ok()) {
+        reply_error(p.client, req.request_id, pb::ERROR_CODE_UNAVAILABLE, r.message());
+        return;
+      }
+      d->holdings = *initial_placement(int(d->volume->bricks().size()), n, *r);
       d->placed_on = f->workers;
       d->cost.clear();
     }

@@ -42,7 +42,8 @@ def free_port_pair():
 
 
 class Cluster:
-    def __init__(self, tmp_path, workers=3, replication=1, threshold=0.8):
+    def __init__(self, tmp_path, workers=3, replication=1, threshold=0.8, memory_budget=0,
+                 renders=True):
         self.data = tmp_path / "data"
         self.data.mkdir(exist_ok=True)
         link = self.data / "ct"
@@ -53,12 +54,12 @@ class Cluster:
         self.proc = subprocess.Popen(
             [str(BIN / "rendasunder-cluster"), "--workers", str(workers), "--threads", "1",
              "--replication", str(replication), "--lb-threshold", str(threshold),
-             "--data", str(self.data), "--port", str(self.port)],
+             "--memory-budget", str(memory_budget), "--data", str(self.data), "--port", str(self.port)],
             stdout=self.log, stderr=subprocess.STDOUT, env=ENV)
         self.url = f"tcp://127.0.0.1:{self.port}"
         deadline = time.time() + 30
         while time.time() < deadline:  # ready once every worker has registered
-            if self.render(tmp_path / "ready.ppm", "--size", "16x12", check=False).returncode == 0:
+            if not renders or self.render(tmp_path / "ready.ppm", "--size", "16x12", check=False).returncode == 0:
                 text = Path(self.log.name).read_text()
                 if text.count("worker joined") >= workers:
                     return
@@ -134,6 +135,28 @@ def test_transfer_functions_are_told_apart(cluster, tmp_path):
         got = cluster.render(tmp_path / f"{tf}.ppm", "--tf", tf, "--size", "96x72") and tmp_path / f"{tf}.ppm"
         want = local(tmp_path / f"{tf}_local.ppm", "--tf", tf, "--size", "96x72")
         assert max_difference(got, want) <= 1, tf
+
+
+def test_memory_budgets_bound_the_caches(tmp_path):
+    # The CT head is 18 bricks of at most 99^3 bytes (auto edge 96 plus borders). 9 slots a
+    # worker: 3 workers hold 27 copies, so R=3 becomes 1.5, and the pictures stay right.
+    brick = 99 ** 3
+    c = Cluster(tmp_path, replication=3, memory_budget=9 * brick + 100)
+    try:
+        for i, cam in enumerate(cameras(3, seed=5)):
+            got = tmp_path / f"b{i}.ppm"
+            c.render(got, *cam, "--size", "96x72")
+            assert max_difference(got, local(tmp_path / f"l{i}.ppm", *cam, "--size", "96x72")) <= 1
+        assert "memory budgets hold 9 bricks a worker: replication 1.5" in Path(c.log.name).read_text()
+    finally:
+        c.stop()
+    # 2 slots a worker cannot hold one copy of 18 bricks: a clear error, not a wrong picture.
+    c = Cluster(tmp_path, memory_budget=2 * brick + 100, workers=3, renders=False)
+    try:
+        r = c.render(tmp_path / "none.ppm", "--size", "64x48", check=False)
+        assert r.returncode != 0 and "do not fit in 3 workers' memory budgets (2 slots each)" in r.stderr
+    finally:
+        c.stop()
 
 
 def test_stats_carry_the_cluster_figures(cluster, tmp_path):
