@@ -18,6 +18,7 @@ APT_PACKAGES=(
   libzmq3-dev cppzmq-dev
   curl
   chromium fonts-liberation
+  docker-compose
 )
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -57,7 +58,7 @@ if [[ ! -x "$VENV/bin/python" ]]; then
   log "creating $VENV"
   python3 -m venv "$VENV"
 fi
-req_hash="$(sha256sum "$REQ" | cut -d' ' -f1)"
+req_hash="$(cat "$REQ" "$ROOT/requirements-gateway.txt" | sha256sum | cut -d' ' -f1)"
 if [[ ! -f "$STAMP" || "$(cat "$STAMP")" != "$req_hash" ]]; then
   log "installing Python packages from requirements.txt"
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$REQ"

@@ -50,7 +50,7 @@ class Worker {
       : o_(o), stop_(stop), peers_in_(ctx_, zmq::socket_type::pull) {
     peers_in_.set(zmq::sockopt::rcvhwm, 0);
     peers_in_.set(zmq::sockopt::maxmsgsize, int64_t(kMaxMessageBytes));  // no huge allocations
-    peers_in_.bind("tcp://" + o.host + ":*");
+    peers_in_.bind("tcp://" + o.host + ":" + (o.tile_port > 0 ? std::to_string(o.tile_port) : "*"));
     endpoint_ = peers_in_.get(zmq::sockopt::last_endpoint);
   }
 

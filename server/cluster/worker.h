@@ -13,6 +13,7 @@ struct WorkerOptions {
   std::string coordinator = "tcp://127.0.0.1:7001";  // the coordinator's worker port
   std::string data_dir = "data";                     // dataset folders with a meta.json each
   std::string host = "127.0.0.1";                    // the address peers reach this worker at
+  int tile_port = 0;                                 // its tile endpoint's port; 0: any free one
   int threads = 0;                                   // 0: all
   int64_t memory_budget_bytes = 0;                   // advertised; 0: unlimited
   int heartbeat_ms = 250;

@@ -22,10 +22,11 @@ int main(int argc, char** argv) {
     else if (f == "--host") o.host = value();
     else if (f == "--threads") o.threads = std::atoi(value().c_str());
     else if (f == "--memory-budget") o.memory_budget_bytes = std::atoll(value().c_str());
+    else if (f == "--tile-port") o.tile_port = std::atoi(value().c_str());
     else {
       std::fprintf(stderr,
                    "rendasunder-worker: error: unknown option '%s'\nusage: rendasunder-worker "
-                   "--coordinator tcp://HOST:PORT --data DIR [--host ADDR] [--threads N] "
+                   "--coordinator tcp://HOST:PORT --data DIR [--host ADDR] [--tile-port P] [--threads N] "
                    "[--memory-budget BYTES]\n",
                    f.c_str());
       return 2;
