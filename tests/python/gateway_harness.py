@@ -28,10 +28,11 @@ def free_port() -> int:
 
 class Gateway:
     def __init__(self, workdir: Path, coordinator: str, data: Path, dataset="ct", env=None,
-                 wait_ready=True):
-        self.workdir, self.port = workdir, free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.ws_url = f"ws://127.0.0.1:{self.port}/ws"
+                 wait_ready=True, host="127.0.0.1", prefix=()):
+        """`prefix` runs it inside something, e.g. ("ip", "netns", "exec", NS), at `host`."""
+        self.workdir, self.port, self.host, self.prefix = workdir, free_port(), host, list(prefix)
+        self.url = f"http://{host}:{self.port}"
+        self.ws_url = f"ws://{host}:{self.port}/ws"
         self.env = {**os.environ, "RENDASUNDER_COORDINATOR": coordinator,
                     "RENDASUNDER_DATA": str(data), "RENDASUNDER_DEFAULT_DATASET": dataset,
                     "RENDASUNDER_DB": str(workdir / "gateway.sqlite3"),
@@ -42,7 +43,8 @@ class Gateway:
     def start(self, wait_ready=True) -> None:
         self.log = open(self.workdir / f"gateway_{self.port}.log", "a")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "gateway", "--port", str(self.port)], cwd=ROOT / "server",
+            [*self.prefix, sys.executable, "-m", "gateway", "--host", self.host, "--port", str(self.port)],
+            cwd=ROOT / "server",
             env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.time() + 60
         while time.time() < deadline:

@@ -2,6 +2,7 @@
 joins a coordinator and a worker on the host side and renders with them. Skipped with the reason
 where namespaces cannot be made (not root, no iproute2)."""
 
+import math
 import os
 import shutil
 import signal
@@ -83,4 +84,110 @@ def test_a_worker_on_another_host_renders(namespace, tmp_path):
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
+        log.close()
+
+
+BRIDGE_IP = "10.78.0.1"
+HOSTS = {"coordinator": "10.78.0.10", "gateway": "10.78.0.11", "worker_a": "10.78.0.12",
+         "worker_b": "10.78.0.13"}
+
+
+@pytest.fixture
+def hosts():
+    """Four hosts: a namespace each, joined by a bridge (the test process reaches them through
+    it at BRIDGE_IP)."""
+    if os.geteuid() != 0 or not shutil.which("ip"):
+        pytest.skip("network namespaces need root and iproute2")
+    tag = str(os.getpid() % 10000)
+    bridge = f"ra-br{tag}"
+    made = []
+    try:
+        if sh("ip", "link", "add", bridge, "type", "bridge").returncode != 0:
+            pytest.skip("cannot create a bridge here")
+        for cmd in (("ip", "addr", "add", f"{BRIDGE_IP}/24", "dev", bridge), ("ip", "link", "set", bridge, "up")):
+            if sh(*cmd).returncode != 0:
+                pytest.skip(f"cannot set up the bridge: {' '.join(cmd)}")
+        names = {}
+        for i, (role, ip) in enumerate(HOSTS.items()):
+            ns, outer, inner = f"ra-host{tag}-{i}", f"ra-b{tag}{i}", f"ra-i{tag}{i}"
+            if sh("ip", "netns", "add", ns).returncode != 0:
+                pytest.skip("cannot create a network namespace here")
+            made.append((ns, outer))
+            for cmd in (("ip", "link", "add", outer, "type", "veth", "peer", "name", inner),
+                        ("ip", "link", "set", inner, "netns", ns),
+                        ("ip", "link", "set", outer, "master", bridge),
+                        ("ip", "link", "set", outer, "up"),
+                        ("ip", "netns", "exec", ns, "ip", "addr", "add", f"{ip}/24", "dev", inner),
+                        ("ip", "netns", "exec", ns, "ip", "link", "set", inner, "up"),
+                        ("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up")):
+                r = sh(*cmd)
+                if r.returncode != 0:
+                    pytest.skip(f"cannot wire host {role}: {' '.join(cmd)}: {r.stderr.strip()}")
+            names[role] = ns
+        yield names
+    finally:
+        for ns, outer in made:
+            sh("ip", "link", "del", outer)
+            sh("ip", "netns", "del", ns)
+        sh("ip", "link", "del", bridge)
+
+
+def test_gateway_coordinator_and_workers_on_four_hosts(hosts, tmp_path):
+    import httpx
+
+    from gateway_harness import Gateway
+    from test_gateway import assert_same_picture
+
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "ct").symlink_to(ct_head())
+    log = open(tmp_path / "hosts.log", "w")
+    on = lambda role: ["ip", "netns", "exec", hosts[role]]  # noqa: E731
+    coordinator = HOSTS["coordinator"]
+    procs = [subprocess.Popen([*on("coordinator"), str(BIN / "rendasunder-coordinator"), "--data", str(data),
+                               "--bind", coordinator, "--port", "7000"],
+                              stdout=log, stderr=subprocess.STDOUT, env=ENV)]
+    workers = {}
+    for role in ("worker_a", "worker_b"):
+        workers[role] = subprocess.Popen(
+            [*on(role), str(BIN / "rendasunder-worker"), "--coordinator", f"tcp://{coordinator}:7001",
+             "--data", str(data), "--host", HOSTS[role], "--threads", "1"],
+            stdout=log, stderr=subprocess.STDOUT, env=ENV)
+    gw = None
+    try:
+        gw = Gateway(tmp_path, f"tcp://{coordinator}:7000", data, host=HOSTS["gateway"],
+                     prefix=on("gateway"))
+        deadline = time.time() + 30
+        while Path(log.name).read_text().count("worker joined") < 2:
+            assert time.time() < deadline, Path(log.name).read_text()
+            time.sleep(0.2)
+
+        centre = (122.02, 122.02, 80.25)
+
+        def snapshot(az):
+            a = math.radians(az)
+            eye = [centre[0] + 400 * math.sin(a), centre[1] + 400 * math.cos(a), centre[2] + 100]
+            r = httpx.post(f"{gw.url}/api/v1/datasets/ct/snapshot", timeout=60, json={
+                "camera": {"eye": eye, "center": list(centre), "up": [0, 0, 1]}, "tf": "bone",
+                "width": 96, "height": 72, "format": "png"})
+            assert r.status_code == 200, r.text
+            want = local(tmp_path / f"want{az}.png", "--eye", *eye, "--center", *centre,
+                         "--up", 0, 0, 1, "--size", "96x72")
+            assert_same_picture(r.content, want.read_bytes())
+
+        for az in (0, 60, 120):
+            snapshot(az)
+        workers["worker_a"].kill()  # one host's worker dies
+        workers["worker_a"].wait()
+        for az in (180, 240, 300):
+            snapshot(az)  # late maybe, but every one arrives, right
+        assert "worker at tcp://" + HOSTS["worker_a"] in Path(log.name).read_text()
+    finally:
+        if gw:
+            gw.stop()
+        for p in [*procs, *workers.values()]:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in [*procs, *workers.values()]:
+            p.wait(timeout=10)
         log.close()
