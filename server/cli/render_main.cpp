@@ -14,6 +14,7 @@
 #include "bricks.h"
 #include "flight_path.h"
 #include "codec.h"
+#include "curve.h"
 #include "renderer.h"
 #include "rendasunder/v1/render.pb.h"
 
@@ -25,7 +26,7 @@ const char* kUsage = R"(usage: rendasunder-render INPUT [CAMERA] [OPTIONS] (--ou
 
 input (one of):
   --meta PATH/meta.json              a dataset in the ../shared/data format
-  --coordinator tcp://HOST:PORT --dataset ID [--data DIR] [--timeout S]
+  --coordinator tcp://HOST:PORT --dataset ID [--data DIR] [--timeout S] [--curve-key FILE]
                                      through a running cluster (DIR/ID/meta.json gives the
                                      volume's size for --orbit and suites; default DIR: data)
   --raw FILE --dims X Y Z [--bits 8|16] [--spacing SX SY SZ]
@@ -56,6 +57,7 @@ struct Options {
   std::string meta, raw, synthetic;
   std::string coordinator, dataset, data_dir = "data";  // rendering through a cluster
   int timeout_s = 60;
+  std::string curve_key;  // the cluster key, when the cluster uses CURVE
   ra::Dims dims{0, 0, 0};
   int bits = 8;
   ra::Vec3 spacing{1, 1, 1};
@@ -135,6 +137,7 @@ Options parse(int argc, char** argv) {
     else if (f == "--dataset") o.dataset = a.value(f);
     else if (f == "--data") o.data_dir = a.value(f);
     else if (f == "--timeout") o.timeout_s = a.integer(f);
+    else if (f == "--curve-key") o.curve_key = a.value(f);
     else if (f == "--raw") o.raw = a.value(f);
     else if (f == "--synthetic") o.synthetic = a.value(f);
     else if (f == "--dims") o.dims = {a.integer(f), a.integer(f), a.integer(f)};
@@ -315,6 +318,11 @@ int render_through_cluster(const Options& o) {
   zmq::context_t ctx;
   zmq::socket_t socket(ctx, zmq::socket_type::dealer);
   socket.set(zmq::sockopt::linger, 0);
+  if (!o.curve_key.empty()) {
+    auto keys = ra::load_curve_keys(o.curve_key);
+    if (!keys.ok()) fail(keys.message(), 2);
+    ra::curve_client(socket, *keys);
+  }
   socket.connect(o.coordinator);
   for (size_t i = 0; i < cams.size(); ++i) {
     ra::FrameRequest req;
@@ -334,7 +342,9 @@ int render_through_cluster(const Options& o) {
     zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
     if (zmq::poll(&item, 1, std::chrono::seconds(o.timeout_s)) == 0)
       fail("no answer from the cluster at " + o.coordinator + " within " +
-           std::to_string(o.timeout_s) + " s");
+           std::to_string(o.timeout_s) + " s" +
+           (o.curve_key.empty() ? " (if it uses CURVE, pass its key with --curve-key FILE)"
+                                : " (is --curve-key the cluster's key?)"));
     zmq::message_t reply;
     (void)socket.recv(reply, zmq::recv_flags::none);
     ra::pb::FrameResult result;

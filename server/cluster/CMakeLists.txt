@@ -1,6 +1,6 @@
 # The cluster: frame logic (transport-free), the codec at the wire's edge, and the ZeroMQ
 # processes built on them.
-add_library(rendasunder_cluster frame.cpp codec.cpp coordinator.cpp worker.cpp)
+add_library(rendasunder_cluster frame.cpp codec.cpp coordinator.cpp worker.cpp curve.cpp)
 target_include_directories(rendasunder_cluster PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(rendasunder_cluster PUBLIC rendasunder_core rendasunder_proto cppzmq)
 
@@ -8,6 +8,8 @@ add_executable(rendasunder-coordinator coordinator_main.cpp)
 target_link_libraries(rendasunder-coordinator PRIVATE rendasunder_cluster)
 add_executable(rendasunder-worker worker_main.cpp)
 target_link_libraries(rendasunder-worker PRIVATE rendasunder_cluster)
+add_executable(rendasunder-keygen keygen_main.cpp)
+target_link_libraries(rendasunder-keygen PRIVATE rendasunder_cluster)
 add_executable(rendasunder-cluster cluster_main.cpp)
 
 add_executable(rendasunder_cluster_tests frame_test.cpp codec_test.cpp)

@@ -31,8 +31,8 @@ pid_t spawn(const std::vector<std::string>& args) {
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
                "rendasunder-cluster: error: %s\nusage: rendasunder-cluster --workers N "
-               "[--threads T] [--replication R] [--lb-threshold X] [--memory-budget BYTES] --data DIR "
-               "[--port P]\n",
+               "[--threads T] [--replication R] [--lb-threshold X] [--memory-budget BYTES] "
+               "[--curve-key FILE] --data DIR [--port P]\n",
                why.c_str());
   std::exit(2);
 }
@@ -41,7 +41,7 @@ pid_t spawn(const std::vector<std::string>& args) {
 
 int main(int argc, char** argv) {
   int workers = 0, port = 7000;
-  std::string threads = "0", replication = "1", threshold = "0.8", budget = "0", data;
+  std::string threads = "0", replication = "1", threshold = "0.8", budget = "0", data, key;
   for (int i = 1; i < argc; ++i) {
     std::string f = argv[i];
     if (i + 1 >= argc) usage(f + " needs a value");
@@ -52,6 +52,7 @@ int main(int argc, char** argv) {
     else if (f == "--lb-threshold") threshold = v;
     else if (f == "--data") data = v;
     else if (f == "--memory-budget") budget = v;
+    else if (f == "--curve-key") key = v;
     else if (f == "--port") port = std::atoi(v.c_str());
     else usage("unknown option '" + f + "'");
   }
@@ -62,14 +63,20 @@ int main(int argc, char** argv) {
   const auto bin = std::filesystem::read_symlink("/proc/self/exe").parent_path();
   ra::stop_on_signals();
   std::vector<pid_t> children;
-  pid_t coordinator = spawn({(bin / "rendasunder-coordinator").string(), "--data", data, "--port",
-                             std::to_string(port), "--replication", replication,
-                             "--lb-threshold", threshold});
+  std::vector<std::string> curve;
+  if (!key.empty()) curve = {"--curve-key", key};
+  auto with_key = [&](std::vector<std::string> args) {
+    args.insert(args.end(), curve.begin(), curve.end());
+    return args;
+  };
+  pid_t coordinator = spawn(with_key({(bin / "rendasunder-coordinator").string(), "--data", data,
+                                      "--port", std::to_string(port), "--replication", replication,
+                                      "--lb-threshold", threshold}));
   children.push_back(coordinator);
   for (int w = 0; w < workers; ++w)
-    children.push_back(spawn({(bin / "rendasunder-worker").string(), "--coordinator",
-                              "tcp://127.0.0.1:" + std::to_string(port + 1), "--data", data,
-                              "--threads", threads, "--memory-budget", budget}));
+    children.push_back(spawn(with_key({(bin / "rendasunder-worker").string(), "--coordinator",
+                                       "tcp://127.0.0.1:" + std::to_string(port + 1), "--data",
+                                       data, "--threads", threads, "--memory-budget", budget})));
   int status = 0;
   while (!ra::stop_flag()) {
     if (waitpid(coordinator, &status, WNOHANG) == coordinator) {

@@ -5,10 +5,12 @@
 #include <map>
 #include <memory>
 #include <numeric>
+#include <optional>
 #include <set>
 #include <utility>
 
 #include "codec.h"
+#include "curve.h"
 #include "frame.h"
 #include "rendasunder/v1/render.pb.h"
 #include "transport.h"
@@ -63,9 +65,14 @@ struct InFlight {
 
 class Coordinator {
  public:
-  Coordinator(const CoordinatorOptions& o, const std::atomic<bool>& stop)
+  Coordinator(const CoordinatorOptions& o, const CurveKeys* keys, const std::atomic<bool>& stop)
       : o_(o), stop_(stop), clients_(ctx_, zmq::socket_type::router),
         workers_(ctx_, zmq::socket_type::router) {
+    if (keys) {
+      zap_ = std::make_unique<ZapHandler>(ctx_, *keys);
+      curve_server(clients_, *keys);
+      curve_server(workers_, *keys);
+    }
     clients_.set(zmq::sockopt::linger, 0);
     workers_.set(zmq::sockopt::linger, 0);
     // libzmq refuses larger frames before allocating them: a peer announcing a huge frame is
@@ -478,6 +485,7 @@ class Coordinator {
   const CoordinatorOptions& o_;
   const std::atomic<bool>& stop_;
   zmq::context_t ctx_;
+  std::unique_ptr<ZapHandler> zap_;  // before the sockets: destroyed after them
   zmq::socket_t clients_, workers_;
   std::map<std::string, WorkerLink> links_;
   std::map<std::string, Dataset> datasets_;
@@ -494,8 +502,17 @@ class Coordinator {
 }  // namespace
 
 int run_coordinator(const CoordinatorOptions& options, const std::atomic<bool>& stop) {
+  std::optional<CurveKeys> keys;
+  if (!options.curve_key.empty()) {
+    auto k = load_curve_keys(options.curve_key);
+    if (!k.ok()) {
+      log(kName, "error", -1, -1, k.message());
+      return 2;
+    }
+    keys = *k;
+  }
   try {
-    Coordinator c(options, stop);
+    Coordinator c(options, keys ? &*keys : nullptr, stop);
     return c.run();
   } catch (const zmq::error_t& e) {
     log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());

@@ -19,6 +19,7 @@ struct CoordinatorOptions {
   int liveness = 4;        // intervals without a message before a worker is dead
   int max_pending = 64;    // queued frame requests beyond which clients are told to retry
   int max_pending_per_session = 4;
+  std::string curve_key;   // cluster key file: CURVE on both sockets; empty: plain TCP
 };
 
 int run_coordinator(const CoordinatorOptions& options, const std::atomic<bool>& stop);

@@ -22,11 +22,12 @@ int main(int argc, char** argv) {
     else if (f == "--data") o.data_dir = value();
     else if (f == "--replication") o.replication = std::atof(value().c_str());
     else if (f == "--lb-threshold") o.lb_threshold = std::atof(value().c_str());
+    else if (f == "--curve-key") o.curve_key = value();
     else {
       std::fprintf(stderr,
                    "rendasunder-coordinator: error: unknown option '%s'\nusage: "
                    "rendasunder-coordinator --data DIR [--port P] [--bind ADDR] "
-                   "[--replication R] [--lb-threshold X]\n",
+                   "[--replication R] [--lb-threshold X] [--curve-key FILE]\n",
                    f.c_str());
       return 2;
     }

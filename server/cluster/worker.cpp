@@ -6,9 +6,11 @@
 #include <map>
 #include <set>
 #include <memory>
+#include <optional>
 #include <thread>
 
 #include "codec.h"
+#include "curve.h"
 #include "frame.h"
 #include "rendasunder/v1/render.pb.h"
 #include "transport.h"
@@ -46,8 +48,12 @@ struct Frame {
 
 class Worker {
  public:
-  Worker(const WorkerOptions& o, const std::atomic<bool>& stop)
-      : o_(o), stop_(stop), peers_in_(ctx_, zmq::socket_type::pull) {
+  Worker(const WorkerOptions& o, const CurveKeys* keys, const std::atomic<bool>& stop)
+      : o_(o), stop_(stop), keys_(keys), peers_in_(ctx_, zmq::socket_type::pull) {
+    if (keys_) {
+      zap_ = std::make_unique<ZapHandler>(ctx_, *keys_);
+      curve_server(peers_in_, *keys_);
+    }
     peers_in_.set(zmq::sockopt::rcvhwm, 0);
     peers_in_.set(zmq::sockopt::maxmsgsize, int64_t(kMaxMessageBytes));  // no huge allocations
     peers_in_.bind("tcp://" + o.host + ":" + (o.tile_port > 0 ? std::to_string(o.tile_port) : "*"));
@@ -82,6 +88,7 @@ class Worker {
  private:
   void connect() {
     coordinator_ = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::dealer);
+    if (keys_) curve_client(*coordinator_, *keys_);
     coordinator_->set(zmq::sockopt::linger, 0);
     coordinator_->set(zmq::sockopt::maxmsgsize, int64_t(kMaxMessageBytes));
     coordinator_->connect(o_.coordinator);
@@ -322,6 +329,7 @@ class Worker {
     auto it = peers_.find(endpoint);
     if (it == peers_.end()) {
       auto s = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::push);
+      if (keys_) curve_client(*s, *keys_);
       s->set(zmq::sockopt::linger, 0);
       s->set(zmq::sockopt::sndhwm, 0);
       s->connect(endpoint);
@@ -403,7 +411,9 @@ class Worker {
 
   const WorkerOptions& o_;
   const std::atomic<bool>& stop_;
+  const CurveKeys* keys_;  // null: plain TCP
   zmq::context_t ctx_;
+  std::unique_ptr<ZapHandler> zap_;  // before the sockets: destroyed after them
   std::unique_ptr<zmq::socket_t> coordinator_;
   zmq::socket_t peers_in_;
   std::string endpoint_;
@@ -421,8 +431,17 @@ class Worker {
 }  // namespace
 
 int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
+  std::optional<CurveKeys> keys;
+  if (!options.curve_key.empty()) {
+    auto k = load_curve_keys(options.curve_key);
+    if (!k.ok()) {
+      log(kName, "error", -1, -1, k.message());
+      return 2;
+    }
+    keys = *k;
+  }
   try {
-    Worker w(options, stop);
+    Worker w(options, keys ? &*keys : nullptr, stop);
     return w.run();
   } catch (const zmq::error_t& e) {
     log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());

@@ -16,6 +16,7 @@ struct WorkerOptions {
   int tile_port = 0;                                 // its tile endpoint's port; 0: any free one
   int threads = 0;                                   // 0: all
   int64_t memory_budget_bytes = 0;                   // advertised; 0: unlimited
+  std::string curve_key;                             // cluster key file: CURVE; empty: plain TCP
   int heartbeat_ms = 250;
   int liveness = 4;  // intervals of silence before the coordinator counts as gone
 };

@@ -23,10 +23,11 @@ int main(int argc, char** argv) {
     else if (f == "--threads") o.threads = std::atoi(value().c_str());
     else if (f == "--memory-budget") o.memory_budget_bytes = std::atoll(value().c_str());
     else if (f == "--tile-port") o.tile_port = std::atoi(value().c_str());
+    else if (f == "--curve-key") o.curve_key = value();
     else {
       std::fprintf(stderr,
                    "rendasunder-worker: error: unknown option '%s'\nusage: rendasunder-worker "
-                   "--coordinator tcp://HOST:PORT --data DIR [--host ADDR] [--tile-port P] [--threads N] "
+                   "--coordinator tcp://HOST:PORT --data DIR [--host ADDR] [--tile-port P] [--threads N] [--curve-key FILE] "
                    "[--memory-budget BYTES]\n",
                    f.c_str());
       return 2;

@@ -23,6 +23,20 @@ from .protocol import render
 log = logging.getLogger("rendasunder.gateway")
 
 
+def load_curve_key(path: str) -> tuple[bytes, bytes]:
+    """The cluster key file rendasunder-keygen writes: (public, secret), Z85."""
+    keys = {}
+    for line in open(path).read().splitlines():
+        name, _, value = line.partition("=")
+        if name in ("public", "secret"):
+            keys[name] = value.strip().encode()
+    if set(keys) != {"public", "secret"} or not all(len(v) == 40 for v in keys.values()):
+        raise ValueError(f"{path} is not a cluster key (make one with rendasunder-keygen)")
+    if zmq.curve_public(keys["secret"]) != keys["public"]:
+        raise ValueError(f"{path}: the public key does not belong to the secret key")
+    return keys["public"], keys["secret"]
+
+
 @dataclass
 class TransferFunction:
     """A transfer function with a name: `id` and `version` identify `body` everywhere."""
@@ -50,8 +64,9 @@ class ClusterStatus:
 
 
 class Cluster:
-    def __init__(self, endpoint: str, timeout_s: float = 10.0):
+    def __init__(self, endpoint: str, timeout_s: float = 10.0, curve_key: str = ""):
         self.endpoint = endpoint
+        self.curve = load_curve_key(curve_key) if curve_key else None
         self.timeout_s = timeout_s
         self.status = ClusterStatus()
         self._ctx = zmq.asyncio.Context()
@@ -69,6 +84,9 @@ class Cluster:
         s.setsockopt(zmq.RECONNECT_IVL, 100)
         s.setsockopt(zmq.RECONNECT_IVL_MAX, 1000)
         s.setsockopt(zmq.MAXMSGSIZE, 256 << 20)
+        if self.curve:  # the cluster's CURVE key: encrypted, and let in
+            public, secret = self.curve
+            s.curve_serverkey, s.curve_publickey, s.curve_secretkey = public, public, secret
         self._monitor = s.get_monitor_socket(zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED)
         s.connect(self.endpoint)
         self._socket = s

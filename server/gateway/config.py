@@ -23,6 +23,7 @@ class Config:
     client_dir: Path = ROOT / "client-web" / "dist" # RENDASUNDER_CLIENT: the built browser client
     flightpath_dir: Path = ROOT / "flightpaths"     # built-in suites
     token: str = ""                                 # RENDASUNDER_TOKEN: bearer token, empty = none
+    curve_key: str = ""                             # RENDASUNDER_CURVE_KEY: the cluster's key file
     cors_origins: list[str] = field(default_factory=list)  # RENDASUNDER_CORS_ORIGINS, comma separated
     max_width: int = 4096                           # RENDASUNDER_MAX_SIZE=WxH
     max_height: int = 4096
@@ -48,6 +49,7 @@ class Config:
         c.jobs_dir = Path(_env("JOBS", str(c.jobs_dir)))
         c.client_dir = Path(_env("CLIENT", str(c.client_dir)))
         c.token = _env("TOKEN", "")
+        c.curve_key = _env("CURVE_KEY", "")
         c.cors_origins = [o.strip() for o in _env("CORS_ORIGINS", "").split(",") if o.strip()]
         w, _, h = _env("MAX_SIZE", f"{c.max_width}x{c.max_height}").partition("x")
         c.max_width, c.max_height = int(w), int(h)

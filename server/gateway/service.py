@@ -39,7 +39,7 @@ class Service:
         self.config = config
         self.datasets = Catalogue(config.data_dir)
         self.presets = Presets(config.build_dir / "bin" / "rendasunder-render")
-        self.cluster = Cluster(config.coordinator, config.frame_timeout_s)
+        self.cluster = Cluster(config.coordinator, config.frame_timeout_s, config.curve_key)
         self.store = Store(config.database)
         self.metrics = Metrics()
         self.builtin_paths = cameras.builtin_paths(config.flightpath_dir)

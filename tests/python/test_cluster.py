@@ -43,7 +43,7 @@ def free_port_pair():
 
 class Cluster:
     def __init__(self, tmp_path, workers=3, replication=1, threshold=0.8, memory_budget=0,
-                 renders=True):
+                 renders=True, curve_key=None):
         self.data = tmp_path / "data"
         self.data.mkdir(exist_ok=True)
         link = self.data / "ct"
@@ -54,7 +54,8 @@ class Cluster:
         self.proc = subprocess.Popen(
             [str(BIN / "rendasunder-cluster"), "--workers", str(workers), "--threads", "1",
              "--replication", str(replication), "--lb-threshold", str(threshold),
-             "--memory-budget", str(memory_budget), "--data", str(self.data), "--port", str(self.port)],
+             "--memory-budget", str(memory_budget), "--data", str(self.data), "--port", str(self.port),
+             *(["--curve-key", str(curve_key)] if curve_key else [])],
             stdout=self.log, stderr=subprocess.STDOUT, env=ENV)
         self.url = f"tcp://127.0.0.1:{self.port}"
         deadline = time.time() + 30
@@ -296,3 +297,44 @@ def test_workers_survive_a_coordinator_restart(tmp_path):
         for p in [c, *workers]:
             p.wait(timeout=10)
         log.close()
+
+
+def test_curve_keeps_out_whoever_lacks_the_cluster_key(tmp_path):
+    key, other = tmp_path / "cluster.key", tmp_path / "other.key"
+    for k in (key, other):
+        subprocess.run([str(BIN / "rendasunder-keygen"), str(k)], check=True, capture_output=True, env=ENV)
+    assert oct(key.stat().st_mode & 0o777) == "0o600"
+    c = Cluster(tmp_path, workers=2, renders=False, curve_key=key)
+    try:
+        # With the key: frames, equal to the local render.
+        deadline = time.time() + 20
+        while c.render(tmp_path / "k.ppm", "--size", "48x36", "--curve-key", key, "--timeout", "3",
+                       check=False).returncode != 0:
+            assert time.time() < deadline, Path(c.log.name).read_text()
+        assert max_difference(tmp_path / "k.ppm", local(tmp_path / "l.ppm", "--size", "48x36")) <= 1
+        # Without it, or with another key: no frame, and a message that says why.
+        for extra in ((), ("--curve-key", other)):
+            r = c.render(tmp_path / "x.ppm", "--size", "48x36", "--timeout", "2", *extra, check=False)
+            assert r.returncode != 0 and ("CURVE" in r.stderr or "curve-key" in r.stderr), r.stderr
+        # A client that knows the cluster's public key but holds another secret: the ZAP check.
+        public = key.read_text().split("public=")[1].split()[0].encode()
+        ctx = zmq.Context.instance()
+        s = ctx.socket(zmq.DEALER)
+        s.linger = 0
+        s.curve_publickey, s.curve_secretkey = zmq.curve_keypair()
+        s.curve_serverkey = public
+        s.connect(c.url)
+        s.send(b"\x08\x01")
+        assert s.poll(2000) == 0
+        s.close()
+        assert "refused a connection" in Path(c.log.name).read_text()
+        # A worker without the key never joins.
+        plain = subprocess.Popen([str(BIN / "rendasunder-worker"), "--coordinator",
+                                  f"tcp://127.0.0.1:{c.port + 1}", "--data", str(c.data)],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
+        time.sleep(2)
+        plain.terminate()
+        plain.wait(timeout=10)
+        assert Path(c.log.name).read_text().count("worker joined") == 2
+    finally:
+        c.stop()

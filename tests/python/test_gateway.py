@@ -586,3 +586,23 @@ def test_a_bearer_token_guards_rest_and_websocket(stack, tmp_path):
         assert "access-control-allow-origin" not in r.headers
     finally:
         gw.stop()
+
+
+def test_the_gateway_speaks_curve_with_the_key_and_is_kept_out_without(tmp_path):
+    key = tmp_path / "cluster.key"
+    subprocess.run([str(BIN / "rendasunder-keygen"), str(key)], check=True, capture_output=True)
+    cluster = Cluster(tmp_path, workers=2, renders=False, curve_key=key)
+    with_key = without = None
+    try:
+        with_key = Gateway(tmp_path, cluster.url, cluster.data, env={"RENDASUNDER_CURVE_KEY": str(key)})
+        r = with_key.get("/api/v1/datasets/ct/snapshot?width=48&height=36")
+        assert r.status_code == 200 and r.content[:4] == b"\x89PNG"
+        without = Gateway(tmp_path, cluster.url, cluster.data, wait_ready=False)
+        r = without.get("/api/v1/datasets/ct/snapshot?width=48&height=36")
+        assert r.status_code == 503 and r.json()["error"]["code"] == "unavailable"
+        assert without.get("/readyz").status_code == 503
+    finally:
+        for g in (with_key, without):
+            if g:
+                g.stop()
+        cluster.stop()

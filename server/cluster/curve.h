@@ -1,0 +1,49 @@
+// CURVE authentication and encryption for the cluster's sockets (ZeroMQ's CurveZMQ, RFC 26).
+// Every process of a cluster holds the same keypair, in a file `rendasunder-keygen` writes.
+// Servers (the coordinator's two sockets, each worker's tile socket) encrypt, and accept only
+// clients that prove they hold the cluster's secret key: a ZAP handler compares each client's
+// public key with the cluster's. Without a key file, sockets are plain TCP, as before.
+#pragma once
+
+#include <atomic>
+#include <string>
+#include <thread>
+#include <zmq.hpp>
+
+#include "status.h"
+
+namespace ra {
+
+struct CurveKeys {
+  std::string public_key, secret_key;  // Z85, 40 characters each
+};
+
+Result<CurveKeys> make_curve_keys();
+// The file: comment lines, then "public=<Z85>" and "secret=<Z85>".
+Status write_curve_keys(const std::string& path, const CurveKeys& keys);  // mode 0600
+Result<CurveKeys> load_curve_keys(const std::string& path);
+
+void curve_server(zmq::socket_t& s, const CurveKeys& keys);
+void curve_client(zmq::socket_t& s, const CurveKeys& keys);
+
+// Answers ZAP requests for the server sockets of one context (inproc://zeromq.zap.01): made
+// before those sockets bind, stopped when destroyed.
+class ZapHandler {
+ public:
+  ZapHandler(zmq::context_t& ctx, const CurveKeys& keys);
+  ~ZapHandler();
+  ZapHandler(const ZapHandler&) = delete;
+  ZapHandler& operator=(const ZapHandler&) = delete;
+
+  long long refused() const { return refused_; }
+
+ private:
+  void run(zmq::socket_t socket);
+
+  std::string public_key_;  // 32 bytes, decoded
+  std::atomic<bool> stop_{false};
+  std::atomic<long long> refused_{0};
+  std::thread thread_;
+};
+
+}  // namespace ra
