@@ -14,7 +14,7 @@ import httpx
 from websockets.sync.client import connect
 
 ROOT = Path(__file__).resolve().parents[2]
-BUILD = Path(os.environ.get("RENDASUNDER_BUILD", ROOT / "build"))
+BUILD = Path(os.environ.get("RENDASUNDER_BUILD", ROOT / "build")).resolve()  # the gateway runs in server/
 sys.path.insert(0, str(BUILD / "python"))
 from rendasunder.v1 import render_pb2 as rpb  # noqa: E402
 from rendasunder.v1 import session_pb2 as spb  # noqa: E402
