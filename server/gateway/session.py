@@ -175,14 +175,14 @@ class Session:
                 return
             if message["type"] == "websocket.disconnect":
                 return
+            within_limit = self._count_message()
+            if self.flood_seconds >= 3:
+                await self._close_flooded()
+                return
             data = message.get("bytes")
             if data is None:
-                await self.error(invalid("messages must be binary protobuf ClientMessages"))
-                continue
-            if not self._count_message():
-                if self.flood_seconds >= 3:
-                    await self._close_flooded()
-                    return
+                if within_limit:
+                    await self.error(invalid("messages must be binary protobuf ClientMessages"))
                 continue
             if len(data) > self.config.max_message_bytes:
                 await self.error(ApiError(render.ERROR_CODE_TOO_LARGE,
@@ -193,8 +193,11 @@ class Session:
             try:
                 m.ParseFromString(data)
             except DecodeError:
-                await self.error(invalid("malformed ClientMessage (not a valid protobuf)"))
+                if within_limit:
+                    await self.error(invalid("malformed ClientMessage (not a valid protobuf)"))
                 continue
+            if not within_limit and m.WhichOneof("body") != "camera":
+                continue  # beyond the limit only cameras count, and they coalesce (latest wins)
             try:
                 await self.handle(m)
             except ApiError as e:
@@ -204,8 +207,9 @@ class Session:
                 await self.error(ApiError(render.ERROR_CODE_INTERNAL, "internal error (logged)"))
 
     def _count_message(self) -> bool:
-        """Floods: beyond flood_messages_per_s a second the rest of that second is dropped
-        (cameras are latest-wins anyway); three such seconds in a row close the session."""
+        """Floods: beyond flood_messages_per_s in a second, the rest of that second is coalesced
+        (cameras replace each other; anything else is dropped); three such seconds in a row
+        close the session. False beyond the limit."""
         now = time.monotonic()
         if now - self._window_start >= 1:
             over = self._window_count > self.config.flood_messages_per_s

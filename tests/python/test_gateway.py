@@ -347,6 +347,23 @@ def test_a_message_flood_is_coalesced_then_closed(gw):
     assert gw.get("/healthz").status_code == 200
 
 
+def test_a_burst_drops_extra_messages_but_not_the_last_camera(gw):
+    live = Live(gw.ws_url)
+    try:
+        live.hello(width=64, height=48)
+        stick = spb.ClientMessage(joystick=spb.Joystick()).SerializeToString()
+        for _ in range(1000):  # beyond 400 a second: the rest of the second is coalesced
+            live.ws.send(stick)
+        live.send(camera=spb.CameraUpdate(camera=camera((40, 60, 300), CT_CENTRE, (0, 1, 0)), sequence=77))
+        f = live.until("frame", timeout=20, accept=lambda f: f.camera_sequence == 77 and f.refined)
+        assert f.camera.eye.z == pytest.approx(300)
+        time.sleep(1.1)  # the rest of the burst's second drops everything but cameras
+        live.send(ping=spb.Ping(client_time_ms=1))  # and one burst does not close the session
+        assert live.until("pong", timeout=10).client_time_ms == 1
+    finally:
+        live.close()
+
+
 def test_joystick_flies_the_camera(gw):
     live = Live(gw.ws_url)
     try:
