@@ -10,7 +10,6 @@ moves a second for --seconds. The page records each frame it puts on screen (win
 the decode time and the draw time.
 """
 import argparse
-import json
 import math
 import signal
 import statistics

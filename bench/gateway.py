@@ -11,7 +11,6 @@ each (this machine has 2 cores).
 import argparse
 import asyncio
 import math
-import os
 import signal
 import statistics
 import subprocess
@@ -25,7 +24,7 @@ import websockets
 from common import OUT, ROOT, command_text, largest_real_dataset, write_csv
 
 sys.path.insert(0, str(ROOT / "tests" / "python"))
-from gateway_harness import Gateway, free_port, spb, camera as make_camera  # noqa: E402
+from gateway_harness import Gateway, spb, camera as make_camera  # noqa: E402
 from test_cluster import free_port_pair  # noqa: E402
 
 

@@ -8,7 +8,7 @@ import math
 from contextlib import asynccontextmanager
 from typing import Any, Literal
 
-from fastapi import FastAPI, Query, Request, WebSocket
+from fastapi import FastAPI, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
@@ -19,7 +19,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from . import cameras, flightpaths
 from .config import Config
 from .datasets import check_id
-from .errors import ApiError, code_name, invalid, not_found
+from .errors import ApiError, invalid
 from .jobs import Jobs
 from .protocol import render
 from .service import Service
