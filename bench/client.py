@@ -11,9 +11,7 @@ the decode time and the draw time.
 """
 import argparse
 import math
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -21,19 +19,13 @@ from pathlib import Path
 
 from playwright.sync_api import sync_playwright
 
-from common import OUT, ROOT, command_text, largest_real_dataset, write_csv
+from common import OUT, ROOT, command_text, largest_real_dataset, local_cluster, percentile, write_csv
 
 sys.path.insert(0, str(ROOT / "tests" / "python"))
 from gateway_harness import Gateway  # noqa: E402
-from test_cluster import free_port_pair  # noqa: E402
 
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]
-
-
-def pct(v, q):
-    v = sorted(v)
-    return v[min(len(v) - 1, int(round(q / 100 * (len(v) - 1))))] if v else float("nan")
 
 
 def drag(page, width, height, seconds):
@@ -55,18 +47,9 @@ def main():
     a = p.parse_args()
     meta = largest_real_dataset()
     dataset = meta.parent.name
-    work = Path(tempfile.mkdtemp(prefix="rendasunder-client-bench-"))
-    data = work / "data"
-    data.mkdir()
-    (data / dataset).symlink_to(meta.parent)
-    port = free_port_pair()
-    log = open(work / "cluster.log", "w")
-    cluster = subprocess.Popen([str(ROOT / "build/bin/rendasunder-cluster"), "--workers", "2",
-                                "--threads", "1", "--data", str(data), "--port", str(port)],
-                               stdout=log, stderr=subprocess.STDOUT)
     rows = []
-    try:
-        gw = Gateway(work, f"tcp://127.0.0.1:{port}", data, dataset=dataset,
+    with local_cluster(meta) as (work, data, coordinator):
+        gw = Gateway(work, coordinator, data, dataset=dataset,
                      env={"RENDASUNDER_CLIENT": str(ROOT / "client-web" / "dist")})
         try:
             with sync_playwright() as pw:
@@ -88,10 +71,10 @@ def main():
                     lat = [x["latencyMs"] for x in s]
                     client = [x["decodeMs"] + x["drawMs"] for x in s]
                     row = {"size": size, "frames": len(s), "fps": len(s) / elapsed,
-                           "latency_p50_ms": pct(lat, 50), "latency_p95_ms": pct(lat, 95),
-                           "decode_p50_ms": pct([x["decodeMs"] for x in s], 50),
-                           "draw_p50_ms": pct([x["drawMs"] for x in s], 50),
-                           "client_p50_ms": pct(client, 50), "client_p95_ms": pct(client, 95),
+                           "latency_p50_ms": percentile(lat, 50), "latency_p95_ms": percentile(lat, 95),
+                           "decode_p50_ms": percentile([x["decodeMs"] for x in s], 50),
+                           "draw_p50_ms": percentile([x["drawMs"] for x in s], 50),
+                           "client_p50_ms": percentile(client, 50), "client_p95_ms": percentile(client, 95),
                            "kbytes_per_frame": statistics.mean(x["bytes"] for x in s) / 1e3 if s else 0}
                     rows.append(row)
                     print(f"{size}: {row['fps']:.1f} frames drawn/s; input-to-photon p50 {row['latency_p50_ms']:.0f} "
@@ -100,9 +83,6 @@ def main():
                           f"{row['client_p95_ms']:.1f} ms; {row['kbytes_per_frame']:.0f} kB/frame", flush=True)
         finally:
             gw.stop()
-    finally:
-        cluster.send_signal(signal.SIGTERM)
-        cluster.wait(timeout=20)
     write_csv(OUT / "client.csv", rows, list(rows[0]))
     print(f"dataset {dataset}; CSV {(OUT / 'client.csv').relative_to(ROOT)}")
     print("reproduce: " + command_text([sys.executable, str(Path(__file__)), *sys.argv[1:]]))

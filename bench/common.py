@@ -1,10 +1,14 @@
 """Shared pieces of the benchmarks: finding datasets, running the renderer, writing CSVs and plots."""
 
+import contextlib
 import csv
 import json
 import shlex
 import statistics
+import signal
 import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,3 +78,31 @@ def plot(path, title, ylabel, series, xlabel="frame"):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def percentile(values, q):
+    """The q-th percentile (nearest rank); NaN for no values."""
+    v = sorted(values)
+    return v[min(len(v) - 1, int(round(q / 100 * (len(v) - 1))))] if v else float("nan")
+
+
+@contextlib.contextmanager
+def local_cluster(meta, workers=2, threads=1):
+    """`rendasunder-cluster` over one dataset (its folder linked into a temporary data folder):
+    yields (work folder, data folder, coordinator URL), and stops the cluster after."""
+    sys.path.insert(0, str(ROOT / "tests" / "python"))
+    from test_cluster import free_port_pair
+    work = Path(tempfile.mkdtemp(prefix="rendasunder-bench-"))
+    data = work / "data"
+    data.mkdir()
+    (data / meta.parent.name).symlink_to(meta.parent)
+    port = free_port_pair()
+    with open(work / "cluster.log", "w") as log:
+        cluster = subprocess.Popen([str(ROOT / "build/bin/rendasunder-cluster"), "--workers", str(workers),
+                                    "--threads", str(threads), "--data", str(data), "--port", str(port)],
+                                   stdout=log, stderr=subprocess.STDOUT)
+        try:
+            yield work, data, f"tcp://127.0.0.1:{port}"
+        finally:
+            cluster.send_signal(signal.SIGTERM)
+            cluster.wait(timeout=20)

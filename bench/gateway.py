@@ -10,27 +10,19 @@ each (this machine has 2 cores).
 """
 import argparse
 import asyncio
+import json
 import math
-import signal
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import websockets
 
-from common import OUT, ROOT, command_text, largest_real_dataset, write_csv
+from common import OUT, ROOT, command_text, largest_real_dataset, local_cluster, percentile, write_csv
 
 sys.path.insert(0, str(ROOT / "tests" / "python"))
 from gateway_harness import Gateway, spb, camera as make_camera  # noqa: E402
-from test_cluster import free_port_pair  # noqa: E402
-
-
-def percentile(values, q):
-    v = sorted(values)
-    return v[min(len(v) - 1, int(round(q / 100 * (len(v) - 1))))] if v else float("nan")
 
 
 async def session(url, dataset, centre, radius, seconds, index, width, height):
@@ -95,26 +87,16 @@ def main():
     width, height = map(int, a.size.split("x"))
     meta = largest_real_dataset()
     dataset = meta.parent.name
-    import json
     m = json.loads(meta.read_text())
     spacing = m.get("spacing_mm", m.get("spacing", [1, 1, 1]))
     hi = [(d - 1) * s for d, s in zip(m["dims"], spacing)]
     centre = [h / 2 for h in hi]
     radius = 1.1 * math.dist(hi, (0, 0, 0))  # 2.2 half diagonals, the session's default view
 
-    work = Path(tempfile.mkdtemp(prefix="rendasunder-bench-"))
-    data = work / "data"
-    data.mkdir()
-    (data / dataset).symlink_to(meta.parent)
-    port = free_port_pair()
-    cluster_log = open(work / "cluster.log", "w")
-    cluster = subprocess.Popen([str(ROOT / "build/bin/rendasunder-cluster"), "--workers", "2",
-                                "--threads", "1", "--data", str(data), "--port", str(port)],
-                               stdout=cluster_log, stderr=subprocess.STDOUT)
     rows = []
-    try:
+    with local_cluster(meta) as (work, data, coordinator):
         for in_flight in [int(x) for x in a.in_flight.split(",")]:
-            gw = Gateway(work, f"tcp://127.0.0.1:{port}", data, dataset=dataset,
+            gw = Gateway(work, coordinator, data, dataset=dataset,
                          env={"RENDASUNDER_IN_FLIGHT": str(in_flight),
                               "RENDASUNDER_TARGET_FPS": str(a.target_fps)})
             try:
@@ -145,9 +127,6 @@ def main():
                           f"level {row['mean_level']:.1f}, {row['kbytes_per_frame']:.0f} kB/frame", flush=True)
             finally:
                 gw.stop()
-    finally:
-        cluster.send_signal(signal.SIGTERM)
-        cluster.wait(timeout=20)
     out = OUT / "gateway.csv"
     write_csv(out, rows, list(rows[0]))
     print(f"dataset {dataset} {m['dims']}, {a.size}, target {a.target_fps:g} fps; CSV {out.relative_to(ROOT)}")

@@ -1,6 +1,6 @@
 // The page: one live session with the gateway, the view, and the panels around it.
 import * as api from "./api";
-import { Cam, fly, isStill, length, Motion, still, sub, valid, volumeBox } from "./camera";
+import { add, Box, Cam, centre, dot, fly, halfDiagonal, isStill, length, Motion, orbitCamera, still, sub, V3, valid, volumeBox } from "./camera";
 import { cameraFromProto, cameraToProto, tfToProto } from "./codec";
 import { Connection, State } from "./connection";
 import type { Frame, ServerMessage } from "./gen/rendasunder/v1/session_pb";
@@ -15,6 +15,7 @@ const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as 
 const viewer = new Viewer($("viewport"));
 const tf = new TfEditor($<HTMLCanvasElement>("tf"));
 let dataset: api.DatasetInfo | null = null;
+let box: Box | null = null; // the dataset's, in world units
 let sequence = 0n;
 let flyMode = false;
 let serverDriven = false; // the camera follows a flight path the gateway plays
@@ -76,25 +77,23 @@ function sendSettings(): void {
 // at a depth from the volume's centre in half diagonals.
 let clipNormal: [number, number, number] | null = null;
 function clipOffset(): number {
-  if (!dataset || !clipNormal) return 0;
-  const box = volumeBox(dataset.dims, dataset.spacing);
-  const c = box.hi.map((v) => v / 2);
+  if (!box || !clipNormal) return 0;
   const depth = Number($<HTMLInputElement>("clip-depth").value) / 100;
-  return clipNormal[0] * c[0] + clipNormal[1] * c[1] + clipNormal[2] * c[2] + depth * length(box.hi) / 2;
+  return dot(clipNormal, centre(box)) + depth * halfDiagonal(box);
 }
 function clipProto() {
   const n = clipNormal ?? [0, 0, 0];
   return { normal: { x: n[0], y: n[1], z: n[2] }, offset: clipOffset() };
 }
 function updateClip(face = false): void {
-  if (!dataset) return;
+  if (!box) return;
   const on = $<HTMLInputElement>("clip").checked;
   if (on && (face || !clipNormal)) {
     const f = sub(viewer.cam.center, viewer.cam.eye), n = length(f);
     clipNormal = [-f[0] / n, -f[1] / n, -f[2] / n];
   }
   if (!on) clipNormal = null;
-  viewer.setClip(clipNormal, clipOffset(), volumeBox(dataset.dims, dataset.spacing));
+  viewer.setClip(clipNormal, clipOffset(), box);
   sendSettings();
 }
 $<HTMLInputElement>("clip").addEventListener("change", () => updateClip());
@@ -204,9 +203,8 @@ function tick(now: number): void {
     const p = motionFromPad(pad);
     for (const k of Object.keys(motion) as (keyof Motion)[]) motion[k] = Math.max(-1, Math.min(1, motion[k] + p[k]));
   }
-  if (!isStill(motion) && dataset) {
-    const diagonal = length(sub(volumeBox(dataset.dims, dataset.spacing).hi, [0, 0, 0]));
-    const speed = diagonal * 0.25 * (keys.has("Shift") ? 4 : 1);
+  if (!isStill(motion) && box) {
+    const speed = 0.5 * halfDiagonal(box) * (keys.has("Shift") ? 4 : 1); // a quarter diagonal a second
     viewer.cam = fly(viewer.cam, motion, dt, speed);
     moved();
   } else if (flyingWith) {
@@ -307,13 +305,11 @@ const hud = {
   last: null as null | { level: number; scale: number; width: number; height: number; refined: boolean; bytes: number },
   times: [] as number[],
   latency: 0,
-  decode: 0,
   html: "",
   frame(f: Frame, decodeMs: number): void {
     this.frames++;
     this.times.push(performance.now());
     if (f.cameraSequence) this.latency = performance.now() - f.clientTimeMs;
-    this.decode = decodeMs;
     this.last = { level: f.resolutionLevel, scale: f.scale, width: f.width, height: f.height, refined: f.refined, bytes: f.image.length };
     const s = f.stats;
     const workers = s?.workers ?? [];
@@ -348,7 +344,7 @@ async function chooseDataset(id: string): Promise<void> {
   const select = $<HTMLSelectElement>("dataset");
   select.innerHTML = all.map((x) => `<option value="${x.id}">${x.id} (${x.dims.join("×")})</option>`).join("");
   select.value = d.id;
-  const box = volumeBox(d.dims, d.spacing);
+  box = volumeBox(d.dims, d.spacing);
   viewer.setVolume(box);
   // The first view: azimuth 30, elevation 20 (CT: z up).
   const ct = /ct/i.test(d.id);
@@ -363,12 +359,13 @@ async function chooseDataset(id: string): Promise<void> {
   hello();
 }
 
-function defaultCamera(box: ReturnType<typeof volumeBox>, zUp: boolean): Cam {
-  const c = box.hi.map((v) => v / 2) as [number, number, number];
-  const r = 1.5 * length(box.hi); // 3 half diagonals, as the CLI's default orbit
-  const az = Math.PI / 6, el = (20 * Math.PI) / 180;
-  if (zUp) return { eye: [c[0] + r * Math.sin(az) * Math.cos(el), c[1] + r * Math.cos(az) * Math.cos(el), c[2] + r * Math.sin(el)], center: c, up: [0, 0, 1], fov: 30 };
-  return { eye: [c[0] + r * Math.sin(az) * Math.cos(el), c[1] + r * Math.sin(el), c[2] + r * Math.cos(az) * Math.cos(el)], center: c, up: [0, 1, 0], fov: 30 };
+// The CLI's default orbit (azimuth 30, elevation 20, 3 half diagonals); for a z-up volume such as
+// a CT, the same view with y and z exchanged.
+function defaultCamera(b: Box, zUp: boolean): Cam {
+  const c = orbitCamera(b, 30, 20, 3);
+  if (!zUp) return { ...c, up: [0, 1, 0] };
+  const m = centre(b), d = sub(c.eye, m);
+  return { ...c, eye: add(m, [d[0], d[2], d[1]] as V3), up: [0, 0, 1] };
 }
 
 $<HTMLSelectElement>("dataset").addEventListener("change", (e) => chooseDataset((e.target as HTMLSelectElement).value));

@@ -171,5 +171,3 @@ export class Viewer {
     r.setViewport(0, 0, w, this.element.clientHeight);
   }
 }
-
-export const asV3 = (v: THREE.Vector3): V3 => [v.x, v.y, v.z];

@@ -5,7 +5,6 @@
 #include <map>
 #include <memory>
 #include <numeric>
-#include <optional>
 #include <set>
 #include <utility>
 
@@ -502,22 +501,15 @@ class Coordinator {
 }  // namespace
 
 int run_coordinator(const CoordinatorOptions& options, const std::atomic<bool>& stop) {
-  std::optional<CurveKeys> keys;
-  if (!options.curve_key.empty()) {
-    auto k = load_curve_keys(options.curve_key);
-    if (!k.ok()) {
-      log(kName, "error", -1, -1, k.message());
-      return 2;
+  return with_curve_keys(kName, options.curve_key, [&](const CurveKeys* keys) {
+    try {
+      Coordinator c(options, keys, stop);
+      return c.run();
+    } catch (const zmq::error_t& e) {
+      log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
+      return 1;
     }
-    keys = *k;
-  }
-  try {
-    Coordinator c(options, keys ? &*keys : nullptr, stop);
-    return c.run();
-  } catch (const zmq::error_t& e) {
-    log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
-    return 1;
-  }
+  });
 }
 
 }  // namespace ra

@@ -11,6 +11,7 @@
 #include <zmq.hpp>
 
 #include "status.h"
+#include "transport.h"
 
 namespace ra {
 
@@ -22,6 +23,19 @@ Result<CurveKeys> make_curve_keys();
 // The file: comment lines, then "public=<Z85>" and "secret=<Z85>".
 Status write_curve_keys(const std::string& path, const CurveKeys& keys);  // mode 0600
 Result<CurveKeys> load_curve_keys(const std::string& path);
+
+// Runs serve(keys) with the cluster key in `path`, or serve(nullptr) for an empty path (plain
+// TCP). A key that cannot be read is logged as `process`'s error and gives exit status 2.
+template <class Serve>
+int with_curve_keys(const char* process, const std::string& path, Serve serve) {
+  if (path.empty()) return serve(nullptr);
+  auto keys = load_curve_keys(path);
+  if (!keys.ok()) {
+    log(process, "error", -1, -1, keys.message());
+    return 2;
+  }
+  return serve(&*keys);
+}
 
 void curve_server(zmq::socket_t& s, const CurveKeys& keys);
 void curve_client(zmq::socket_t& s, const CurveKeys& keys);

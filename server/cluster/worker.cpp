@@ -6,7 +6,6 @@
 #include <map>
 #include <set>
 #include <memory>
-#include <optional>
 #include <thread>
 
 #include "codec.h"
@@ -431,22 +430,15 @@ class Worker {
 }  // namespace
 
 int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
-  std::optional<CurveKeys> keys;
-  if (!options.curve_key.empty()) {
-    auto k = load_curve_keys(options.curve_key);
-    if (!k.ok()) {
-      log(kName, "error", -1, -1, k.message());
-      return 2;
+  return with_curve_keys(kName, options.curve_key, [&](const CurveKeys* keys) {
+    try {
+      Worker w(options, keys, stop);
+      return w.run();
+    } catch (const zmq::error_t& e) {
+      log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
+      return 1;
     }
-    keys = *k;
-  }
-  try {
-    Worker w(options, keys ? &*keys : nullptr, stop);
-    return w.run();
-  } catch (const zmq::error_t& e) {
-    log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
-    return 1;
-  }
+  });
 }
 
 }  // namespace ra

@@ -135,7 +135,7 @@ def create_app(config: Config | None = None) -> FastAPI:
 
     @app.get("/readyz", tags=["health"])
     async def readyz():
-        body = {"ready": service.ready, "cluster": service.cluster.status.connected,
+        body = {"ready": service.ready, "cluster": service.cluster.connected,
                 "dataset": config.default_dataset}
         if not service.ready:
             body["reason"] = service.ready_reason

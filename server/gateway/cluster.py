@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import zmq
 import zmq.asyncio
@@ -55,20 +55,12 @@ class Frame:
     render_ms: float  # request sent to result received
 
 
-@dataclass
-class ClusterStatus:
-    connected: bool = False
-    frames: int = 0
-    last_frame_at: float = 0.0
-    workers: list = field(default_factory=list)  # last frame's WorkerStats
-
-
 class Cluster:
     def __init__(self, endpoint: str, timeout_s: float = 10.0, curve_key: str = ""):
         self.endpoint = endpoint
         self.curve = load_curve_key(curve_key) if curve_key else None
         self.timeout_s = timeout_s
-        self.status = ClusterStatus()
+        self.connected = False  # the coordinator's socket is up (the monitor says)
         self._ctx = zmq.asyncio.Context()
         self._socket: zmq.asyncio.Socket | None = None
         self._waiting: dict[int, asyncio.Future] = {}
@@ -135,9 +127,6 @@ class Cluster:
                     continue
                 raise ApiError(result.error.code, result.error.message)
             self._sent_tfs.add(key)
-            self.status.frames += 1
-            self.status.last_frame_at = time.time()
-            self.status.workers = list(result.stats.workers)
             return Frame(result.image, result.format, result.width, result.height, result.stats, ms)
         raise AssertionError("unreachable")
 
@@ -149,7 +138,7 @@ class Cluster:
 
     async def _exchange(self, request: render.FrameRequest,
                         timeout_s: float) -> tuple[render.FrameResult, float]:
-        if not self.status.connected:
+        if not self.connected:
             raise ApiError(render.ERROR_CODE_UNAVAILABLE,
                            f"the render cluster at {self.endpoint} is not reachable")
         future = asyncio.get_running_loop().create_future()
@@ -187,11 +176,11 @@ class Cluster:
         while True:
             event = parse_monitor_message(await monitor.recv_multipart())
             if event["event"] == zmq.EVENT_CONNECTED:
-                self.status.connected = True
+                self.connected = True
                 self._connected.set()
                 log.info("connected to the render cluster at %s", self.endpoint)
             elif event["event"] == zmq.EVENT_DISCONNECTED:
-                self.status.connected = False
+                self.connected = False
                 self._connected.clear()
                 self._sent_tfs.clear()  # a new coordinator knows none of them
                 log.warning("lost the render cluster at %s", self.endpoint)

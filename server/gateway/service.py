@@ -16,7 +16,7 @@ from .errors import ApiError, invalid
 from .metrics import Metrics
 from .protocol import render
 from .store import Store
-from .transfer_functions import Presets, named, validate_json
+from .transfer_functions import Presets, named, to_proto, validate_json
 
 log = logging.getLogger("rendasunder.gateway")
 
@@ -132,7 +132,7 @@ class Service:
 
     def preset(self, name: str, ds: Dataset) -> TransferFunction:
         body = self.presets.get(name, ds.bits)
-        return TransferFunction(f"preset-{name}-{ds.bits}", 1, named(body).body)
+        return TransferFunction(f"preset-{name}-{ds.bits}", 1, to_proto(body))
 
     def transfer_function(self, tf, ds: Dataset) -> TransferFunction:
         """A preset name or the CLI's JSON form."""

@@ -25,7 +25,7 @@ import anyio
 from google.protobuf.message import DecodeError
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from . import cameras
+from . import cameras, flightpaths
 from .cluster import TransferFunction
 from .errors import ApiError, invalid
 from .protocol import render, session as spb
@@ -556,8 +556,7 @@ class Session:
                         moving=self.playback.playing and not self.playback.frame_exact)
 
     def service_path(self, path_id: str) -> cameras.FlightPath:
-        from .flightpaths import resolve  # routes and sessions share one resolver
-        return cameras.FlightPath(resolve(self.service, path_id, self.dataset))
+        return cameras.FlightPath(flightpaths.resolve(self.service, path_id, self.dataset))
 
     # -- sending ------------------------------------------------------------------------------
 

@@ -177,7 +177,7 @@ def test_a_transfer_function_edit_changes_the_picture(stack, browser):
     p.settle()
     after_preset = p.thumbnail()
     assert difference(before, after_preset) > 2
-    # A point dragged on the opacity curve: the curve's third point, up to full opacity.
+    # A point added to the opacity curve (double-click), near full opacity at 30% of the range.
     box = p.page.locator("#tf").bounding_box()
     p.page.mouse.dblclick(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.1)
     p.settle()

@@ -255,48 +255,65 @@ def test_no_cluster_is_a_clear_error(tmp_path):
     assert r.returncode == 1 and "no answer" in r.stderr
 
 
+class SplitCluster:
+    """A coordinator and workers started one by one, not by rendasunder-cluster (which stops
+    them all when its coordinator exits), so that a test can kill and restart the coordinator."""
+
+    def __init__(self, tmp_path, workers=2):
+        self.data = tmp_path / "data"
+        self.data.mkdir()
+        (self.data / "ct").symlink_to(ct_head())
+        self.port = free_port_pair()
+        self.url = f"tcp://127.0.0.1:{self.port}"
+        self.log = open(tmp_path / "restart.log", "w")
+        self.start_coordinator()
+        self.workers = [subprocess.Popen(
+            [str(BIN / "rendasunder-worker"), "--coordinator", f"tcp://127.0.0.1:{self.port + 1}",
+             "--data", str(self.data), "--threads", "1"],
+            stdout=self.log, stderr=subprocess.STDOUT, env=ENV) for _ in range(workers)]
+
+    def start_coordinator(self):
+        self.coordinator = subprocess.Popen(
+            [str(BIN / "rendasunder-coordinator"), "--data", str(self.data), "--port", str(self.port)],
+            stdout=self.log, stderr=subprocess.STDOUT, env=ENV)
+
+    def kill_coordinator(self):
+        self.coordinator.kill()
+        self.coordinator.wait()
+
+    def logs(self):
+        return Path(self.log.name).read_text()
+
+    def stop(self):
+        for p in [self.coordinator, *self.workers]:
+            p.send_signal(signal.SIGTERM)
+        for p in [self.coordinator, *self.workers]:
+            p.wait(timeout=10)
+        self.log.close()
+
+
 def test_workers_survive_a_coordinator_restart(tmp_path):
-    data = tmp_path / "data"
-    data.mkdir()
-    (data / "ct").symlink_to(ct_head())
-    port = free_port_pair()
-    log = open(tmp_path / "restart.log", "w")
-
-    def coordinator():
-        return subprocess.Popen([str(BIN / "rendasunder-coordinator"), "--data", str(data),
-                                 "--port", str(port)], stdout=log, stderr=subprocess.STDOUT, env=ENV)
-
-    def frame(name):
-        return subprocess.run([str(BIN / "rendasunder-render"), "--coordinator",
-                               f"tcp://127.0.0.1:{port}", "--dataset", "ct", "--data", str(data),
-                               "--size", "64x48", "--timeout", "5", "--out", str(tmp_path / name)],
-                              capture_output=True, text=True, env=ENV)
+    c = SplitCluster(tmp_path)
 
     def until_ok(name):
         deadline = time.time() + 20
         while time.time() < deadline:
-            if frame(name).returncode == 0:
+            r = subprocess.run([str(BIN / "rendasunder-render"), "--coordinator", c.url, "--dataset",
+                                "ct", "--data", str(c.data), "--size", "64x48", "--timeout", "5",
+                                "--out", str(tmp_path / name)], capture_output=True, text=True, env=ENV)
+            if r.returncode == 0:
                 return True
             time.sleep(0.3)
         return False
 
-    c = coordinator()
-    workers = [subprocess.Popen([str(BIN / "rendasunder-worker"), "--coordinator",
-                                 f"tcp://127.0.0.1:{port + 1}", "--data", str(data), "--threads", "1"],
-                                stdout=log, stderr=subprocess.STDOUT, env=ENV) for _ in range(2)]
     try:
         assert until_ok("before.png")
-        c.kill()
-        c.wait()
-        c = coordinator()
-        assert until_ok("after.png"), Path(log.name).read_text()
-        assert "reconnecting" in Path(log.name).read_text()
+        c.kill_coordinator()
+        c.start_coordinator()
+        assert until_ok("after.png"), c.logs()
+        assert "reconnecting" in c.logs()
     finally:
-        for p in [c, *workers]:
-            p.send_signal(signal.SIGTERM)
-        for p in [c, *workers]:
-            p.wait(timeout=10)
-        log.close()
+        c.stop()
 
 
 def test_curve_keeps_out_whoever_lacks_the_cluster_key(tmp_path):

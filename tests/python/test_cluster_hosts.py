@@ -21,6 +21,14 @@ def sh(*args):
     return subprocess.run(args, capture_output=True, text=True)
 
 
+def run_or_skip(what, *cmds):
+    """Network set-up commands in order; the first that fails skips the test, saying why."""
+    for cmd in cmds:
+        r = sh(*cmd)
+        if r.returncode != 0:
+            pytest.skip(f"cannot set up {what}: {' '.join(cmd)}: {r.stderr.strip()}")
+
+
 @pytest.fixture
 def namespace():
     if os.geteuid() != 0 or not shutil.which("ip"):
@@ -30,16 +38,14 @@ def namespace():
     if sh("ip", "netns", "add", ns).returncode != 0:
         pytest.skip("cannot create a network namespace here")
     try:
-        for cmd in (("ip", "link", "add", host_end, "type", "veth", "peer", "name", ns_end),
+        run_or_skip("the veth pair",
+                    ("ip", "link", "add", host_end, "type", "veth", "peer", "name", ns_end),
                     ("ip", "link", "set", ns_end, "netns", ns),
                     ("ip", "addr", "add", f"{HOST_IP}/24", "dev", host_end),
                     ("ip", "link", "set", host_end, "up"),
                     ("ip", "netns", "exec", ns, "ip", "addr", "add", f"{NS_IP}/24", "dev", ns_end),
                     ("ip", "netns", "exec", ns, "ip", "link", "set", ns_end, "up"),
-                    ("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up")):
-            r = sh(*cmd)
-            if r.returncode != 0:
-                pytest.skip(f"cannot set up the veth pair: {' '.join(cmd)}: {r.stderr.strip()}")
+                    ("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up"))
         yield ns
     finally:
         sh("ip", "link", "del", host_end)
@@ -104,25 +110,22 @@ def hosts():
     try:
         if sh("ip", "link", "add", bridge, "type", "bridge").returncode != 0:
             pytest.skip("cannot create a bridge here")
-        for cmd in (("ip", "addr", "add", f"{BRIDGE_IP}/24", "dev", bridge), ("ip", "link", "set", bridge, "up")):
-            if sh(*cmd).returncode != 0:
-                pytest.skip(f"cannot set up the bridge: {' '.join(cmd)}")
+        run_or_skip("the bridge", ("ip", "addr", "add", f"{BRIDGE_IP}/24", "dev", bridge),
+                    ("ip", "link", "set", bridge, "up"))
         names = {}
         for i, (role, ip) in enumerate(HOSTS.items()):
             ns, outer, inner = f"ra-host{tag}-{i}", f"ra-b{tag}{i}", f"ra-i{tag}{i}"
             if sh("ip", "netns", "add", ns).returncode != 0:
                 pytest.skip("cannot create a network namespace here")
             made.append((ns, outer))
-            for cmd in (("ip", "link", "add", outer, "type", "veth", "peer", "name", inner),
+            run_or_skip(f"host {role}",
+                        ("ip", "link", "add", outer, "type", "veth", "peer", "name", inner),
                         ("ip", "link", "set", inner, "netns", ns),
                         ("ip", "link", "set", outer, "master", bridge),
                         ("ip", "link", "set", outer, "up"),
                         ("ip", "netns", "exec", ns, "ip", "addr", "add", f"{ip}/24", "dev", inner),
                         ("ip", "netns", "exec", ns, "ip", "link", "set", inner, "up"),
-                        ("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up")):
-                r = sh(*cmd)
-                if r.returncode != 0:
-                    pytest.skip(f"cannot wire host {role}: {' '.join(cmd)}: {r.stderr.strip()}")
+                        ("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up"))
             names[role] = ns
         yield names
     finally:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import struct
 import subprocess
 import threading
@@ -19,7 +18,7 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 
 from gateway_harness import Gateway, Live, camera, free_port, rpb, spb
-from test_cluster import BIN, ENV, Cluster, ct_head, free_port_pair
+from test_cluster import BIN, ENV, Cluster, SplitCluster, ct_head
 
 CT_CENTRE = (122.02, 122.02, 80.25)
 
@@ -527,45 +526,27 @@ def test_sixteen_sessions_are_served_fairly(gw):
 # -- faults, security ---------------------------------------------------------------------------
 
 def test_a_session_recovers_from_a_coordinator_restart(tmp_path):
-    data = tmp_path / "data"
-    data.mkdir()
-    (data / "ct").symlink_to(ct_head())
-    port = free_port_pair()
-    log = open(tmp_path / "restart.log", "w")
-
-    def coordinator():
-        return subprocess.Popen([str(BIN / "rendasunder-coordinator"), "--data", str(data),
-                                 "--port", str(port)], stdout=log, stderr=subprocess.STDOUT, env=ENV)
-
-    c = coordinator()
-    workers = [subprocess.Popen([str(BIN / "rendasunder-worker"), "--coordinator",
-                                 f"tcp://127.0.0.1:{port + 1}", "--data", str(data), "--threads", "1"],
-                                stdout=log, stderr=subprocess.STDOUT, env=ENV) for _ in range(2)]
-    gw = Gateway(tmp_path, f"tcp://127.0.0.1:{port}", data)
+    c = SplitCluster(tmp_path)
+    gw = Gateway(tmp_path, c.url, c.data)
     live = Live(gw.ws_url)
     try:
         live.hello(width=96, height=72)
         live.until("frame", accept=lambda f: f.refined)
-        c.kill()
-        c.wait()
+        c.kill_coordinator()
         live.send(camera=spb.CameraUpdate(camera=camera((40, 60, 300), CT_CENTRE, (0, 1, 0)), sequence=1))
         err = live.until("error", timeout=30)
         assert err.code == rpb.ERROR_CODE_UNAVAILABLE
         r = gw.get("/api/v1/datasets/ct/snapshot?width=32&height=24")
         assert r.status_code == 503 and r.headers["retry-after"] == "1"
         assert r.json()["error"]["code"] == "unavailable"
-        c = coordinator()
+        c.start_coordinator()
         # No new hello, no reconnect by hand: the frame for the last camera arrives.
         f = live.until("frame", timeout=30, accept=lambda f: f.camera_sequence == 1 and f.refined)
         assert f.image[:2] == b"\xff\xd8"
     finally:
         live.close()
         gw.stop()
-        for p in [c, *workers]:
-            p.send_signal(signal.SIGTERM)
-        for p in [c, *workers]:
-            p.wait(timeout=10)
-        log.close()
+        c.stop()
 
 
 def test_no_cluster_is_503_and_not_ready(tmp_path):
