@@ -237,8 +237,7 @@ class Coordinator {
       why = "unknown dataset '" + id + "': " + meta.message();
       return nullptr;
     }
-    auto v = BrickedVolume::open_raw(meta->raw_path, meta->dims, meta->bits, meta->spacing,
-                                     auto_brick_edge(meta->bits).edge);
+    auto v = BrickedVolume::open(*meta, auto_brick_edge(meta->bits).edge);
     if (!v.ok()) {
       why = "dataset '" + id + "' cannot be read: " + v.message();
       return nullptr;

@@ -173,7 +173,7 @@ class Worker {
       log(kName, "error", -1, id_, meta.message());
       return nullptr;
     }
-    auto v = BrickedVolume::open_raw(meta->raw_path, meta->dims, meta->bits, meta->spacing, edge);
+    auto v = BrickedVolume::open(*meta, edge);
     if (!v.ok()) {
       log(kName, "error", -1, id_, v.message());
       return nullptr;

@@ -59,7 +59,7 @@ BrickedVolume::BrickedVolume(const Dims& dims, Vec3 spacing, int bits, int edge)
   data_.assign(bricks_.size(), nullptr);
 }
 
-BrickedVolume::BrickedVolume(const Volume& v, int edge)
+BrickedVolume::BrickedVolume(const Volume& v, int edge, int levels)
     : BrickedVolume(v.dims, v.spacing, v.bits, edge) {
   const Brick& last = bricks_.back();
   size_t bytes = (last.offset + size_t(last.stored[0]) * last.stored[1] * last.stored[2]) *
@@ -72,47 +72,118 @@ BrickedVolume::BrickedVolume(const Volume& v, int edge)
   RA_CHECK(p != nullptr);
   madvise(p, allocated, MADV_HUGEPAGE);  // advice only: without huge pages all still works
   block_ = static_cast<uint8_t*>(p);
+  const int nx = dims_[0], ny = dims_[1];
 #pragma omp parallel for schedule(dynamic, 1)
   for (size_t i = 0; i < bricks_.size(); ++i) {
     data_[i] = block_ + bricks_[i].offset * size_t(bits_ / 8);
-    copy_brick(v.bytes.data(), bricks_[i], data_[i]);
+    auto at = [&](int x, int y, int z) { return (int64_t(z) * ny + y) * nx + x; };
+    if (bits_ == 8) copy_brick(at, bricks_[i], v.voxels<uint8_t>(), data_[i]);
+    else
+      copy_brick(at, bricks_[i], v.voxels<uint16_t>(), reinterpret_cast<uint16_t*>(data_[i]));
   }
   value_max_ = 0;
   for (const Brick& b : bricks_) value_max_ = std::max(value_max_, b.max);
+  Volume coarse;
+  for (int k = 1; k < usable_levels(edge_, levels); ++k) {
+    coarse = downsample(k == 1 ? v : coarse);
+    coarser_.push_back(std::make_unique<BrickedVolume>(coarse, edge_ >> k));
+    RA_CHECK(coarser_.back()->grid() == grid_);
+  }
+}
+
+int BrickedVolume::usable_levels(int edge, int wanted) {
+  int n = 1;
+  while (n < wanted && edge % (1 << n) == 0 && (edge >> n) >= 4) ++n;
+  return n;
+}
+
+Result<std::unique_ptr<BrickedVolume>> BrickedVolume::open(const DatasetMeta& meta, int edge) {
+  RA_CHECK(!meta.levels.empty());
+  std::unique_ptr<BrickedVolume> top;
+  for (size_t k = 0; k < meta.levels.size(); ++k) {
+    const DatasetLevel& l = meta.levels[k];
+    if (Status st = validate_dims(l.dims, meta.bits); !st.ok()) return st;
+    std::unique_ptr<BrickedVolume> v(
+        new BrickedVolume(l.dims, l.spacing, meta.bits, k == 0 ? edge : top->edge_ >> k));
+    if (k > 0 && (k >= size_t(usable_levels(top->edge_, int(meta.levels.size()))) ||
+                  v->grid_ != top->grid_))
+      break;  // this edge cannot use the level
+    const size_t bytes = size_t(meta.bits / 8);
+    if (meta.chunk) {
+      v->chunked_ = true;
+      v->chunks_ = ChunkGrid(l.dims, meta.chunk);
+      auto file = MappedFile::open(l.path, v->chunks_.voxels() * bytes);
+      if (!file.ok()) return file.status();
+      v->file_ = std::move(*file);
+      const size_t count = size_t(v->chunks_.count[0]) * v->chunks_.count[1] * v->chunks_.count[2];
+      auto ranges = MappedFile::open(l.ranges_path, count * sizeof(ValueRange));
+      if (!ranges.ok()) return ranges.status();
+      const auto* r = reinterpret_cast<const ValueRange*>(ranges->data());
+      v->ranges_from_chunks(std::vector<ValueRange>(r, r + count));
+    } else {
+      auto file = MappedFile::open(l.path, size_t(l.dims[0]) * l.dims[1] * l.dims[2] * bytes);
+      if (!file.ok()) return file.status();
+      v->file_ = std::move(*file);
+      // One pass for the value ranges; the voxels stay in the file until a brick is loaded.
+#pragma omp parallel
+      {
+        std::vector<uint8_t> scratch;
+#pragma omp for schedule(dynamic, 1)
+        for (size_t i = 0; i < v->bricks_.size(); ++i) {
+          scratch.resize(v->brick_bytes(v->bricks_[i]));
+          v->copy_brick(v->bricks_[i], scratch.data());
+        }
+      }
+    }
+    for (const Brick& b : v->bricks_) v->value_max_ = std::max(v->value_max_, b.max);
+    if (k == 0) top = std::move(v);
+    else top->coarser_.push_back(std::move(v));
+  }
+  return top;
 }
 
 Result<std::unique_ptr<BrickedVolume>> BrickedVolume::open_raw(const std::string& path,
                                                                const Dims& dims, int bits,
                                                                Vec3 spacing, int edge) {
   if (Status st = validate_dims(dims, bits); !st.ok()) return st;
-  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) return Status::error("cannot open volume file '" + path + "': " + std::strerror(errno));
-  struct stat info {};
-  size_t expected = size_t(dims[0]) * dims[1] * dims[2] * size_t(bits / 8);
-  if (fstat(fd, &info) != 0 || size_t(info.st_size) != expected) {
-    ::close(fd);
-    return Status::error("volume file '" + path + "' has " + std::to_string(info.st_size) +
-                         " bytes but its dims need " + std::to_string(expected));
+  DatasetMeta meta;
+  meta.dims = dims;
+  meta.bits = bits;
+  meta.spacing = spacing;
+  meta.levels.push_back({dims, spacing, path, ""});
+  return open(meta, edge);
+}
+
+void BrickedVolume::ranges_from_chunks(const std::vector<ValueRange>& chunks) {
+  // The union of the ranges of the chunks that cells [c0, c1) of each axis lie in.
+  auto range = [&](const int c0[3], const int c1[3]) {
+    const int s = chunks_.shift;
+    ValueRange u{65535, 0};
+    for (int z = c0[2] >> s; z <= (c1[2] - 1) >> s; ++z)
+      for (int y = c0[1] >> s; y <= (c1[1] - 1) >> s; ++y)
+        for (int x = c0[0] >> s; x <= (c1[0] - 1) >> s; ++x) {
+          const ValueRange& r = chunks[(size_t(z) * chunks_.count[1] + y) * chunks_.count[0] + x];
+          u = {std::min(u.min, r.min), std::max(u.max, r.max)};
+        }
+    return u;
+  };
+  for (Brick& b : bricks_) {
+    int c0[3], c1[3];
+    for (int a = 0; a < 3; ++a) c0[a] = b.lo[a], c1[a] = b.lo[a] + b.cells[a];
+    ValueRange r = range(c0, c1);
+    b.min = r.min, b.max = r.max;
+    ValueRange* out = &macrocell_ranges_[b.macrocell_offset];
+    for (int mz = 0; mz < b.macrocells[2]; ++mz)
+      for (int my = 0; my < b.macrocells[1]; ++my)
+        for (int mx = 0; mx < b.macrocells[0]; ++mx) {
+          const int m[3] = {mx, my, mz};
+          for (int a = 0; a < 3; ++a) {
+            c0[a] = b.lo[a] + m[a] * kMacrocell;
+            c1[a] = b.lo[a] + std::min((m[a] + 1) * kMacrocell, b.cells[a]);
+          }
+          *out++ = range(c0, c1);
+        }
   }
-  void* m = mmap(nullptr, expected, PROT_READ, MAP_PRIVATE, fd, 0);
-  ::close(fd);
-  if (m == MAP_FAILED)
-    return Status::error("cannot map volume file '" + path + "': " + std::strerror(errno));
-  std::unique_ptr<BrickedVolume> v(new BrickedVolume(dims, spacing, bits, edge));
-  v->mapped_ = static_cast<const uint8_t*>(m);
-  v->mapped_bytes_ = expected;
-  // One pass for the value ranges; the voxels stay in the file until a brick is loaded.
-#pragma omp parallel
-  {
-    std::vector<uint8_t> scratch;
-#pragma omp for schedule(dynamic, 1)
-    for (size_t i = 0; i < v->bricks_.size(); ++i) {
-      scratch.resize(v->brick_bytes(v->bricks_[i]));
-      v->copy_brick(v->mapped_, v->bricks_[i], scratch.data());
-    }
-  }
-  for (const Brick& b : v->bricks_) v->value_max_ = std::max(v->value_max_, b.max);
-  return v;
 }
 
 BrickedVolume::~BrickedVolume() {
@@ -121,16 +192,15 @@ BrickedVolume::~BrickedVolume() {
   } else {
     for (uint8_t* p : data_) std::free(p);
   }
-  if (mapped_) munmap(const_cast<uint8_t*>(mapped_), mapped_bytes_);
 }
 
 Status BrickedVolume::load(int brick) {
   if (brick < 0 || brick >= int(bricks_.size()))
     return Status::error("brick " + std::to_string(brick) + " is not in the volume");
   if (data_[brick]) return {};
-  if (!mapped_) return Status::error("brick " + std::to_string(brick) + " has no file to load from");
+  if (!file_.data()) return Status::error("brick " + std::to_string(brick) + " has no file to load from");
   uint8_t* p = allocate_brick(brick_bytes(bricks_[brick]));
-  copy_brick(mapped_, bricks_[brick], p);
+  if (copy_brick(bricks_[brick], p)) ++ranges_version_;
   data_[brick] = p;
   return {};
 }
@@ -160,15 +230,20 @@ size_t BrickedVolume::resident_bytes() const {
   return n;
 }
 
-void BrickedVolume::copy_brick(const uint8_t* grid, Brick& b, uint8_t* dst) {
-  if (bits_ == 8) copy_brick<uint8_t>(grid, b, dst);
-  else
-    copy_brick<uint16_t>(reinterpret_cast<const uint16_t*>(grid), b,
-                         reinterpret_cast<uint16_t*>(dst));
+bool BrickedVolume::copy_brick(Brick& b, uint8_t* dst) {
+  const int nx = dims_[0], ny = dims_[1];
+  auto raw = [&](int x, int y, int z) { return (int64_t(z) * ny + y) * nx + x; };
+  auto chunked = [&](int x, int y, int z) { return chunks_.index(x, y, z); };
+  const uint8_t* src = file_.data();
+  if (bits_ == 8)
+    return chunked_ ? copy_brick(chunked, b, src, dst) : copy_brick(raw, b, src, dst);
+  const auto* src16 = reinterpret_cast<const uint16_t*>(src);
+  auto* dst16 = reinterpret_cast<uint16_t*>(dst);
+  return chunked_ ? copy_brick(chunked, b, src16, dst16) : copy_brick(raw, b, src16, dst16);
 }
 
-template <class T>
-void BrickedVolume::copy_brick(const T* src, Brick& b, T* dst_start) {
+template <class T, class At>
+bool BrickedVolume::copy_brick(At at, Brick& b, const T* src, T* dst_start) {
   const int nx = dims_[0], ny = dims_[1], nz = dims_[2];
   T* dst = dst_start;
   int lo_v = bits_ == 8 ? 255 : 65535, hi_v = 0;
@@ -178,10 +253,9 @@ void BrickedVolume::copy_brick(const T* src, Brick& b, T* dst_start) {
     for (int y = 0; y < b.stored[1]; ++y) {
       int gy = std::clamp(b.lo[1] - 1 + y, 0, ny - 1);
       bool corner_zy = corner_z && y >= 1 && y <= b.cells[1] + 1;
-      const T* row = src + (int64_t(gz) * ny + gy) * nx;
       for (int x = 0; x < b.stored[0]; ++x) {
         int gx = std::clamp(b.lo[0] - 1 + x, 0, nx - 1);
-        T value = row[gx];
+        T value = src[at(gx, gy, gz)];
         *dst++ = value;
         if (corner_zy && x >= 1 && x <= b.cells[0] + 1) {
           lo_v = std::min<int>(lo_v, value);
@@ -190,6 +264,7 @@ void BrickedVolume::copy_brick(const T* src, Brick& b, T* dst_start) {
       }
     }
   }
+  bool changed = b.min != lo_v || b.max != hi_v;
   b.min = lo_v;
   b.max = hi_v;
   // Macrocell ranges over their corner voxels (stored index = cell index + 1).
@@ -213,8 +288,10 @@ void BrickedVolume::copy_brick(const T* src, Brick& b, T* dst_start) {
               lo = std::min(lo, value);
               hi = std::max(hi, value);
             }
+        changed |= out->min != lo || out->max != hi;
         *out++ = {uint16_t(lo), uint16_t(hi)};
       }
+  return changed;
 }
 
 Vec3 BrickedVolume::brick_lo_world(const Brick& b) const {

@@ -38,11 +38,15 @@ struct ValueRange {
 class BrickedVolume {
  public:
   // Every brick in memory, copied from the volume. edge: owned cells per brick along each axis;
-  // 0 (or >= the volume) makes one brick.
-  BrickedVolume(const Volume& volume, int edge);
-  // Bricks loaded on demand from a raw file (X fastest, little-endian), memory-mapped. Every
-  // brick's value ranges are computed here, in one pass over the file, so transfer-function
-  // skipping and the cluster's planning know all bricks while memory holds only the loaded ones.
+  // 0 (or >= the volume) makes one brick. levels > 1 adds coarser levels for multiresolution,
+  // made with downsample() (as many as the edge allows, see level()).
+  BrickedVolume(const Volume& volume, int edge, int levels = 1);
+  // Bricks loaded on demand from a dataset's files (memory-mapped): a raw file, or a brick store
+  // with its coarser levels. Every brick's value ranges are known here, so transfer-function
+  // skipping and the cluster's planning know all bricks while memory holds only the loaded ones:
+  // a raw file is read once for them; a brick store has them per chunk, and loading a brick
+  // refines its ranges to its own voxels.
+  static Result<std::unique_ptr<BrickedVolume>> open(const DatasetMeta& meta, int edge);
   static Result<std::unique_ptr<BrickedVolume>> open_raw(const std::string& path, const Dims& dims,
                                                          int bits, Vec3 spacing, int edge);
   ~BrickedVolume();
@@ -60,6 +64,16 @@ class BrickedVolume {
   size_t brick_bytes(const Brick& b) const {
     return size_t(b.stored[0]) * b.stored[1] * b.stored[2] * size_t(bits_ / 8);
   }
+
+  // Multiresolution (thesis §8.1): level(0) is this volume; level(k) has about 1/2^k of its
+  // voxels per axis (coarse voxel i on fine voxel 2^k i) and the same brick grid: brick b of
+  // every level covers the same world box, with edge / 2^k cells. So levels() is 1 for a volume
+  // of one brick or an odd edge.
+  int levels() const { return 1 + int(coarser_.size()); }
+  const BrickedVolume& level(int k) const { return k == 0 ? *this : *coarser_[k - 1]; }
+  BrickedVolume& level(int k) { return k == 0 ? *this : *coarser_[k - 1]; }
+  // Bumped when loading a brick changes the value ranges (a brick store's refinement).
+  uint64_t ranges_version() const { return ranges_version_; }
 
   const Dims& dims() const { return dims_; }
   Vec3 spacing() const { return spacing_; }
@@ -86,10 +100,15 @@ class BrickedVolume {
 
  private:
   BrickedVolume(const Dims& dims, Vec3 spacing, int bits, int edge);  // the grid, no voxels
-  // Copies brick b out of a whole X-fastest grid into dst and records its value ranges.
-  template <class T>
-  void copy_brick(const T* grid, Brick& b, T* dst);
-  void copy_brick(const uint8_t* grid, Brick& b, uint8_t* dst);
+  // Copies brick b's stored voxels into dst, voxel (x, y, z) from src[at(x, y, z)], and
+  // records its value ranges; true if they changed.
+  template <class T, class At>
+  bool copy_brick(At at, Brick& b, const T* src, T* dst);
+  bool copy_brick(Brick& b, uint8_t* dst);  // from the mapped file
+  // The value ranges of the brick store's chunks over every brick and macrocell.
+  void ranges_from_chunks(const std::vector<ValueRange>& chunks);
+  // How many levels an edge allows: each level's bricks keep at least 4 cells.
+  static int usable_levels(int edge, int wanted);
 
   Dims dims_{};
   Vec3 spacing_;
@@ -100,10 +119,13 @@ class BrickedVolume {
   std::vector<Brick> bricks_;
   std::vector<float> planes_[3];
   std::vector<ValueRange> macrocell_ranges_;
-  std::vector<uint8_t*> data_;       // per brick, null when not resident
-  uint8_t* block_ = nullptr;         // all bricks in one allocation (built from memory)
-  const uint8_t* mapped_ = nullptr;  // the raw file (opened), or null
-  size_t mapped_bytes_ = 0;
+  std::vector<uint8_t*> data_;  // per brick, null when not resident
+  uint8_t* block_ = nullptr;    // all bricks in one allocation (built from memory)
+  MappedFile file_;             // the dataset file (opened), or nothing
+  bool chunked_ = false;        // file_ holds chunks laid out by chunks_, else X-fastest voxels
+  ChunkGrid chunks_;
+  uint64_t ranges_version_ = 0;
+  std::vector<std::unique_ptr<BrickedVolume>> coarser_;  // levels 1, 2, ...
 };
 
 // Brick edge (in cells) chosen from the L2 cache size: the largest multiple of 8 whose stored brick

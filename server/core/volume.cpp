@@ -8,6 +8,10 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 namespace ra {
 namespace {
@@ -172,62 +176,243 @@ Result<Volume> load_raw(const std::string& path, const Dims& dims, int bits, Vec
   return v;
 }
 
-Result<RawDataset> read_meta(const std::string& meta_path) {
+namespace {
+
+using Json = nlohmann::json;
+
+Result<Dims> json_dims(const Json& j, const char* key) {
+  if (!j.contains(key) || !j[key].is_array() || j[key].size() != 3)
+    return Status::error(std::string("'") + key + "' must be an array of 3 integers");
+  Dims dims{};
+  for (int a = 0; a < 3; ++a) {
+    if (!j[key][a].is_number_integer())
+      return Status::error(std::string("'") + key + "' must be an array of 3 integers");
+    dims[a] = int(std::clamp<int64_t>(j[key][a].get<int64_t>(), -1, int64_t(kMaxDim) + 1));
+  }
+  return dims;
+}
+
+Result<Vec3> json_spacing(const Json& j) {
+  Vec3 spacing{1, 1, 1};
+  const char* key = j.contains("spacing_mm") ? "spacing_mm" : "spacing";
+  if (!j.contains(key)) return spacing;
+  const auto& s = j[key];
+  if (!s.is_array() || s.size() != 3) return Status::error(std::string("'") + key + "' must be 3 numbers");
+  for (int a = 0; a < 3; ++a) {
+    if (!s[a].is_number()) return Status::error(std::string("'") + key + "' must be 3 numbers");
+    spacing[a] = s[a].get<float>();
+  }
+  if (Status st = validate_spacing(spacing); !st.ok()) return st;
+  return spacing;
+}
+
+Result<std::string> json_file(const Json& j, const char* key, const std::filesystem::path& dir) {
+  if (!j.contains(key) || !j[key].is_string()) return Status::error(std::string("missing string '") + key + "'");
+  std::string name = j[key].get<std::string>();
+  if (name.empty() || name.find('/') != std::string::npos || name == "..")
+    return Status::error(std::string("'") + key + "' must name a file in the dataset folder");
+  return (dir / name).string();
+}
+
+// The brick store's levels: each as the format says, and each coarser than the one before.
+Status read_store_levels(const Json& j, const std::filesystem::path& dir, DatasetMeta& d) {
+  if (!j.contains("chunk") || !j["chunk"].is_number_integer()) return Status::error("missing integer 'chunk'");
+  int64_t chunk = j["chunk"].get<int64_t>();
+  if (chunk < 2 || chunk > 1024 || (chunk & (chunk - 1)))
+    return Status::error("'chunk' must be a power of two between 2 and 1024");
+  d.chunk = int(chunk);
+  if (!j.contains("levels") || !j["levels"].is_array() || j["levels"].empty())
+    return Status::error("'levels' must be a non-empty array");
+  for (size_t k = 0; k < j["levels"].size(); ++k) {
+    const Json& l = j["levels"][k];
+    auto where = [&](const std::string& what) {
+      return Status::error("level " + std::to_string(k) + ": " + what);
+    };
+    if (!l.is_object()) return where("not an object");
+    DatasetLevel level;
+    auto dims = json_dims(l, "dims");
+    if (!dims.ok()) return where(dims.message());
+    level.dims = *dims;
+    auto spacing = json_spacing(l);
+    if (!spacing.ok()) return where(spacing.message());
+    level.spacing = *spacing;
+    auto file = json_file(l, "file", dir);
+    if (!file.ok()) return where(file.message());
+    level.path = *file;
+    auto ranges = json_file(l, "ranges", dir);
+    if (!ranges.ok()) return where(ranges.message());
+    level.ranges_path = *ranges;
+    Dims want = k == 0 ? d.dims : coarser_dims(d.levels.back().dims);
+    if (level.dims != want)
+      return where("dims " + dims_text(level.dims) + " should be " + dims_text(want));
+    d.levels.push_back(level);
+  }
+  return {};
+}
+
+}  // namespace
+
+Result<DatasetMeta> read_meta(const std::string& meta_path) {
   std::ifstream in(meta_path);
   if (!in) return Status::error("cannot open meta file '" + meta_path + "': " + std::strerror(errno));
-  nlohmann::json j = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
+  Json j = Json::parse(in, nullptr, /*allow_exceptions=*/false);
   if (j.is_discarded() || !j.is_object())
     return Status::error("meta file '" + meta_path + "' is not a JSON object");
   auto bad = [&](const std::string& what) {
     return Status::error("meta file '" + meta_path + "': " + what);
   };
-  if (!j.contains("raw_file") || !j["raw_file"].is_string()) return bad("missing string 'raw_file'");
-  if (!j.contains("dims") || !j["dims"].is_array() || j["dims"].size() != 3)
-    return bad("'dims' must be an array of 3 integers");
-  Dims dims{};
-  for (int a = 0; a < 3; ++a) {
-    if (!j["dims"][a].is_number_integer()) return bad("'dims' must be an array of 3 integers");
-    int64_t d = j["dims"][a].get<int64_t>();
-    dims[a] = int(std::clamp<int64_t>(d, -1, int64_t(kMaxDim) + 1));
-  }
-  int bits = 8;
+  const std::filesystem::path dir = std::filesystem::path(meta_path).parent_path();
+  DatasetMeta d;
+  auto dims = json_dims(j, "dims");
+  if (!dims.ok()) return bad(dims.message());
+  d.dims = *dims;
   if (j.contains("dtype")) {
     std::string t = j["dtype"].is_string() ? j["dtype"].get<std::string>() : "";
-    if (t == "uint8") bits = 8;
-    else if (t == "uint16") bits = 16;
+    if (t == "uint8") d.bits = 8;
+    else if (t == "uint16") d.bits = 16;
     else return bad("unsupported dtype '" + t + "' (uint8 or uint16)");
   }
-  Vec3 spacing{1, 1, 1};
-  const char* key = j.contains("spacing_mm") ? "spacing_mm" : "spacing";
-  if (j.contains(key)) {
-    const auto& s = j[key];
-    if (!s.is_array() || s.size() != 3) return bad(std::string("'") + key + "' must be 3 numbers");
-    for (int a = 0; a < 3; ++a) {
-      if (!s[a].is_number()) return bad(std::string("'") + key + "' must be 3 numbers");
-      spacing[a] = s[a].get<float>();
-    }
+  auto spacing = json_spacing(j);
+  if (!spacing.ok()) return bad(spacing.message());
+  d.spacing = *spacing;
+  d.name = j.contains("name") && j["name"].is_string() ? j["name"].get<std::string>()
+                                                       : dir.filename().string();
+  if (Status st = validate_dims(d.dims, d.bits); !st.ok()) return bad(st.message());
+  if (j.contains("format")) {
+    if (!j["format"].is_string() || j["format"].get<std::string>() != "rendasunder-store/1")
+      return bad("unknown format (this build reads rendasunder-store/1)");
+    if (Status st = read_store_levels(j, dir, d); !st.ok()) return bad(st.message());
+    return d;
   }
-  RawDataset d;
-  d.raw_path =
-      (std::filesystem::path(meta_path).parent_path() / j["raw_file"].get<std::string>()).string();
-  d.dims = dims;
-  d.bits = bits;
-  d.spacing = spacing;
-  d.name = j.contains("name") && j["name"].is_string()
-               ? j["name"].get<std::string>()
-               : std::filesystem::path(meta_path).parent_path().filename().string();
-  if (Status st = validate_dims(dims, bits); !st.ok()) return bad(st.message());
-  if (Status st = validate_spacing(spacing); !st.ok()) return bad(st.message());
+  if (!j.contains("raw_file") || !j["raw_file"].is_string()) return bad("missing string 'raw_file'");
+  d.levels.push_back({d.dims, d.spacing, (dir / j["raw_file"].get<std::string>()).string(), ""});
   return d;
 }
 
 Result<Volume> load_meta(const std::string& meta_path) {
   auto d = read_meta(meta_path);
   if (!d.ok()) return d.status();
-  Result<Volume> v = load_raw(d->raw_path, d->dims, d->bits, d->spacing);
+  Result<Volume> v = d->chunk ? load_chunks(d->levels[0].path, d->dims, d->bits, d->spacing, d->chunk)
+                              : load_raw(d->levels[0].path, d->dims, d->bits, d->spacing);
   if (!v.ok()) return Status::error("meta file '" + meta_path + "': " + v.message());
   v->name = d->name;
   return v;
+}
+
+MappedFile& MappedFile::operator=(MappedFile&& o) noexcept {
+  std::swap(data_, o.data_);
+  std::swap(bytes_, o.bytes_);
+  return *this;
+}
+
+MappedFile::~MappedFile() {
+  if (data_) munmap(const_cast<uint8_t*>(data_), bytes_);
+}
+
+Result<MappedFile> MappedFile::open(const std::string& path, size_t bytes) {
+  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return Status::error("cannot open volume file '" + path + "': " + std::strerror(errno));
+  struct stat info {};
+  if (fstat(fd, &info) != 0 || size_t(info.st_size) != bytes) {
+    ::close(fd);
+    return Status::error("volume file '" + path + "' has " + std::to_string(info.st_size) +
+                         " bytes but its dims need " + std::to_string(bytes) +
+                         (size_t(info.st_size) < bytes ? " (truncated?)" : " (wrong dims?)"));
+  }
+  void* m = mmap(nullptr, bytes, PROT_READ, MAP_PRIVATE, fd, 0);
+  ::close(fd);
+  if (m == MAP_FAILED)
+    return Status::error("cannot map volume file '" + path + "': " + std::strerror(errno));
+  MappedFile f;
+  f.data_ = static_cast<const uint8_t*>(m);
+  f.bytes_ = bytes;
+  return f;
+}
+
+ChunkGrid::ChunkGrid(const Dims& dims, int chunk) : shift(std::countr_zero(unsigned(chunk))) {
+  for (int a = 0; a < 3; ++a) count[a] = (dims[a] + chunk - 1) / chunk;
+}
+
+Result<Volume> load_chunks(const std::string& path, const Dims& dims, int bits, Vec3 spacing,
+                           int chunk) {
+  const ChunkGrid g(dims, chunk);
+  auto file = MappedFile::open(path, g.voxels() * size_t(bits / 8));
+  if (!file.ok()) return file.status();
+  Volume v;
+  v.dims = dims;
+  v.bits = bits;
+  v.spacing = spacing;
+  v.bytes.resize(size_t(v.voxel_count()) * size_t(bits / 8));
+  auto copy = [&]<class T>(const T* src, T* dst) {
+#pragma omp parallel for schedule(dynamic, 1)
+    for (int z = 0; z < dims[2]; ++z)
+      for (int y = 0; y < dims[1]; ++y)
+        for (int x = 0; x < dims[0]; ++x)
+          dst[(int64_t(z) * dims[1] + y) * dims[0] + x] = src[g.index(x, y, z)];
+  };
+  if (bits == 8) copy(file->data(), v.voxels<uint8_t>());
+  else copy(reinterpret_cast<const uint16_t*>(file->data()), v.voxels<uint16_t>());
+  return v;
+}
+
+Dims coarser_dims(const Dims& d) {
+  // ceil((n - 1) / 2) + 1 = floor(n / 2) + 1
+  return {d[0] / 2 + 1, d[1] / 2 + 1, d[2] / 2 + 1};
+}
+
+namespace {
+
+// One axis of the (1, 2, 1) / 4 filter with decimation: out[i] from in[2i-1], in[2i], in[2i+1],
+// indices clamped to [0, n).
+inline float tent(const float* in, int n, int i, int stride) {
+  int c = 2 * i, l = std::max(c - 1, 0), r = std::min(c + 1, n - 1);
+  c = std::min(c, n - 1);
+  return 0.25f * in[l * stride] + 0.5f * in[c * stride] + 0.25f * in[r * stride];
+}
+
+template <class T>
+void downsample_into(const Volume& v, Volume& out) {
+  const int nx = v.dims[0], ny = v.dims[1], nz = v.dims[2];
+  const int mx = out.dims[0], my = out.dims[1], mz = out.dims[2];
+  const T* src = v.voxels<T>();
+  T* dst = out.voxels<T>();
+#pragma omp parallel
+  {
+    // Per output slice: its three input slices reduced in x and y, then combined in z.
+    std::vector<float> row(nx), xs(size_t(mx) * ny), plane[3];
+    for (auto& p : plane) p.resize(size_t(mx) * my);
+#pragma omp for schedule(dynamic, 1)
+    for (int k = 0; k < mz; ++k) {
+      const int zs[3] = {std::max(2 * k - 1, 0), std::min(2 * k, nz - 1), std::min(2 * k + 1, nz - 1)};
+      for (int s = 0; s < 3; ++s) {
+        for (int y = 0; y < ny; ++y) {
+          const T* in = src + (int64_t(zs[s]) * ny + y) * nx;
+          for (int x = 0; x < nx; ++x) row[x] = float(in[x]);
+          for (int i = 0; i < mx; ++i) xs[size_t(y) * mx + i] = tent(row.data(), nx, i, 1);
+        }
+        for (int j = 0; j < my; ++j)
+          for (int i = 0; i < mx; ++i)
+            plane[s][size_t(j) * mx + i] = tent(xs.data() + i, ny, j, mx);
+      }
+      T* o = dst + int64_t(k) * mx * my;
+      for (size_t p = 0; p < size_t(mx) * my; ++p)
+        o[p] = T(std::floor(0.25f * plane[0][p] + 0.5f * plane[1][p] + 0.25f * plane[2][p] + 0.5f));
+    }
+  }
+}
+
+}  // namespace
+
+Volume downsample(const Volume& v) {
+  Volume out;
+  out.name = v.name;
+  out.dims = coarser_dims(v.dims);
+  out.bits = v.bits;
+  out.spacing = v.spacing * 2.f;
+  out.bytes.resize(size_t(out.voxel_count()) * size_t(v.bits / 8));
+  if (v.bits == 8) downsample_into<uint8_t>(v, out);
+  else downsample_into<uint16_t>(v, out);
+  return out;
 }
 
 Result<Volume> make_synthetic(const std::string& spec) {

@@ -44,15 +44,73 @@ Status validate_dims(const Dims& dims, int bits);
 
 // Raw file with no header, X fastest, little-endian for 16-bit.
 Result<Volume> load_raw(const std::string& path, const Dims& dims, int bits, Vec3 spacing);
-// What a meta.json (the format of ../shared/data: raw_file, dims, dtype, spacing_mm) says.
-struct RawDataset {
-  std::string name, raw_path;
+
+// One resolution level of a dataset on disk.
+struct DatasetLevel {
   Dims dims{};
+  Vec3 spacing{1, 1, 1};
+  std::string path;         // the voxels: a raw file (X fastest), or chunks (brick store)
+  std::string ranges_path;  // brick store: the value range of every chunk
+};
+// What a dataset folder's meta.json says. Two layouts (server/ingest/FORMAT.md): a plain raw file
+// (raw_file, dims, dtype, spacing_mm: the format of ../shared/data), one level; or the brick
+// store that rendasunder-ingest writes, chunked, with coarser levels.
+struct DatasetMeta {
+  std::string name;
+  Dims dims{};  // level 0
   int bits = 8;
   Vec3 spacing{1, 1, 1};
+  int chunk = 0;  // chunk edge of the brick store; 0 for a plain raw file
+  std::vector<DatasetLevel> levels;  // levels[0] is full resolution
 };
-Result<RawDataset> read_meta(const std::string& meta_path);
+Result<DatasetMeta> read_meta(const std::string& meta_path);
+// Level 0 of a dataset, whole in memory.
 Result<Volume> load_meta(const std::string& meta_path);
+
+// A read-only memory map of a whole file, unmapped when dropped.
+class MappedFile {
+ public:
+  MappedFile() = default;
+  MappedFile(MappedFile&& o) noexcept : data_(o.data_), bytes_(o.bytes_) { o.data_ = nullptr; }
+  MappedFile& operator=(MappedFile&& o) noexcept;
+  ~MappedFile();
+  const uint8_t* data() const { return data_; }
+  size_t bytes() const { return bytes_; }
+  // The file must have exactly `bytes` bytes; the message says what it has.
+  static Result<MappedFile> open(const std::string& path, size_t bytes);
+
+ private:
+  const uint8_t* data_ = nullptr;
+  size_t bytes_ = 0;
+};
+
+// Where voxel (x, y, z) sits in a brick store's chunk file: chunks of 2^shift voxels per edge,
+// X fastest, each X fastest inside.
+struct ChunkGrid {
+  int shift = 0;
+  Dims count{};  // chunks per axis
+
+  ChunkGrid() = default;
+  ChunkGrid(const Dims& dims, int chunk);
+  size_t voxels() const { return size_t(count[0]) * count[1] * count[2] << (3 * shift); }
+  size_t chunk_of(int x, int y, int z) const {
+    return (size_t(z >> shift) * count[1] + size_t(y >> shift)) * count[0] + size_t(x >> shift);
+  }
+  size_t index(int x, int y, int z) const {
+    const int m = (1 << shift) - 1;
+    return (chunk_of(x, y, z) << (3 * shift)) +
+           ((((size_t(z & m) << shift) | size_t(y & m)) << shift) | size_t(x & m));
+  }
+};
+// Level 0 of a brick store, whole in memory.
+Result<Volume> load_chunks(const std::string& path, const Dims& dims, int bits, Vec3 spacing,
+                           int chunk);
+
+// The next coarser level (server/ingest/FORMAT.md): dims ceil((n - 1) / 2) + 1, coarse voxel i
+// on fine voxel 2i, filtered (1, 2, 1) / 4 along each axis and rounded once; spacing doubles.
+Volume downsample(const Volume& v);
+Dims coarser_dims(const Dims& d);
+
 // Deterministic synthetic volumes, "KIND:N" or "KIND:XxYxZ", KIND one of
 // blobs, sphere, cube, empty, ramp. Always 8-bit with unit spacing.
 Result<Volume> make_synthetic(const std::string& spec);
