@@ -25,7 +25,7 @@ namespace {
 const char* kUsage = R"(usage: rendasunder-render INPUT [CAMERA] [OPTIONS] (--out FILE | --suite NAME)
 
 input (one of):
-  --meta PATH/meta.json              a dataset in the ../shared/data format
+  --meta PATH/meta.json              a dataset: raw (the ../shared/data format) or a brick store
   --coordinator tcp://HOST:PORT --dataset ID [--data DIR] [--timeout S] [--curve-key FILE]
                                      through a running cluster (DIR/ID/meta.json gives the
                                      volume's size for --orbit and suites; default DIR: data)
@@ -41,6 +41,8 @@ rendering:
   --partition image-tiled|object-blocked|bisection (object-blocked)
   --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (16)  --no-skip-empty
   --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
+  --multires                         sample far bricks from coarser levels (rays farther apart
+                                     than voxels); the bricks' edge must be even
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)
   --clip NX NY NZ OFFSET             keep only the world points p with dot(N, p) <= OFFSET
   --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm (grayscale)
@@ -166,6 +168,7 @@ Options parse(int argc, char** argv) {
     else if (f == "--tile-size") o.render.tile_size = a.integer(f);
     else if (f == "--no-skip-empty") o.render.skip_empty = false;
     else if (f == "--no-packets") o.render.packets = false;
+    else if (f == "--multires") o.render.multiresolution = true;
     else if (f == "--shading") o.render.shading = true;
     else if (f == "--clip") {
       ra::Vec3 n = a.vec3(f);
@@ -401,7 +404,7 @@ int main(int argc, char** argv) {
   std::vector<ra::Camera> cams = cameras(o, box);
   ra::TransferFunction tf = transfer_function(o, volume.bits == 8 ? 255 : volume.value_max());
   int edge = brick_edge(o, volume.bits, volume.dims);
-  ra::BrickedVolume bricked(volume, edge);
+  ra::BrickedVolume bricked(volume, edge, o.render.multiresolution ? 8 : 1);
   volume = {};  // the bricks hold their own copy
   ra::Renderer renderer(bricked);
   ra::ImageRGBA image;
@@ -414,6 +417,7 @@ int main(int argc, char** argv) {
         j["partition"] = ra::partition_name(o.render.partition);
         j["brick_edge"] = bricked.edge();
         j["bricks"] = bricked.bricks().size();
+        j["levels"] = o.render.multiresolution ? bricked.levels() : 1;
         std::printf("%s\n", j.dump().c_str());
         std::fflush(stdout);
       }

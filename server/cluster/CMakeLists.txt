@@ -11,6 +11,7 @@ target_link_libraries(rendasunder-worker PRIVATE rendasunder_cluster)
 add_executable(rendasunder-keygen keygen_main.cpp)
 target_link_libraries(rendasunder-keygen PRIVATE rendasunder_cluster)
 add_executable(rendasunder-cluster cluster_main.cpp)
+target_link_libraries(rendasunder-cluster PRIVATE rendasunder_core)
 
 add_executable(rendasunder_cluster_tests frame_test.cpp codec_test.cpp)
 target_link_libraries(rendasunder_cluster_tests PRIVATE rendasunder_cluster GTest::gtest_main)

@@ -11,9 +11,40 @@
 #include <thread>
 #include <vector>
 
+#include "bricks.h"
 #include "signals.h"
 
 namespace {
+
+// Replication 1 needs every brick somewhere: each worker's share of a dataset's bricks must fit
+// its memory budget. Checked for every dataset at start, so a budget that is too small is an
+// error now rather than an out-of-memory kill in the middle of a frame.
+void check_budgets(const std::string& data, int workers, long long budget) {
+  if (budget <= 0) return;
+  for (const auto& entry : std::filesystem::directory_iterator(data)) {
+    const std::string id = entry.path().filename().string();
+    if (id.empty() || id[0] == '.' || !std::filesystem::exists(entry.path() / "meta.json")) continue;
+    auto meta = ra::read_meta((entry.path() / "meta.json").string());
+    if (!meta.ok()) continue;  // the coordinator reports it when the dataset is asked for
+    const int edge = ra::auto_brick_edge(meta->bits).edge;
+    long long bricks = 1, largest = meta->bits / 8;
+    for (int a = 0; a < 3; ++a) {
+      const int cells = meta->dims[a] - 1;
+      bricks *= (cells + edge - 1) / edge;
+      largest *= std::min(edge, cells) + 3;
+    }
+    const long long share = (bricks + workers - 1) / workers;
+    if (share * largest > budget) {
+      std::fprintf(stderr,
+                   "rendasunder-cluster: error: dataset '%s' has %lld bricks of up to %lld KiB: "
+                   "each of %d workers must hold %lld of them (%lld MiB), more than "
+                   "--memory-budget %lld MiB; give a budget of at least %lld MiB or more workers\n",
+                   id.c_str(), bricks, largest >> 10, workers, share, (share * largest) >> 20,
+                   budget >> 20, (share * largest + (1 << 20) - 1) >> 20);
+      std::exit(2);
+    }
+  }
+}
 
 pid_t spawn(const std::vector<std::string>& args) {
   pid_t pid = fork();
@@ -60,6 +91,7 @@ int main(int argc, char** argv) {
   if (data.empty() || !std::filesystem::is_directory(data)) usage("--data must name a directory");
   if (port < 1 || port > 65534) usage("--port must be between 1 and 65534");
   if (std::atof(replication.c_str()) > workers) usage("--replication must not exceed --workers");
+  check_budgets(data, workers, std::atoll(budget.c_str()));
   const auto bin = std::filesystem::read_symlink("/proc/self/exe").parent_path();
   ra::stop_on_signals();
   std::vector<pid_t> children;

@@ -104,6 +104,7 @@ void to_proto(const RenderSettings& s, pb::RenderSettings* out) {
   out->set_resolution_level(s.resolution_level);
   out->set_skip_empty(s.skip_empty);
   out->set_packets(s.packets);
+  out->set_multiresolution(s.multiresolution);
   switch (s.partition) {
     case Partition::image_tiled: out->set_partition(pb::PARTITION_IMAGE_TILED); break;
     case Partition::object_blocked: out->set_partition(pb::PARTITION_OBJECT_BLOCKED); break;
@@ -132,6 +133,7 @@ Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
   out.resolution_level = s.resolution_level();
   if (s.has_skip_empty()) out.skip_empty = s.skip_empty();
   if (s.has_packets()) out.packets = s.packets();
+  out.multiresolution = s.multiresolution();
   switch (s.partition()) {
     case pb::PARTITION_UNSPECIFIED: break;
     case pb::PARTITION_IMAGE_TILED: out.partition = Partition::image_tiled; break;

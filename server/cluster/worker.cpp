@@ -224,10 +224,18 @@ class Worker {
       if (t.from_worker() == plan.worker()) send_brick(*f, t);
       else if (t.to_worker() == plan.worker()) f->awaiting.insert(t.brick());
     }
-    // Bricks nobody sends come from the dataset file: the first time a worker holds them.
+    // Bricks nobody sends come from the dataset file: the first time a worker holds them. A
+    // brick sampled from a coarser level (multiresolution) is read from that level in the brick
+    // store, which every worker reads; coarse bricks this frame does not use are dropped.
+    const std::vector<uint8_t> levels = d->renderer->levels(from_proto(plan.camera()), f->settings);
+    for (int k = 1; k < d->volume->levels(); ++k) {
+      BrickedVolume& level = d->volume->level(k);
+      for (const Brick& b : level.bricks())
+        if (level.resident(b.id) && levels[b.id] != k) level.evict(b.id);
+    }
     for (int b : f->projects)
-      if (!f->awaiting.count(b)) {
-        if (Status st = d->volume->load(b); !st.ok()) {
+      if (b >= 0 && b < int(levels.size()) && !f->awaiting.count(b)) {
+        if (Status st = d->volume->level(levels[b]).load(b); !st.ok()) {
           fail(plan, st.message());
           return;
         }

@@ -107,5 +107,132 @@ TEST(Bricks, OpenRejectsMissingAndTruncatedFiles) {
   EXPECT_NE(r.message().find("bytes"), std::string::npos);
 }
 
+// A brick store written as server/ingest/FORMAT.md says (the ingester's tests check its own).
+std::string write_store(const Volume& v0, const std::string& name, int chunk, int levels) {
+  auto dir = std::filesystem::temp_directory_path() / ("ra_bricks_test_store_" + name);
+  std::filesystem::create_directories(dir);
+  std::string meta = R"({"format": "rendasunder-store/1", "dims": [)" + std::to_string(v0.dims[0]) +
+                     "," + std::to_string(v0.dims[1]) + "," + std::to_string(v0.dims[2]) +
+                     R"(], "dtype": "uint8", "spacing_mm": [1, 1, 1], "chunk": )" +
+                     std::to_string(chunk) + R"(, "levels": [)";
+  Volume v = v0;
+  for (int k = 0; k < levels; ++k) {
+    if (k) v = downsample(v);
+    ChunkGrid g(v.dims, chunk);
+    std::vector<uint8_t> chunks(g.voxels(), 0);
+    std::vector<ValueRange> ranges(g.voxels() >> (3 * g.shift), ValueRange{255, 0});
+    for (int z = 0; z < v.dims[2]; ++z)
+      for (int y = 0; y < v.dims[1]; ++y)
+        for (int x = 0; x < v.dims[0]; ++x) {
+          uint8_t value = v.bytes[(size_t(z) * v.dims[1] + y) * v.dims[0] + x];
+          chunks[g.index(x, y, z)] = value;
+          // A voxel is a corner of the cells of its own chunk and of the chunk below it.
+          for (int dz = 0; dz < 2; ++dz)
+            for (int dy = 0; dy < 2; ++dy)
+              for (int dx = 0; dx < 2; ++dx) {
+                int cx = x - dx, cy = y - dy, cz = z - dz;
+                if (cx < 0 || cy < 0 || cz < 0) continue;
+                if (dx && (x % chunk)) continue;
+                if (dy && (y % chunk)) continue;
+                if (dz && (z % chunk)) continue;
+                ValueRange& r = ranges[g.chunk_of(cx, cy, cz)];
+                r = {std::min<uint16_t>(r.min, value), std::max<uint16_t>(r.max, value)};
+              }
+        }
+    std::string file = "level" + std::to_string(k);
+    std::ofstream(dir / (file + ".chunks"), std::ios::binary)
+        .write(reinterpret_cast<const char*>(chunks.data()), std::streamsize(chunks.size()));
+    std::ofstream(dir / (file + ".ranges"), std::ios::binary)
+        .write(reinterpret_cast<const char*>(ranges.data()),
+               std::streamsize(ranges.size() * sizeof(ValueRange)));
+    meta += std::string(k ? "," : "") + R"({"dims": [)" + std::to_string(v.dims[0]) + "," +
+            std::to_string(v.dims[1]) + "," + std::to_string(v.dims[2]) +
+            R"(], "spacing_mm": [)" + std::to_string(1 << k) + "," + std::to_string(1 << k) + "," +
+            std::to_string(1 << k) + R"(], "file": ")" + file + R"(.chunks", "ranges": ")" + file +
+            R"(.ranges"})";
+  }
+  std::ofstream(dir / "meta.json") << meta << "]}";
+  return (dir / "meta.json").string();
+}
+
+TEST(Bricks, StoreLoadsBricksAndLevelsLikeMemory) {
+  auto v = make_synthetic("blobs:45x38x30");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume memory(*v, 16, 3);
+  ASSERT_EQ(memory.levels(), 3);  // edges 16, 8, 4
+  auto meta = read_meta(write_store(*v, "blobs", 16, 4));
+  ASSERT_TRUE(meta.ok()) << meta.message();
+  auto opened = BrickedVolume::open(*meta, 16);
+  ASSERT_TRUE(opened.ok()) << opened.message();
+  BrickedVolume& lazy = **opened;
+  ASSERT_EQ(lazy.levels(), 3);  // the store has 4, the edge allows 3
+  EXPECT_EQ(lazy.resident_bytes(), 0u);
+  for (int k = 0; k < 3; ++k) {
+    const BrickedVolume& m = memory.level(k);
+    BrickedVolume& l = lazy.level(k);
+    ASSERT_EQ(l.grid(), memory.grid());
+    ASSERT_EQ(l.bricks().size(), m.bricks().size());
+    // Before loading: the chunks' ranges, which contain the bricks' own.
+    for (size_t b = 0; b < m.bricks().size(); ++b) {
+      EXPECT_LE(l.bricks()[b].min, m.bricks()[b].min);
+      EXPECT_GE(l.bricks()[b].max, m.bricks()[b].max);
+    }
+    for (size_t i = 0; i < m.macrocell_ranges().size(); ++i) {
+      EXPECT_LE(l.macrocell_ranges()[i].min, m.macrocell_ranges()[i].min);
+      EXPECT_GE(l.macrocell_ranges()[i].max, m.macrocell_ranges()[i].max);
+    }
+    // After: the same voxels and ranges as the volume built in memory.
+    uint64_t version = l.ranges_version();
+    for (size_t b = 0; b < m.bricks().size(); ++b) {
+      ASSERT_TRUE(l.load(int(b)).ok());
+      const Brick& lb = l.bricks()[b];
+      ASSERT_EQ(0, std::memcmp(l.voxels<uint8_t>(lb), m.voxels<uint8_t>(m.bricks()[b]),
+                               l.brick_bytes(lb)))
+          << "level " << k << " brick " << b;
+      EXPECT_EQ(lb.min, m.bricks()[b].min);
+      EXPECT_EQ(lb.max, m.bricks()[b].max);
+    }
+    EXPECT_GT(l.ranges_version(), version);
+    for (size_t i = 0; i < m.macrocell_ranges().size(); ++i)
+      ASSERT_EQ(l.macrocell_ranges()[i].max, m.macrocell_ranges()[i].max);
+    // A coarse brick covers its fine brick's world box.
+    for (size_t b = 0; b < m.bricks().size(); ++b)
+      for (int a = 0; a < 3; ++a) {
+        EXPECT_EQ(l.brick_lo_world(l.bricks()[b])[a], lazy.brick_lo_world(lazy.bricks()[b])[a]);
+        EXPECT_GE(l.brick_hi_world(l.bricks()[b])[a], lazy.brick_hi_world(lazy.bricks()[b])[a]);
+      }
+  }
+  auto whole = load_meta(meta->levels[0].path.substr(0, meta->levels[0].path.rfind('/')) +
+                         "/meta.json");
+  ASSERT_TRUE(whole.ok()) << whole.message();
+  EXPECT_EQ(whole->bytes, v->bytes);
+}
+
+TEST(Bricks, StoreFilesThatDoNotMatchAreRefused) {
+  auto v = make_synthetic("sphere:20");
+  ASSERT_TRUE(v.ok());
+  std::string meta_path = write_store(*v, "short", 8, 2);
+  std::string dir = meta_path.substr(0, meta_path.rfind('/'));
+  std::filesystem::resize_file(dir + "/level1.chunks", 100);
+  auto meta = read_meta(meta_path);
+  ASSERT_TRUE(meta.ok()) << meta.message();
+  auto opened = BrickedVolume::open(*meta, 8);
+  ASSERT_FALSE(opened.ok());
+  EXPECT_NE(opened.message().find("level1.chunks"), std::string::npos) << opened.message();
+  EXPECT_NE(opened.message().find("truncated"), std::string::npos) << opened.message();
+  // Levels whose dims do not follow the format.
+  std::string text;
+  {
+    std::ifstream in(meta_path);
+    text.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  text.replace(text.find("[11,11,11]"), 10, "[12,11,11]");
+  std::ofstream(meta_path) << text;
+  auto bad = read_meta(meta_path);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.message().find("level 1: dims 12x11x11 should be 11x11x11"), std::string::npos)
+      << bad.message();
+}
+
 }  // namespace
 }  // namespace ra

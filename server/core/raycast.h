@@ -41,6 +41,17 @@ inline Ray make_ray(Vec3 origin_world, Vec3 dir_world, Vec3 inv_spacing, float t
 
 constexpr float kFar = 1e30f;
 
+// The same ray in the voxel coordinates of multiresolution level l, whose voxels are 2^l times
+// as far apart (coarse voxel i on fine voxel 2^l i): t, and so every sample's position, is kept.
+inline Ray at_level(Ray r, int l) {
+  if (l == 0) return r;
+  const float s = std::ldexp(1.f, -l);
+  r.o = r.o * s;
+  r.d = r.d * s;
+  r.inv_d = r.inv_d * (1 / s);
+  return r;
+}
+
 // Keeps the part of a ray (origin o, unit direction d, world units) on the kept side of a clip
 // plane: dot(normal, p) <= offset.
 inline void clip(Ray& r, Vec3 o, Vec3 d, const ClipPlane& c) {

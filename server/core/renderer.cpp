@@ -13,6 +13,8 @@
 namespace ra {
 namespace {
 
+constexpr int kMaxLevels = 8;
+
 using Clock = std::chrono::steady_clock;
 inline double ns_since(Clock::time_point t0) {
   return double(std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now() - t0).count());
@@ -69,8 +71,13 @@ Status validate(const RenderSettings& s) {
 struct Renderer::Frame {
   const RenderSettings& s;
   View view;
-  SampleTable table;
-  KernelParams k;
+  // Per resolution level (one without multiresolution): the volume, and the sample table and
+  // kernel constants for its step, 2^level times the frame's.
+  int levels = 1;
+  const BrickedVolume* volume[kMaxLevels] = {};
+  SampleTable table[kMaxLevels];
+  KernelParams k[kMaxLevels];
+  std::vector<uint8_t> level;  // per brick: the level it is sampled from
   Vec3 inv_spacing;
   std::vector<uint8_t> visible;  // per brick: may contribute under this transfer function
   int threads = 1;
@@ -89,9 +96,11 @@ struct Renderer::Frame {
 };
 
 // A ray from pixel to pixel of the image, crossing bricks in order along it (image partitions).
+// Brick b is sampled from volume[level[b]] with k[level[b]], its ray scaled to that level.
 template <class T, bool Shade, Mode M>
-static Rgba trace(const BrickedVolume& v, const Ray& r, const KernelParams& k,
-                  const std::vector<uint8_t>& visible, ThreadTally& tally) {
+static Rgba trace(const BrickedVolume* const* volume, const KernelParams* k, const uint8_t* level,
+                  const Ray& r, const std::vector<uint8_t>& visible, ThreadTally& tally) {
+  const BrickedVolume& v = *volume[0];
   Rgba acc{0, 0, 0, 0};
   const Dims& g = v.grid();
   float t_in = -kFar, t_out = kFar;
@@ -132,14 +141,16 @@ static Rgba trace(const BrickedVolume& v, const Ray& r, const KernelParams& k,
     float t0, t1;
     brick_interval(v, brick, r, t0, t1);
     if (visible[b]) {
-      SampleRange range = sample_range(t0, t1, r, k.inv_step);
+      const int l = level[b];
+      SampleRange range = sample_range(t0, t1, r, k[l].inv_step);
       if (range.k0 < range.k1) {
-        BrickSampler<T> sampler(v, brick);
-        int n = M == Mode::mip ? march_mip(sampler, r, range, k, acc)
-                               : march_composite<T, Shade>(sampler, r, range, k, acc);
+        BrickSampler<T> sampler(*volume[l], volume[l]->bricks()[b]);
+        const Ray rl = at_level(r, l);
+        int n = M == Mode::mip ? march_mip(sampler, rl, range, k[l], acc)
+                               : march_composite<T, Shade>(sampler, rl, range, k[l], acc);
         tally.samples += n;
         tally.brick_samples[b] += n;
-        if (M == Mode::composite && acc.a >= k.ert) break;
+        if (M == Mode::composite && acc.a >= k[0].ert) break;
       }
     }
     // Step to the neighbour across the nearest exit plane.
@@ -176,7 +187,7 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
 
   // With packets a cell is rendered brick by brick in visibility order, its rays' accumulators
   // carried from brick to brick, so early termination stays global to the ray.
-  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite;
+  const bool use_packets = f.k[0].half_table != nullptr && M == Mode::composite;
   std::vector<int> front_to_back;
   if (use_packets) {
     for (size_t b = 0; b < footprints_.size(); ++b)
@@ -193,9 +204,7 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
       for (int b : front_to_back) {
         PixelRect o = intersect(footprints_[b], {x0, y0, x1, y1});
         if (o.empty()) continue;
-        BrickSampler<T> sampler(volume_, volume_.bricks()[b]);
-        PacketCount n = march_region(f, volume_.bricks()[b], sampler, o,
-                                     &acc[size_t(o.y0 - y0) * ts + (o.x0 - x0)], ts);
+        PacketCount n = march_region<T>(f, b, o, &acc[size_t(o.y0 - y0) * ts + (o.x0 - x0)], ts);
         t.samples += n.taken;
         t.skipped += n.skipped;
         t.brick_samples[b] += n.taken;
@@ -207,7 +216,8 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
       for (int y = y0; y < y1; ++y)
         for (int x = x0; x < x1; ++x) {
           if (!f.cast[size_t(y) * W + x]) continue;
-          image.at(x, y) = trace<T, Shade, M>(volume_, f.ray(x, y), f.k, f.visible, t);
+          image.at(x, y) = trace<T, Shade, M>(f.volume, f.k, f.level.data(), f.ray(x, y),
+                                              f.visible, t);
         }
     }
     double ns = ns_since(t0);
@@ -299,22 +309,27 @@ void Renderer::bisect(Rect r, int parts, std::vector<Rect>& out) const {
 
 // Marches the rays of a screen rectangle through one brick, 4x4 pixels to a packet of 16 rays.
 // acc holds the rectangle's accumulators (row stride `stride`); rays already opaque stay idle.
+// Brick b is sampled from its level's voxels; its t-interval comes from level 0's planes.
 template <class T>
-PacketCount Renderer::march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
-                               PixelRect r, Rgba* acc, int stride) const {
-  const Dims& m = brick.macrocells;
+PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc,
+                                   int stride) const {
+  const int lv = f.level[b];
+  const Brick& brick = volume_.bricks()[b];
+  const Brick& stored = f.volume[lv]->bricks()[b];
+  const BrickSampler<T> sampler(*f.volume[lv], stored);
+  const KernelParams& k = f.k[lv];
+  const float scale = std::ldexp(1.f, -lv);
+  const Dims& m = stored.macrocells;
   PacketBrick pb{reinterpret_cast<const uint8_t*>(sampler.base),
                  int(sizeof(T) * 8),
                  sampler.sx,
                  sampler.sxy,
                  {sampler.max_i[0], sampler.max_i[1], sampler.max_i[2]},
-                 occupancy_.data() + brick.macrocell_offset,
+                 level_state_[lv].occupancy.data() + stored.macrocell_offset,
                  m[0],
                  m[0] * m[1],
                  {m[0] - 1, m[1] - 1, m[2] - 1},
-                 dense_[size_t(brick.index[0]) +
-                        size_t(volume_.grid()[0]) *
-                            (brick.index[1] + size_t(volume_.grid()[1]) * brick.index[2])] != 0};
+                 level_state_[lv].dense[b] != 0};
   const int w = r.x1 - r.x0, h = r.y1 - r.y0;
   PacketCount count;
   Packet p;
@@ -327,22 +342,22 @@ PacketCount Renderer::march_region(const Frame& f, const Brick& brick, const Bri
         if (x >= w || y >= h) continue;
         size_t pixel = size_t(r.y0 + y) * f.s.width + r.x0 + x;
         const Rgba& a = acc[size_t(y) * stride + x];
-        if (!f.cast[pixel] || a.a >= f.k.ert) continue;
+        if (!f.cast[pixel] || a.a >= k.ert) continue;
         const Ray& ray = f.rays[pixel];
         float t0, t1;
         brick_interval(volume_, brick, ray, t0, t1);
-        SampleRange range = sample_range(t0, t1, ray, f.k.inv_step);
+        SampleRange range = sample_range(t0, t1, ray, k.inv_step);
         if (range.k0 >= range.k1) continue;
-        Vec3 o = ray.o - sampler.origin;
+        Vec3 o = ray.o * scale - sampler.origin, d = ray.d * scale;
         p.ox[l] = o.x, p.oy[l] = o.y, p.oz[l] = o.z;
-        p.dx[l] = ray.d.x, p.dy[l] = ray.d.y, p.dz[l] = ray.d.z;
+        p.dx[l] = d.x, p.dy[l] = d.y, p.dz[l] = d.z;
         p.wx[l] = ray.world_dir.x, p.wy[l] = ray.world_dir.y, p.wz[l] = ray.world_dir.z;
         p.k0[l] = range.k0, p.k1[l] = range.k1;
         p.r[l] = a.r, p.g[l] = a.g, p.b[l] = a.b, p.a[l] = a.a;
         any = true;
       }
       if (!any) continue;
-      PacketCount c = march_packet_composite(pb, f.k, p, f.s.shading);
+      PacketCount c = march_packet_composite(pb, k, p, f.s.shading);
       count.taken += c.taken;
       count.skipped += c.skipped;
       for (int l = 0; l < kPacketWidth; ++l)
@@ -352,28 +367,31 @@ PacketCount Renderer::march_region(const Frame& f, const Brick& brick, const Bri
   return count;
 }
 
-// Which macrocells the transfer function shows anything in; recomputed only when the set of
-// visible values changes.
-// With skip_empty off every macrocell counts as occupied.
-void Renderer::update_occupancy(const SampleTable& table, bool skip_empty) {
+// Which macrocells of a level the transfer function shows anything in; recomputed only when the
+// set of visible values or the level's ranges change. With skip_empty off every macrocell counts
+// as occupied.
+void Renderer::update_occupancy(int level, const SampleTable& table, bool skip_empty) {
+  const BrickedVolume& v = volume_.level(level);
+  LevelState& st = level_state_[level];
   std::vector<int> key = table.visible_prefix;
   key.push_back(skip_empty);
-  if (key == occupancy_key_) return;
-  const auto& ranges = volume_.macrocell_ranges();
-  occupancy_.assign(ranges.size() + 4, 1);  // the kernel's 32-bit gathers read 3 bytes past
+  if (key == st.occupancy_key && v.ranges_version() == st.ranges_version) return;
+  const auto& ranges = v.macrocell_ranges();
+  st.occupancy.assign(ranges.size() + 4, 1);  // the kernel's 32-bit gathers read 3 bytes past
   if (skip_empty) {
 #pragma omp parallel for schedule(static)
     for (size_t i = 0; i < ranges.size(); ++i)
-      occupancy_[i] = table.visible(ranges[i].min, ranges[i].max) ? 1 : 0;
+      st.occupancy[i] = table.visible(ranges[i].min, ranges[i].max) ? 1 : 0;
   }
-  const auto& bricks = volume_.bricks();
-  dense_.assign(bricks.size(), 1);
+  const auto& bricks = v.bricks();
+  st.dense.assign(bricks.size(), 1);
   for (size_t b = 0; b < bricks.size(); ++b) {
     const Dims& m = bricks[b].macrocells;
-    const uint8_t* o = &occupancy_[bricks[b].macrocell_offset];
-    dense_[b] = std::all_of(o, o + size_t(m[0]) * m[1] * m[2], [](uint8_t x) { return x != 0; });
+    const uint8_t* o = &st.occupancy[bricks[b].macrocell_offset];
+    st.dense[b] = std::all_of(o, o + size_t(m[0]) * m[1] * m[2], [](uint8_t x) { return x != 0; });
   }
-  occupancy_key_ = std::move(key);
+  st.occupancy_key = std::move(key);
+  st.ranges_version = v.ranges_version();
 }
 
 // Screen footprint of each brick that may contribute: the box around its projected corners, or
@@ -457,7 +475,7 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
   }
   std::stable_sort(queue.begin(), queue.end(),
                    [&](int a, int b) { return brick_cost_[a] > brick_cost_[b]; });
-  const bool use_packets = f.k.half_table != nullptr && M == Mode::composite;
+  const bool use_packets = f.k[0].half_table != nullptr && M == Mode::composite;
   std::vector<ThreadTally> tally(f.threads);
   stats.brick_cost_ns.assign(bricks.size(), 0);
   std::atomic<size_t> next{0};
@@ -470,24 +488,27 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
       BrickTile& tile = tiles_[b];
       const PixelRect& r = tile.rect;
       tile.pixels.assign(size_t(r.width()) * r.height(), Rgba{0, 0, 0, 0});
-      BrickSampler<T> sampler(volume_, bricks[b]);
       int64_t taken = 0;
       if (use_packets) {
-        PacketCount count = march_region(f, bricks[b], sampler, r, tile.pixels.data(), r.width());
+        PacketCount count = march_region<T>(f, b, r, tile.pixels.data(), r.width());
         taken = count.taken;
         t.skipped += count.skipped;
       } else {
+        const int l = f.level[b];
+        const BrickSampler<T> sampler(*f.volume[l], f.volume[l]->bricks()[b]);
+        const KernelParams& k = f.k[l];
         for (int y = r.y0; y < r.y1; ++y)
           for (int x = r.x0; x < r.x1; ++x) {
             if (!f.cast[size_t(y) * W + x]) continue;
             const Ray& ray = f.rays[size_t(y) * W + x];
             float t0r, t1r;
             brick_interval(volume_, bricks[b], ray, t0r, t1r);
-            SampleRange range = sample_range(t0r, t1r, ray, f.k.inv_step);
+            SampleRange range = sample_range(t0r, t1r, ray, k.inv_step);
             if (range.k0 >= range.k1) continue;
             Rgba& acc = tile.pixels[size_t(y - r.y0) * r.width() + (x - r.x0)];
-            taken += M == Mode::mip ? march_mip(sampler, ray, range, f.k, acc)
-                                    : march_composite<T, Shade>(sampler, ray, range, f.k, acc);
+            const Ray rl = at_level(ray, l);
+            taken += M == Mode::mip ? march_mip(sampler, rl, range, k, acc)
+                                    : march_composite<T, Shade>(sampler, rl, range, k, acc);
           }
       }
       tile.samples = taken;
@@ -553,6 +574,38 @@ void Renderer::with_kernel(const Frame& f, F&& fn) {
   }
 }
 
+// Multiresolution (thesis Fig. 8.1): each brick is sampled from the coarsest level whose voxels
+// are no farther apart than the rays where they first meet the brick, so a far brick takes fewer
+// samples from fewer bytes. Rays diverge from the eye: at distance d they are d * (pixel angle)
+// apart (orthographic rays stay a pixel apart).
+std::vector<uint8_t> Renderer::levels(const View& view, int count) const {
+  const auto& bricks = volume_.bricks();
+  std::vector<uint8_t> level(bricks.size(), 0);
+  if (count <= 1) return level;
+  Vec3 sp = volume_.spacing();
+  const float voxel = std::min({sp.x, sp.y, sp.z});
+  const float pixel = 2 * view.half_h / float(view.height);  // radians (perspective) or world
+  for (const Brick& b : bricks) {
+    Vec3 lo = volume_.brick_lo_world(b), hi = volume_.brick_hi_world(b);
+    float apart = pixel;
+    if (!view.ortho) {
+      Vec3 nearest{std::clamp(view.eye.x, lo.x, hi.x), std::clamp(view.eye.y, lo.y, hi.y),
+                   std::clamp(view.eye.z, lo.z, hi.z)};
+      apart *= length(nearest - view.eye);
+    }
+    const float voxels_apart = apart / voxel;
+    int l = voxels_apart >= 2 ? int(std::floor(std::log2(voxels_apart))) : 0;
+    level[b.id] = uint8_t(std::min(l, count - 1));
+  }
+  return level;
+}
+
+std::vector<uint8_t> Renderer::levels(const Camera& camera, const RenderSettings& s) const {
+  if (!validate(camera).ok() || !validate(s).ok()) return std::vector<uint8_t>(volume_.bricks().size(), 0);
+  return levels(View(camera, s.width, s.height),
+                s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1);
+}
+
 // Everything a frame needs before the first ray: settings checked, sample table, ray mask,
 // rays, which bricks the transfer function hides, and the screen footprints.
 Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
@@ -562,32 +615,44 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   Vec3 sp = volume_.spacing();
   float voxel = std::min({sp.x, sp.y, sp.z});
   f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
-  f.table = build_sample_table(tf, volume_.bits(), volume_.value_max(), s.step * voxel, voxel);
-  f.k.table = f.table.entries.data();
-  f.k.scale = f.table.scale;
-  f.k.step = s.step * voxel;
-  f.k.inv_step = 1 / f.k.step;
-  f.k.ert = s.ert >= 1 ? 2.f : s.ert;
-  f.k.inv_spacing = f.inv_spacing;
   f.threads = s.threads > 0 ? s.threads : omp_get_max_threads();
-  build_ray_mask(s.width, s.height, s.resolution_level, cast_);
-  f.cast = cast_.data();
+  f.levels = s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1;
+  if (int(level_state_.size()) < f.levels) level_state_.resize(f.levels);
   static const bool cpu_has_packets = packets_supported();
   const bool packets = rays && s.packets && cpu_has_packets && s.mode == Mode::composite;
-  if (packets) {
-    half_table(f.table, half_table_);
-    f.k.half_table = half_table_.data();
-    update_occupancy(f.table, s.skip_empty);
+  for (int l = 0; l < f.levels; ++l) {
+    // Level l takes samples 2^l times as far apart, its table corrected for that step; its
+    // voxels are 2^l times as far apart too (shading's gradients).
+    const float step = std::ldexp(s.step * voxel, l);
+    f.volume[l] = &volume_.level(l);
+    f.table[l] = build_sample_table(tf, volume_.bits(), volume_.value_max(), step, voxel);
+    KernelParams& k = f.k[l];
+    k.table = f.table[l].entries.data();
+    k.scale = f.table[l].scale;
+    k.step = step;
+    k.inv_step = 1 / step;
+    k.ert = s.ert >= 1 ? 2.f : s.ert;
+    k.inv_spacing = f.inv_spacing * std::ldexp(1.f, -l);
+    if (packets) {
+      half_table(f.table[l], level_state_[l].half_table);
+      k.half_table = level_state_[l].half_table.data();
+      update_occupancy(l, f.table[l], s.skip_empty);
+    }
   }
+  build_ray_mask(s.width, s.height, s.resolution_level, cast_);
+  f.cast = cast_.data();
   stats.threads = f.threads;
   const auto& bricks = volume_.bricks();
+  f.level = levels(f.view, f.levels);
   f.visible.assign(bricks.size(), 1);
   if (s.skip_empty && s.mode == Mode::composite)
-    for (size_t b = 0; b < bricks.size(); ++b)
-      if (!f.table.visible(bricks[b].min, bricks[b].max)) {
+    for (size_t b = 0; b < bricks.size(); ++b) {
+      const Brick& stored = f.volume[f.level[b]]->bricks()[b];
+      if (!f.table[0].visible(stored.min, stored.max)) {
         f.visible[b] = 0;
         ++stats.bricks_skipped;
       }
+    }
   find_footprints(f);
   if (rays && (packets || s.partition == Partition::object_blocked)) {
     // A pixel's ray meets many bricks: make it once, and only where the frame's bricks (all, or
@@ -642,13 +707,13 @@ static void summarize(FrameStats& stats, double ms, int64_t rays, int bricks) {
 Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction& tf,
                                     const RenderSettings& s, ImageRGBA& image) {
   auto start = Clock::now();
-  for (const Brick& b : volume_.bricks())
-    if (!volume_.resident(b.id))
-      return Status::error("a whole frame needs every brick loaded; brick " +
-                           std::to_string(b.id) + " is not");
   Frame f(s, camera);
   FrameStats stats;
   if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
+  for (const Brick& b : volume_.bricks())
+    if (!f.volume[f.level[b.id]]->resident(b.id))
+      return Status::error("a whole frame needs every brick loaded; brick " +
+                           std::to_string(b.id) + " is not");
   image.reshape(s.width, s.height);  // every pixel is written below
   if (s.partition == Partition::object_blocked) {
     std::vector<int> all(volume_.bricks().size());
@@ -671,7 +736,7 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
       render_image_order<T, Shade, M>(f, image, stats);
     });
   }
-  finish_image(s.mode, f.table, s.resolution_level, cast_, image);
+  finish_image(s.mode, f.table[0], s.resolution_level, cast_, image);
   summarize(stats, ns_since(start) * 1e-6, std::count(cast_.begin(), cast_.end(), uint8_t(1)),
             int(volume_.bricks().size()));
   return stats;
@@ -701,7 +766,9 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
   for (int b : bricks) {
     if (b < 0 || b >= int(volume_.bricks().size()))
       return Status::error("brick " + std::to_string(b) + " is not in the volume");
-    if (!volume_.resident(b)) return Status::error("brick " + std::to_string(b) + " is not loaded");
+    if (!f.volume[f.level[b]]->resident(b))
+      return Status::error("brick " + std::to_string(b) + " of level " + std::to_string(f.level[b]) +
+                           " is not loaded");
   }
   with_kernel(f, [&]<class T, bool Shade, Mode M>() { project_queue<T, Shade, M>(f, bricks, stats); });
   tiles.clear();

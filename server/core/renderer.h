@@ -38,6 +38,10 @@ struct RenderSettings {
   bool skip_empty = true;    // skip bricks and macrocells the transfer function hides
   bool packets = true;       // AVX-512 packets of 16 rays where the CPU has them (composite mode)
   ClipPlane clip;            // none by default
+  // Sample far bricks from coarser levels (BrickedVolume::level, thesis §8.1): fewer samples
+  // and bytes where rays are farther apart than voxels, at a small cost in detail. Off: the
+  // exact image.
+  bool multiresolution = false;
 };
 
 Status validate(const RenderSettings& s);
@@ -109,6 +113,9 @@ class Renderer {
                              std::vector<BrickTile>& tiles);
   // The last step, on the assembled frame: MIP colouring and dynamic-resolution upsampling.
   void finish(const TransferFunction& tf, const RenderSettings& s, ImageRGBA& image) const;
+  // The level each brick is sampled from (all 0 without multiresolution): a cluster worker
+  // loads these bricks of those levels before project().
+  std::vector<uint8_t> levels(const Camera& camera, const RenderSettings& s) const;
 
  private:
   struct Frame;  // per-frame constants, see renderer.cpp
@@ -127,10 +134,10 @@ class Renderer {
                Frame& f, FrameStats& stats, bool rays = true,
                const std::vector<int>* only = nullptr);
   template <class T>
-  PacketCount march_region(const Frame& f, const Brick& brick, const BrickSampler<T>& sampler,
-                       PixelRect r, Rgba* acc, int stride) const;
+  PacketCount march_region(const Frame& f, int brick, PixelRect r, Rgba* acc, int stride) const;
+  std::vector<uint8_t> levels(const View& view, int count) const;
   void find_footprints(const Frame& f);
-  void update_occupancy(const SampleTable& table, bool skip_empty);
+  void update_occupancy(int level, const SampleTable& table, bool skip_empty);
   void sort_front_to_back(const Frame& f, std::vector<int>& order) const;
   void bisect(Rect r, int parts, std::vector<Rect>& out) const;
 
@@ -142,10 +149,15 @@ class Renderer {
   std::vector<PixelRect> footprints_;  // this frame's screen footprint of each brick
   std::vector<uint8_t> cast_;       // dynamic-resolution ray mask
   std::vector<Ray> rays_;           // per-pixel rays of the object partition
-  std::vector<uint16_t> half_table_;  // the sample table as the packet kernel reads it
-  std::vector<uint8_t> occupancy_;    // per macrocell: shows something under the transfer function
-  std::vector<uint8_t> dense_;        // per brick: no empty macrocell
-  std::vector<int> occupancy_key_;    // the table visibility occupancy_ was made for
+  // Per resolution level, what the packet kernel reads.
+  struct LevelState {
+    std::vector<uint16_t> half_table;  // the level's sample table in half precision
+    std::vector<uint8_t> occupancy;    // per macrocell: shows something under the transfer function
+    std::vector<uint8_t> dense;        // per brick: no empty macrocell
+    std::vector<int> occupancy_key;    // the table visibility occupancy was made for
+    uint64_t ranges_version = ~uint64_t(0);  // and the level's value ranges
+  };
+  std::vector<LevelState> level_state_;
 };
 
 }  // namespace ra

@@ -377,6 +377,80 @@ TEST(Renderer, DynamicResolutionCastsFewerRaysAndStaysClose) {
         ASSERT_EQ(a.rgb[3 * (y * 160 + x) + k], d.rgb[3 * (y * 160 + x) + k]);
 }
 
+// Multiresolution: near bricks stay at full resolution, so a close view is unchanged; a far view
+// samples coarser levels, taking far fewer samples for a picture close to the full one; a
+// constant volume looks the same at every level.
+TEST(Renderer, MultiresolutionSamplesFarBricksCoarser) {
+  auto v = make_synthetic("blobs:128");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 32, 4);
+  ASSERT_EQ(b.levels(), 4);
+  const VolumeBox box = volume_box(v->dims, v->spacing);
+  RenderSettings s;
+  s.width = 96;
+  s.height = 72;
+  for (Partition p : kPartitions) {
+    s.partition = p;
+    for (float distance : {1.6f, 6.f}) {
+      Camera c = orbit_camera(box, 30, 20, distance);
+      FrameStats full, multi;
+      s.multiresolution = false;
+      Image8 a = test::render8(b, c, blob_tf(), s, &full);
+      s.multiresolution = true;
+      Image8 m = test::render8(b, c, blob_tf(), s, &multi);
+      std::vector<uint8_t> levels = Renderer(b).levels(c, s);
+      int coarsest = *std::max_element(levels.begin(), levels.end());
+      if (distance < 2) {
+        // Rays about a voxel apart at 96x72 from 1.6 half-diagonals: level 0 or 1 only.
+        EXPECT_LE(coarsest, 1) << partition_name(p);
+      } else {
+        EXPECT_GE(coarsest, 2) << partition_name(p);
+        EXPECT_LT(multi.samples, full.samples * 7 / 10) << partition_name(p);
+      }
+      EXPECT_GT(psnr(a, m), 33) << partition_name(p) << " at distance " << distance;
+    }
+  }
+  // A constant volume: each level's opacity is corrected for its longer step, so the picture
+  // hardly changes (only where rays cross a brick face between two levels' sample lattices).
+  Volume cube = filled({65, 65, 65}, 100);
+  BrickedVolume cb(cube, 16, 3);
+  Camera far = orbit_camera(volume_box(cube.dims, cube.spacing), 25, 35, 5.f);
+  s.partition = Partition::object_blocked;
+  s.multiresolution = false;
+  Image8 a = test::render8(cb, far, constant_tf(0.02f), s);
+  s.multiresolution = true;
+  Image8 m = test::render8(cb, far, constant_tf(0.02f), s);
+  EXPECT_LE(max_channel_difference(a, m), 6);
+  EXPECT_GT(psnr(a, m), 40);
+}
+
+// On the real CT head, small and far enough that rays are one to three voxels apart.
+TEST(Renderer, MultiresolutionStaysCloseOnTheCtHead) {
+  std::string meta = test::ct_head_meta();
+  if (meta.empty()) GTEST_SKIP() << "no CT head dataset (run scripts/setup.sh)";
+  auto v = load_meta(meta);
+  ASSERT_TRUE(v.ok()) << v.message();
+  BrickedVolume b(*v, 32, 4);
+  auto tf = transfer_function_preset("bone", 255);
+  ASSERT_TRUE(tf.ok());
+  Camera c = orbit_camera(volume_box(v->dims, v->spacing), 30, 15, 3.f);
+  RenderSettings s;
+  s.width = 200;  // the gateway's smallest rung while moving: rays 1-3 voxels apart
+  s.height = 150;
+  FrameStats full, multi;
+  Image8 a = test::render8(b, c, *tf, s, &full);
+  s.multiresolution = true;
+  Image8 m = test::render8(b, c, *tf, s, &multi);
+  EXPECT_LT(multi.samples, full.samples);
+  // Thin structures (the head rest, a voxel or two thick) fade at level 1: about 30 dB.
+  double p = psnr(a, m);
+  if (p < 28) {
+    (void)write_png(test::output_dir() + "/ct_multires_full.png", a);
+    (void)write_png(test::output_dir() + "/ct_multires_on.png", m);
+  }
+  EXPECT_GT(p, 28);
+}
+
 // Golden images of the real CT head. Regenerate with `make golden` after a deliberate change.
 struct GoldenCase {
   const char* name;

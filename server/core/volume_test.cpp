@@ -104,5 +104,39 @@ TEST(Volume, SyntheticIsDeterministic) {
   EXPECT_FALSE(make_synthetic("blobs:1x2").ok());
 }
 
+TEST(Volume, CoarserLevelsFollowTheFormat) {
+  EXPECT_EQ(coarser_dims({301, 300, 2}), (Dims{151, 151, 2}));
+  // A constant volume stays constant.
+  Volume c;
+  c.dims = {9, 6, 5};
+  c.bytes.assign(9 * 6 * 5, 77);
+  Volume d = downsample(c);
+  EXPECT_EQ(d.dims, (Dims{5, 4, 3}));
+  EXPECT_EQ(d.spacing.x, 2);
+  for (uint8_t x : d.bytes) ASSERT_EQ(x, 77);
+  // A ramp along x: (1, 2, 1) / 4 around every even voxel, clamped at the ends, rounded half up.
+  Volume r;
+  r.dims = {6, 2, 2};
+  const int row[6] = {0, 10, 20, 30, 40, 51};
+  for (int i = 0; i < 4; ++i)
+    for (int x = 0; x < 6; ++x) r.bytes.push_back(uint8_t(row[x]));
+  Volume rd = downsample(r);
+  ASSERT_EQ(rd.dims, (Dims{4, 2, 2}));
+  // x = 0: (0 + 0 + 10) / 4 -> 2.5 -> 3;  2: (10 + 40 + 30) / 4 = 20;  4: (30 + 80 + 51) / 4 =
+  // 40.25 -> 40;  6 (beyond, clamped to 5): 51.
+  const uint8_t want[4] = {3, 20, 40, 51};
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(rd.bytes[i], want[i]) << i;
+  // 16-bit voxels too.
+  Volume w;
+  w.dims = {3, 2, 2};
+  w.bits = 16;
+  w.bytes.resize(3 * 2 * 2 * 2);
+  for (int i = 0; i < 12; ++i) w.voxels<uint16_t>()[i] = uint16_t(60000 + (i % 3) * 1000);
+  Volume wd = downsample(w);
+  ASSERT_EQ(wd.dims, (Dims{2, 2, 2}));
+  EXPECT_EQ(wd.voxels<uint16_t>()[0], 60250);  // (60000 * 3 + 61000) / 4
+  EXPECT_EQ(wd.voxels<uint16_t>()[1], 61750);  // (61000 + 62000 * 3) / 4
+}
+
 }  // namespace
 }  // namespace ra

@@ -109,10 +109,10 @@ class Service:
 
     def settings(self, width: int, height: int, *, step: float | None = None, shading=False,
                  mode: str = "composite", level: int = 0, ert: float | None = None,
-                 clip: tuple | None = None) -> render.RenderSettings:
+                 clip: tuple | None = None, multiresolution=False) -> render.RenderSettings:
         width, height = self.check_size(width, height)
         s = render.RenderSettings(width=width, height=height, shading=bool(shading),
-                                  resolution_level=level)
+                                  resolution_level=level, multiresolution=bool(multiresolution))
         if mode not in MODES:
             raise invalid(f"mode must be one of {', '.join(MODES)}, not '{str(mode)[:32]}'")
         s.mode = MODES[mode]

@@ -364,8 +364,11 @@ class Session:
         scale, level = LADDER[job.rung]
         w, h = max(1, round(self.width * scale)), max(1, round(self.height * scale))
         try:
+            # Frames in motion sample far bricks from coarser levels where the dataset has them
+            # (a brick store); the refined frame at rest is exact.
             settings = self.service.settings(w, h, step=self.step, shading=self.shading,
-                                             mode=self.mode, level=level, clip=self.clip)
+                                             mode=self.mode, level=level, clip=self.clip,
+                                             multiresolution=not job.final)
             frame = await self.service.render(self.dataset, job.camera, settings, self.tf,
                                               png=job.quality == 0, quality=job.quality,
                                               session=self.id, kind="live")
