@@ -234,7 +234,7 @@ class Worker {
         if (level.resident(b.id) && levels[b.id] != k) level.evict(b.id);
     }
     for (int b : f->projects)
-      if (b >= 0 && b < int(levels.size()) && !f->awaiting.count(b)) {
+      if (b >= 0 && b < int(levels.size()) && (levels[b] > 0 || !f->awaiting.count(b))) {
         if (Status st = d->volume->level(levels[b]).load(b); !st.ok()) {
           fail(plan, st.message());
           return;

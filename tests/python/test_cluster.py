@@ -160,6 +160,50 @@ def test_memory_budgets_bound_the_caches(tmp_path):
         c.stop()
 
 
+def test_a_brick_store_renders_alike_with_and_without_multiresolution(tmp_path):
+    # The CT head ingested into a brick store: workers read their bricks, and the coarse levels
+    # the ingester wrote, from its chunks; the single process reads level 0 and makes its coarse
+    # levels itself. Equal pictures say the two agree on every level.
+    data = tmp_path / "data"
+    data.mkdir()
+    meta = json.loads((ct_head() / "meta.json").read_text())
+    subprocess.run([str(BIN / "rendasunder-ingest"), str(ct_head() / meta["raw_file"]), "--out",
+                    str(data / "ct"), "--dims", *map(str, meta["dims"]), "--dtype", "uint8",
+                    "--spacing", *map(str, meta["spacing_mm"]), "--quiet"], check=True, env=ENV)
+    c = Cluster(tmp_path)
+    try:
+        coarse = 0
+        for i, cam in enumerate(cameras(6, seed=3)):
+            pictures = []
+            for extra in ((), ("--multires",)):
+                args = (*cam, "--size", "120x90", "--ert", "1", *extra)
+                got = tmp_path / f"c{i}{len(extra)}.ppm"
+                c.render(got, *args)
+                want = tmp_path / f"l{i}{len(extra)}.ppm"
+                r = subprocess.run([str(BIN / "rendasunder-render"), "--meta", str(data / "ct" / "meta.json"),
+                                    "--tf", "bone", "--out", str(want), *map(str, args)],
+                                   capture_output=True, text=True, env=ENV, timeout=120)
+                assert r.returncode == 0, r.stderr
+                assert max_difference(got, want) <= 1, (cam, extra)
+                pictures.append(got)
+            coarse += max_difference(*pictures) > 0
+        assert coarse > 0, "no camera sampled a coarser level"
+    finally:
+        c.stop()
+
+
+def test_a_budget_too_small_for_a_share_is_refused_at_start(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "ct").symlink_to(ct_head())
+    r = subprocess.run([str(BIN / "rendasunder-cluster"), "--workers", "2", "--memory-budget",
+                        str(4 << 20), "--data", str(data), "--port", str(free_port_pair())],
+                       capture_output=True, text=True, env=ENV, timeout=30)
+    assert r.returncode == 2
+    assert re.search(r"dataset 'ct' has \d+ bricks .* each of 2 workers must hold \d+ of them .* "
+                     r"more than --memory-budget 4 MiB", r.stderr), r.stderr
+
+
 def test_stats_carry_the_cluster_figures(cluster, tmp_path):
     r = cluster.render(tmp_path / "s.jpg", "--orbit", 30, 20, 2, "--size", "200x150", "--stats")
     line = json.loads(r.stdout.splitlines()[0])

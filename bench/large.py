@@ -1,0 +1,148 @@
+"""A volume larger than any one worker (thesis §6.4.8), with and without multiresolution (§8.1).
+
+A deterministic synthetic volume of blobs, 1626^3 uint8 (4.0 GiB), is generated and ingested into
+a brick store once (cached in build/bench/data). Four workers of one thread each, every one
+limited to 1.5 GiB (`--memory-budget`), render typicalview at 800x600 through
+`rendasunder-cluster` with replication 1: no worker can hold the volume, together they do. The
+same frames again with `--multires`, and the PSNR of those frames against the full-resolution
+ones.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import OUT, RENDER, ROOT, command_text, write_csv
+
+INGEST = ROOT / "build" / "bin" / "rendasunder-ingest"
+CLUSTER = ROOT / "build" / "bin" / "rendasunder-cluster"
+DATA = OUT / "data"
+
+
+def write_blobs(path, n, seed=12345, blobs=12):
+    """Sum of separable Gaussian blobs, n^3 uint8, written slice by slice (bounded memory)."""
+    rng = np.random.default_rng(seed)
+    x = np.linspace(0, 1, n, dtype=np.float32)
+    parts = []
+    for _ in range(blobs):
+        amp, sigma = 0.35 + 0.65 * rng.random(), 0.05 + 0.10 * rng.random()
+        g = [np.exp(-0.5 * ((x - (0.2 + 0.6 * rng.random())) / sigma) ** 2).astype(np.float32)
+             for _ in range(3)]
+        parts.append((np.float32(amp), g))
+    with open(path, "wb") as f:
+        for z in range(n):
+            plane = np.zeros((n, n), np.float32)
+            for amp, (gx, gy, gz) in parts:
+                w = amp * gz[z]
+                if w >= 1e-4:
+                    plane += np.outer(w * gy, gx)
+            f.write(np.minimum(255, 255 * plane + 0.5).astype(np.uint8).tobytes())
+
+
+def synthetic_store(name, n):
+    """The brick store DATA/name of write_blobs(n), made once."""
+    store = DATA / name
+    if (store / "meta.json").exists():
+        return store
+    DATA.mkdir(parents=True, exist_ok=True)
+    raw = DATA / f".{name}.raw"
+    t0 = time.time()
+    write_blobs(raw, n)
+    t1 = time.time()
+    cmd = [str(INGEST), str(raw), "--out", str(store), "--dims", str(n), str(n), str(n),
+           "--dtype", "uint8", "--spacing", "1", "1", "1", "--quiet"]
+    subprocess.run(cmd, check=True)
+    raw.unlink()
+    print(f"  generated {n}^3 in {t1 - t0:.0f} s, ingested in {time.time() - t1:.0f} s: "
+          f"{command_text(cmd)}")
+    return store
+
+
+def run(dataset, args, multires, frames_dir):
+    port = 7600 + os.getpid() % 300 * 2
+    cluster = subprocess.Popen([str(CLUSTER), "--workers", str(args.workers), "--threads", "1",
+                                "--replication", "1", "--memory-budget", str(args.budget),
+                                "--data", str(DATA), "--port", str(port)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    cmd = [str(RENDER), "--coordinator", f"tcp://127.0.0.1:{port}", "--dataset", dataset,
+           "--data", str(DATA), "--suite", "typicalview", "--frames", str(args.frames),
+           "--size", args.size, "--tf", "grayscale", "--stats", "--timeout", "120",
+           "--out", str(frames_dir / "f%03d.png")] + (["--multires"] if multires else [])
+    try:
+        for _ in range(300):  # until every worker has joined and the store is open
+            probe = subprocess.run([*cmd[:7], "--size", "8x8", "--out", str(OUT / "probe.png"),
+                                    "--timeout", "5"], capture_output=True)
+            if probe.returncode == 0:
+                break
+            if cluster.poll() is not None:
+                sys.exit("cluster exited: " + cluster.stderr.read())
+            time.sleep(0.5)
+        frames_dir.mkdir(parents=True, exist_ok=True)
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    finally:
+        cluster.terminate()
+        cluster.wait(timeout=20)
+    return cmd, [json.loads(line) for line in out.splitlines()]
+
+
+def psnr(a, b):
+    mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
+    return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
+
+
+def read_png(path):
+    import matplotlib.image
+    return (matplotlib.image.imread(path)[..., :3] * 255 + 0.5).astype(np.uint8)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--size", default="800x600")
+    parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--edge", type=int, default=1626, help="voxels per axis (1626: 4.0 GiB)")
+    parser.add_argument("--workers", type=int, default=4)
+    parser.add_argument("--budget", type=int, default=3 << 29, help="bytes per worker (1.5 GiB)")
+    args = parser.parse_args()
+    name = f"blobs{args.edge}"
+    print(f"large volume: {name} ({args.edge ** 3 / 2 ** 30:.2f} GiB), {args.workers} workers x 1 "
+          f"thread, {args.budget / 2 ** 30:.2f} GiB each, typicalview {args.frames} frames at "
+          f"{args.size}")
+    store = synthetic_store(name, args.edge)
+    levels = len(json.loads((store / "meta.json").read_text())["levels"])
+    rows, images = [], {}
+    for multires in (False, True):
+        frames_dir = OUT / f"large_{'multires' if multires else 'full'}"
+        cmd, frames = run(name, args, multires, frames_dir)
+        images[multires] = frames_dir
+        mean = lambda k: statistics.mean(f[k] for f in frames)
+        row = {"multiresolution": multires, "frames": len(frames), "ms": mean("ms"),
+               "median_ms": statistics.median(f["ms"] for f in frames),
+               "brick_bytes": mean("brick_bytes"), "tile_bytes": mean("tile_bytes"),
+               "measured_balance": mean("measured_balance"), "first_ms": frames[0]["ms"]}
+        rows.append(row)
+        print(f"  {'multires' if multires else 'full    '}: mean {row['ms']:.0f} ms/frame "
+              f"(median {row['median_ms']:.0f}, first {row['first_ms']:.0f}), bricks moved "
+              f"{row['brick_bytes'] / 2 ** 20:.1f} MiB/frame, tiles {row['tile_bytes'] / 2 ** 20:.1f} "
+              f"MiB/frame, balance {row['measured_balance']:.3f}")
+        print(f"    command: {command_text(cmd)}")
+    values = [psnr(read_png(p), read_png(images[True] / p.name))
+              for p in sorted(images[False].glob("f*.png"))]
+    finite = [v for v in values if np.isfinite(v)]
+    print(f"  multires against full resolution ({levels} levels in the store): PSNR median "
+          f"{statistics.median(finite) if finite else float('inf'):.1f} dB, min "
+          f"{min(finite) if finite else float('inf'):.1f} dB over {len(values)} frames "
+          f"({len(values) - len(finite)} identical)")
+    rows[1]["psnr_median"] = statistics.median(finite) if finite else float("inf")
+    write_csv(OUT / "large.csv", rows, list(rows[1].keys()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
