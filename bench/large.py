@@ -15,54 +15,12 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from common import OUT, RENDER, ROOT, command_text, write_csv
+from common import DATA, OUT, RENDER, command_text, synthetic_store, write_csv
 
-INGEST = ROOT / "build" / "bin" / "rendasunder-ingest"
-CLUSTER = ROOT / "build" / "bin" / "rendasunder-cluster"
-DATA = OUT / "data"
-
-
-def write_blobs(path, n, seed=12345, blobs=12):
-    """Sum of separable Gaussian blobs, n^3 uint8, written slice by slice (bounded memory)."""
-    rng = np.random.default_rng(seed)
-    x = np.linspace(0, 1, n, dtype=np.float32)
-    parts = []
-    for _ in range(blobs):
-        amp, sigma = 0.35 + 0.65 * rng.random(), 0.05 + 0.10 * rng.random()
-        g = [np.exp(-0.5 * ((x - (0.2 + 0.6 * rng.random())) / sigma) ** 2).astype(np.float32)
-             for _ in range(3)]
-        parts.append((np.float32(amp), g))
-    with open(path, "wb") as f:
-        for z in range(n):
-            plane = np.zeros((n, n), np.float32)
-            for amp, (gx, gy, gz) in parts:
-                w = amp * gz[z]
-                if w >= 1e-4:
-                    plane += np.outer(w * gy, gx)
-            f.write(np.minimum(255, 255 * plane + 0.5).astype(np.uint8).tobytes())
-
-
-def synthetic_store(name, n):
-    """The brick store DATA/name of write_blobs(n), made once."""
-    store = DATA / name
-    if (store / "meta.json").exists():
-        return store
-    DATA.mkdir(parents=True, exist_ok=True)
-    raw = DATA / f".{name}.raw"
-    t0 = time.time()
-    write_blobs(raw, n)
-    t1 = time.time()
-    cmd = [str(INGEST), str(raw), "--out", str(store), "--dims", str(n), str(n), str(n),
-           "--dtype", "uint8", "--spacing", "1", "1", "1", "--quiet"]
-    subprocess.run(cmd, check=True)
-    raw.unlink()
-    print(f"  generated {n}^3 in {t1 - t0:.0f} s, ingested in {time.time() - t1:.0f} s: "
-          f"{command_text(cmd)}")
-    return store
+CLUSTER = RENDER.parent / "rendasunder-cluster"
 
 
 def run(dataset, args, multires, frames_dir):

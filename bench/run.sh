@@ -11,6 +11,7 @@ fi
 "$PY" chapter4.py
 "$PY" chapter5.py
 "$PY" chapter6.py
+"$PY" large.py
 "$PY" vtk_peer.py
 "$PY" gateway.py
 "$PY" trame_peer.py

@@ -37,6 +37,7 @@ WORKDIR /app
 COPY requirements-gateway.txt ./
 RUN pip install --no-cache-dir -r requirements-gateway.txt
 COPY server/gateway server/gateway
+COPY server/ingest server/ingest
 COPY flightpaths flightpaths
 COPY --from=native /src/build/python build/python
 COPY --from=native /src/build/bin/rendasunder-render build/bin/rendasunder-render

@@ -98,6 +98,7 @@ FramePlan plan_frame(const Renderer::Footprints& fp, int width, int height,
     demand[b].cost = measured ? last_cost[b] : double(r.width()) * r.height();
     for (int w = 0; w < workers; ++w)
       if (!intersect(r, plan.regions[w]).empty()) demand[b].compositors.push_back(w);
+    demand[b].anywhere = b < int(fp.level.size()) && fp.level[b] > 0;
   }
   plan.assignment = balance_load(demand, holdings, threshold);
   plan.projects.assign(workers, {});

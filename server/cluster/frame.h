@@ -25,7 +25,8 @@ struct FramePlan {
 
 // The coordinator's plan (§6.2): footprints and visibility order, regions, each brick's estimated
 // cost (last frame's measured cost where there is one, else its footprint's area), and the
-// three-tier assignment. `holdings` is updated with the planned transfers and evictions.
+// three-tier assignment. `holdings` is updated with the planned transfers and evictions. Bricks
+// sampled from a coarser level move nowhere: every worker reads those from the brick store.
 FramePlan plan_frame(const Renderer::Footprints& footprints, int width, int height,
                      const std::vector<double>& last_cost, Holdings& holdings, double threshold);
 

@@ -76,22 +76,23 @@ Assignment balance_load(const std::vector<BrickDemand>& demand, Holdings& h, dou
     const double cost = demand[b].cost;
     const auto& comp = demand[b].compositors;
     auto composites = [&](int w) { return std::find(comp.begin(), comp.end(), w) != comp.end(); };
-    int first = least_loaded([&](int w) { return h.held[w][b] && composites(w); });
+    auto holds = [&](int w) { return demand[b].anywhere || h.held[w][b]; };
+    int first = least_loaded([&](int w) { return holds(w) && composites(w); });
     int chosen = -1;
     if (first >= 0 && out.work[first] + cost <= limit) {
       chosen = first;
     } else {
-      int second = least_loaded([&](int w) { return h.held[w][b] && w != first; });
+      int second = least_loaded([&](int w) { return holds(w) && w != first; });
       if (second >= 0 && out.work[second] + cost <= limit) {
         chosen = second;
       } else {
         // The least-loaded worker; among equals, one that holds the brick moves nothing.
         chosen = least_loaded([](int) { return true; });
         for (int w = 0; w < workers; ++w)
-          if (h.held[w][b] && out.work[w] == out.work[chosen]) chosen = w;
+          if (holds(w) && out.work[w] == out.work[chosen]) chosen = w;
       }
     }
-    if (!h.held[chosen][b]) {
+    if (!holds(chosen)) {
       // Fair choice of sender among the holders: the one that has sent the fewest so far.
       int from = -1;
       for (int w = 0; w < workers; ++w)

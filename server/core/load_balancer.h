@@ -30,6 +30,9 @@ Result<Holdings> initial_placement(int bricks, int workers, double replication);
 struct BrickDemand {
   double cost = 0;                 // estimated cost (last frame's measured cost)
   std::vector<int> compositors;    // workers whose composition region the brick's tile overlaps
+  // Sampled from a coarser level, which every worker reads from the brick store itself: any
+  // worker may project it, and no brick moves for it.
+  bool anywhere = false;
 };
 
 struct Transfer {

@@ -143,5 +143,23 @@ TEST(LoadBalancer, SendersAreChosenFairly) {
   EXPECT_LE(std::abs(from0 - from1), 1);
 }
 
+// Bricks sampled from a coarse level go to whoever balances best and never move.
+TEST(LoadBalancer, BricksAnyWorkerReadsNeverMove) {
+  auto h = initial_placement(8, 2, 1.0);
+  ASSERT_TRUE(h.ok());
+  std::vector<BrickDemand> demand(8);
+  for (int b = 0; b < 8; ++b) {
+    demand[b].cost = b < 4 ? 10 : 1;
+    demand[b].compositors = {0};  // all on worker 0's region: tier 1 would pile them there
+    demand[b].anywhere = true;
+  }
+  Holdings before = *h;
+  Assignment a = balance_load(demand, *h, 0.9);
+  EXPECT_TRUE(a.transfers.empty());
+  EXPECT_TRUE(a.evictions.empty());
+  EXPECT_EQ(h->held, before.held);
+  EXPECT_GE(a.estimated_balance, 0.9);
+}
+
 }  // namespace
 }  // namespace ra

@@ -750,6 +750,7 @@ Result<Renderer::Footprints> Renderer::footprints(const Camera& camera,
   if (Status st = begin(camera, tf, s, f, stats, /*rays=*/false); !st.ok()) return st;
   Footprints out;
   out.rect = footprints_;
+  out.level = f.level;
   for (size_t b = 0; b < footprints_.size(); ++b)
     if (!footprints_[b].empty()) out.front_to_back.push_back(int(b));
   sort_front_to_back(f, out.front_to_back);

@@ -104,6 +104,7 @@ class Renderer {
   struct Footprints {
     std::vector<PixelRect> rect;
     std::vector<int> front_to_back;
+    std::vector<uint8_t> level;  // the level each brick is sampled from (see levels())
   };
   Result<Footprints> footprints(const Camera& camera, const TransferFunction& tf,
                                 const RenderSettings& s);

@@ -20,6 +20,7 @@ from . import cameras, flightpaths
 from .config import Config
 from .datasets import check_id
 from .errors import ApiError, invalid
+from .ingestions import IngestionBody, Ingestions
 from .jobs import Jobs
 from .protocol import render
 from .service import Service
@@ -62,19 +63,21 @@ def create_app(config: Config | None = None) -> FastAPI:
     config = config or Config.from_env()
     service = Service(config)
     jobs = Jobs(service)
+    ingestions = Ingestions(service)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         await service.start()
         await jobs.start()
         yield
+        await ingestions.stop()
         await jobs.stop()
         await service.stop()
 
     app = FastAPI(title="RendAsunder", version="1", lifespan=lifespan,
                   description="Interactive volume rendering: live sessions on /ws, snapshots, "
                               "datasets, transfer-function presets, flight paths and offline renders.")
-    app.state.service, app.state.jobs = service, jobs
+    app.state.service, app.state.jobs, app.state.ingestions = service, jobs, ingestions
     if config.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=config.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
@@ -156,6 +159,21 @@ def create_app(config: Config | None = None) -> FastAPI:
     @app.get(f"{API}/datasets/{{dataset_id}}", tags=["datasets"])
     async def get_dataset(dataset_id: str):
         return service.datasets.get(dataset_id).details()
+
+    @app.post(f"{API}/ingestions", tags=["datasets"], status_code=202)
+    async def create_ingestion(body: IngestionBody, response: Response):
+        """Converts files of the data directory into a new dataset (rendasunder-ingest)."""
+        out = await ingestions.create(body)
+        response.headers["Location"] = f"{API}/ingestions/{out['id']}"
+        return out
+
+    @app.get(f"{API}/ingestions", tags=["datasets"])
+    async def list_ingestions():
+        return {"ingestions": ingestions.all()}
+
+    @app.get(f"{API}/ingestions/{{ingestion_id}}", tags=["datasets"])
+    async def get_ingestion(ingestion_id: str):
+        return ingestions.get(check_id(ingestion_id, "ingestion"))
 
     @app.get(f"{API}/presets", tags=["transfer functions"])
     async def presets(bits: int = 8):

@@ -1,8 +1,13 @@
 """The datasets a gateway offers: the folders of its data directory that hold a meta.json.
 
-The dataset id is the folder name, as for the coordinator. meta.json is read the way the core's
-read_meta reads it (raw_file, dims, dtype uint8|uint16, spacing_mm or spacing). The value
-histogram is computed once per dataset, from at most ~16 M voxels spread over the whole volume.
+The dataset id is the folder name, as for the coordinator; folders starting with '.' (an
+ingestion in progress) are never datasets. Two layouts (server/ingest/FORMAT.md):
+
+- plain raw: meta.json is read the way the core's read_meta reads it (raw_file, dims, dtype
+  uint8|uint16, spacing_mm or spacing). The value histogram is computed once per dataset, from at
+  most ~16 M voxels spread over the whole volume.
+- the brick store (`"format": "rendasunder-store/1"`, written by rendasunder-ingest): no raw file;
+  the histogram and value_max come from meta.json.
 """
 from __future__ import annotations
 
@@ -20,6 +25,7 @@ from .protocol import render
 
 ID = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")  # a folder name, never a path
 HISTOGRAM_BINS = 256
+STORE_FORMAT = "rendasunder-store/1"
 _HISTOGRAM_SAMPLES = 16 << 20
 
 
@@ -35,14 +41,15 @@ class Dataset:
     dims: tuple[int, int, int]
     spacing: tuple[float, float, float]
     bits: int
-    raw: Path
+    raw: Path | None       # None for a brick store
     bytes: int
     modality: str = ""
     _histogram: list[int] | None = None
+    stored_value_max: int | None = None  # a brick store's value_max
 
     @property
     def value_max(self) -> int:
-        return (1 << self.bits) - 1
+        return (1 << self.bits) - 1 if self.stored_value_max is None else self.stored_value_max
 
     def box(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions of the first and last voxel centres (the core's VolumeBox)."""
@@ -79,7 +86,8 @@ def read_dataset(folder: Path) -> Dataset:
         meta = json.loads(meta_path.read_text())
     except (OSError, ValueError) as e:
         raise ValueError(f"{meta_path}: {e}")
-    if not isinstance(meta, dict) or not isinstance(meta.get("raw_file"), str):
+    store = isinstance(meta, dict) and meta.get("format") == STORE_FORMAT
+    if not isinstance(meta, dict) or not (store or isinstance(meta.get("raw_file"), str)):
         raise ValueError(f"{meta_path}: missing string 'raw_file'")
     dims = meta.get("dims")
     if not (isinstance(dims, list) and len(dims) == 3 and all(isinstance(d, int) and d >= 2 for d in dims)):
@@ -91,14 +99,40 @@ def read_dataset(folder: Path) -> Dataset:
     if not (isinstance(spacing, list) and len(spacing) == 3 and
             all(isinstance(s, (int, float)) and s > 0 and math.isfinite(s) for s in spacing)):
         raise ValueError(f"{meta_path}: spacing must be 3 positive numbers")
-    raw = folder / meta["raw_file"]
     expected = dims[0] * dims[1] * dims[2] * bits // 8
+    if store:
+        return _store_dataset(folder, meta, tuple(dims), tuple(float(s) for s in spacing), bits,
+                              expected)
+    raw = folder / meta["raw_file"]
     size = raw.stat().st_size if raw.exists() else -1
     if size != expected:
         raise ValueError(f"{raw}: {size} bytes on disk, {expected} expected from dims and dtype"
                          if size >= 0 else f"{raw}: missing")
     return Dataset(folder.name, tuple(dims), tuple(float(s) for s in spacing), bits, raw, expected,
                    str(meta.get("modality", "")))
+
+
+def _store_dataset(folder: Path, meta: dict, dims, spacing, bits: int, nbytes: int) -> Dataset:
+    meta_path = folder / "meta.json"
+    levels, hist, value_max = meta.get("levels"), meta.get("histogram"), meta.get("value_max")
+    if not (isinstance(levels, list) and levels and isinstance(levels[0], dict)
+            and isinstance(levels[0].get("file"), str)):
+        raise ValueError(f"{meta_path}: 'levels' must list the level files")
+    if not isinstance(value_max, int) or not 0 <= value_max < (1 << bits):
+        raise ValueError(f"{meta_path}: 'value_max' must be an integer within {bits} bits")
+    counts = hist.get("counts") if isinstance(hist, dict) else None
+    if not (isinstance(counts, list) and len(counts) == HISTOGRAM_BINS
+            and all(isinstance(c, int) for c in counts)):
+        raise ValueError(f"{meta_path}: 'histogram.counts' must be {HISTOGRAM_BINS} integers")
+    chunk = meta.get("chunk", 32)
+    level0 = folder / levels[0]["file"]
+    expected = math.prod(-(-d // chunk) for d in dims) * chunk**3 * bits // 8
+    size = level0.stat().st_size if level0.exists() else -1
+    if size != expected:
+        raise ValueError(f"{level0}: {size} bytes on disk, {expected} expected from dims and chunk"
+                         if size >= 0 else f"{level0}: missing")
+    return Dataset(folder.name, dims, spacing, bits, None, nbytes, str(meta.get("modality", "")),
+                   counts, value_max)
 
 
 class Catalogue:
@@ -108,21 +142,27 @@ class Catalogue:
         self.data_dir = data_dir
         self._lock = threading.Lock()
         self._by_id: dict[str, Dataset] = {}
+        self._stamps: dict[str, int] = {}  # meta.json's mtime: a replaced dataset is read again
         self._problems: dict[str, str] = {}
         self.refresh()
 
     def refresh(self) -> None:
-        found, problems = {}, {}
+        found, stamps, problems = {}, {}, {}
         if self.data_dir.is_dir():
             for folder in sorted(self.data_dir.iterdir()):
-                if (folder / "meta.json").exists() and ID.match(folder.name):
+                meta = folder / "meta.json"
+                if folder.name.startswith(".") or not ID.match(folder.name) or not meta.exists():
+                    continue
+                try:
+                    stamp = meta.stat().st_mtime_ns
                     old = self._by_id.get(folder.name)
-                    try:
-                        found[folder.name] = old if old else read_dataset(folder)
-                    except (ValueError, OSError) as e:
-                        problems[folder.name] = str(e)
+                    same = old is not None and self._stamps.get(folder.name) == stamp
+                    found[folder.name] = old if same else read_dataset(folder)
+                    stamps[folder.name] = stamp
+                except (ValueError, OSError) as e:
+                    problems[folder.name] = str(e)
         with self._lock:
-            self._by_id, self._problems = found, problems
+            self._by_id, self._stamps, self._problems = found, stamps, problems
 
     def all(self) -> list[Dataset]:
         with self._lock:
