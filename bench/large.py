@@ -28,7 +28,7 @@ def run(dataset, args, multires, frames_dir):
     cluster = subprocess.Popen([str(CLUSTER), "--workers", str(args.workers), "--threads", "1",
                                 "--replication", "1", "--memory-budget", str(args.budget),
                                 "--data", str(DATA), "--port", str(port)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.DEVNULL, stderr=open(OUT / "large_cluster.log", "w"))
     cmd = [str(RENDER), "--coordinator", f"tcp://127.0.0.1:{port}", "--dataset", dataset,
            "--data", str(DATA), "--suite", "typicalview", "--frames", str(args.frames),
            "--size", args.size, "--tf", "grayscale", "--stats", "--timeout", "120",
@@ -40,10 +40,13 @@ def run(dataset, args, multires, frames_dir):
             if probe.returncode == 0:
                 break
             if cluster.poll() is not None:
-                sys.exit("cluster exited: " + cluster.stderr.read())
+                sys.exit(f"the cluster exited: see {OUT / 'large_cluster.log'}")
             time.sleep(0.5)
         frames_dir.mkdir(parents=True, exist_ok=True)
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            sys.exit(f"{command_text(cmd)} failed:\n{r.stderr}")
+        out = r.stdout
     finally:
         cluster.terminate()
         cluster.wait(timeout=20)

@@ -55,7 +55,7 @@ struct InFlight {
   std::vector<std::string> workers;  // identities, index = worker in the plan
   FramePlan plan;
   TransferFunction tf;
-  std::vector<ImageRGBA> regions;
+  std::vector<std::vector<uint16_t>> regions;  // each worker's region, half precision
   std::vector<bool> received;
   ClusterStats cluster;
   FrameStats stats;
@@ -411,15 +411,17 @@ class Coordinator {
       return;
     }
     const PixelRect& region = frame_->plan.regions[w];
-    ImageRGBA& image = frame_->regions[w];
-    image.resize(region.width(), region.height());
-    std::vector<uint16_t> halves(r.rgba().size() / 2);
-    std::memcpy(halves.data(), r.rgba().data(), halves.size() * 2);
-    if (Status st = decode_region(halves, frame_->request.request.settings.mode, image); !st.ok()) {
+    if (r.rgba().size() != size_t(region.width()) * region.height() * 8) {
       ++malformed_;
-      finish_with_error(pb::ERROR_CODE_INTERNAL, "worker " + std::to_string(w) + ": " + st.message());
+      finish_with_error(pb::ERROR_CODE_INTERNAL,
+                        "worker " + std::to_string(w) + ": region image has " +
+                            std::to_string(r.rgba().size() / 8) + " pixels, its rectangle " +
+                            std::to_string(region.width() * region.height()));
       return;
     }
+    std::vector<uint16_t>& halves = frame_->regions[w];
+    halves.resize(r.rgba().size() / 2);
+    std::memcpy(halves.data(), r.rgba().data(), halves.size() * 2);
     frame_->received[w] = true;
     Dataset& d = datasets_.at(frame_->request.request.dataset);
     if (d.cost.size() != d.volume->bricks().size()) d.cost.assign(d.volume->bricks().size(), 0);
@@ -439,15 +441,30 @@ class Coordinator {
     InFlight& f = *frame_;
     const FrameRequest& req = f.request.request;
     Dataset& d = datasets_.at(req.dataset);
-    ImageRGBA image;
-    image.resize(req.settings.width, req.settings.height);
-    assemble(f.regions, f.plan.regions, image);
-    d.renderer->finish(f.tf, req.settings, image);
+    // Assembly and encoding. A composite frame at full density has nothing left to finish: its
+    // regions go straight from half precision into the 8-bit frame, which is kept from frame to
+    // frame (a fresh 8 MB float frame costs more in page faults than the JPEG encoding).
     double t0 = now_ms();
-    Image8 rgb = to_rgb8(image, {0, 0, 0});
+    const int W = req.settings.width, H = req.settings.height;
+    rgb_.width = W, rgb_.height = H;
+    rgb_.rgb.resize(size_t(W) * H * 3);
+    if (req.settings.mode == Mode::composite && req.settings.resolution_level == 0) {
+      for (size_t w = 0; w < f.regions.size(); ++w) halves_to_rgb8(f.regions[w], f.plan.regions[w], rgb_);
+    } else {
+      std::vector<ImageRGBA> images(f.regions.size());
+      for (size_t w = 0; w < f.regions.size(); ++w) {
+        images[w].resize(f.plan.regions[w].width(), f.plan.regions[w].height());
+        (void)decode_region(f.regions[w], req.settings.mode, images[w]);  // sizes checked on arrival
+      }
+      ImageRGBA image;
+      image.resize(W, H);
+      assemble(images, f.plan.regions, image);
+      d.renderer->finish(f.tf, req.settings, image);
+      rgb_ = to_rgb8(image, {0, 0, 0});
+    }
     auto bytes = req.format == ImageFormat::png
-                     ? encode_png(rgb)
-                     : encode_jpeg(rgb, req.jpeg_quality > 0 ? req.jpeg_quality : o_.jpeg_quality);
+                     ? encode_png(rgb_)
+                     : encode_jpeg(rgb_, req.jpeg_quality > 0 ? req.jpeg_quality : o_.jpeg_quality);
     f.cluster.encode_ms = now_ms() - t0;
     if (!bytes.ok()) {
       finish_with_error(pb::ERROR_CODE_INTERNAL, bytes.message());
@@ -486,6 +503,7 @@ class Coordinator {
   std::unique_ptr<ZapHandler> zap_;  // before the sockets: destroyed after them
   zmq::socket_t clients_, workers_;
   std::map<std::string, WorkerLink> links_;
+  Image8 rgb_;  // the 8-bit frame, reused
   std::map<std::string, Dataset> datasets_;
   std::map<TfKey, TransferFunction> tfs_;
   std::deque<TfKey> tf_order_;  // oldest first, for eviction

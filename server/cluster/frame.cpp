@@ -161,6 +161,29 @@ ImageRGBA composite_region(const std::vector<TilePiece>& pieces, const FramePlan
   return image;
 }
 
+void halves_to_rgb8(const std::vector<uint16_t>& halves, const PixelRect& r, Image8& frame) {
+  RA_CHECK(halves.size() == size_t(r.width()) * r.height() * 4);
+  RA_CHECK(r.x0 >= 0 && r.y0 >= 0 && r.x1 <= frame.width && r.y1 <= frame.height);
+  // Every half's 8-bit value, as to_rgb8 quantizes it: one lookup per channel.
+  static const std::vector<uint8_t> table = [] {
+    std::vector<uint8_t> t(65536);
+    for (uint32_t h = 0; h < 65536; ++h)
+      t[h] = uint8_t(std::clamp(from_half(uint16_t(h)), 0.f, 1.f) * 255.f + 0.5f);
+    return t;
+  }();
+  const uint8_t* q = table.data();
+#pragma omp parallel for schedule(static)
+  for (int y = r.y0; y < r.y1; ++y) {
+    const uint16_t* src = &halves[size_t(y - r.y0) * r.width() * 4];
+    uint8_t* dst = &frame.rgb[(size_t(y) * frame.width + r.x0) * 3];
+    for (int x = 0; x < r.width(); ++x, src += 4, dst += 3) {
+      dst[0] = q[src[0]];
+      dst[1] = q[src[1]];
+      dst[2] = q[src[2]];
+    }
+  }
+}
+
 void assemble(const std::vector<ImageRGBA>& region_images, const std::vector<PixelRect>& regions,
               ImageRGBA& frame) {
   for (size_t w = 0; w < regions.size(); ++w) {

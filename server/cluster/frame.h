@@ -56,6 +56,11 @@ ImageRGBA composite_region(const std::vector<TilePiece>& pieces, const FramePlan
                            int worker, Mode mode, int threads = 0);
 
 // The coordinator's last step: regions into one frame (then Renderer::finish).
+// The coordinator's fast path for a composite frame at full density (nothing left to finish):
+// a region's half-precision pixels straight into the 8-bit frame over a black background, the
+// same bytes as decode_region, assemble and to_rgb8 give. The region must fit the frame.
+void halves_to_rgb8(const std::vector<uint16_t>& halves, const PixelRect& region, Image8& frame);
+
 void assemble(const std::vector<ImageRGBA>& region_images, const std::vector<PixelRect>& regions,
               ImageRGBA& frame);
 

@@ -35,6 +35,7 @@ struct Frame {
   Dataset* dataset = nullptr;
   std::vector<int> projects;
   std::set<int> awaiting;  // bricks to project that another worker is sending
+  std::vector<std::pair<int, int>> loads;  // (level, brick) to read from the dataset's files
   bool launched = false;   // the projection is running
   std::future<Result<FrameStats>> projection;
   std::vector<BrickTile> tiles;
@@ -61,7 +62,6 @@ class Worker {
 
   int run() {
     connect();
-    double last_sent = 0;
     while (!stop_) {
       zmq::pollitem_t items[] = {{coordinator_->handle(), 0, ZMQ_POLLIN, 0},
                                  {peers_in_.handle(), 0, ZMQ_POLLIN, 0}};
@@ -69,14 +69,8 @@ class Worker {
       if (items[0].revents & ZMQ_POLLIN) on_coordinator();
       if (items[1].revents & ZMQ_POLLIN) on_peer();
       if (frame_) step_frame();
-      double t = now_ms();
-      if (t - last_sent >= o_.heartbeat_ms) {
-        pb::WorkerMessage m;
-        m.mutable_heartbeat();
-        send_coordinator(m);
-        last_sent = t;
-      }
-      if (t - heard_ms_ > double(o_.heartbeat_ms) * o_.liveness) {
+      keep_alive();
+      if (now_ms() - heard_ms_ > double(o_.heartbeat_ms) * o_.liveness) {
         log(kName, "warning", -1, id_, "coordinator silent; reconnecting");
         connect();
       }
@@ -85,6 +79,17 @@ class Worker {
   }
 
  private:
+  // A heartbeat when one is due: from the loop, and from inside work that reads many bricks
+  // from the dataset files, so the coordinator never takes a busy worker for a dead one.
+  void keep_alive() {
+    double t = now_ms();
+    if (t - heartbeat_sent_ms_ < o_.heartbeat_ms) return;
+    pb::WorkerMessage m;
+    m.mutable_heartbeat();
+    send_coordinator(m);
+    heartbeat_sent_ms_ = t;
+  }
+
   void connect() {
     coordinator_ = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::dealer);
     if (keys_) curve_client(*coordinator_, *keys_);
@@ -185,6 +190,9 @@ class Worker {
   }
 
   void start_frame(const pb::FramePlan& plan) {
+    // A new plan replaces the frame in flight (a re-plan): that frame's projection ends first,
+    // since it reads bricks this plan may evict.
+    frame_.reset();
     auto f = std::make_unique<Frame>();
     f->id = plan.frame_id();
     f->plan = plan;
@@ -221,12 +229,14 @@ class Worker {
     f->projects.assign(plan.projects().begin(), plan.projects().end());
     // Transfers first (§6.2): send what others will project, await what this worker will.
     for (const pb::Transfer& t : plan.transfers()) {
+      keep_alive();
       if (t.from_worker() == plan.worker()) send_brick(*f, t);
       else if (t.to_worker() == plan.worker()) f->awaiting.insert(t.brick());
     }
     // Bricks nobody sends come from the dataset file: the first time a worker holds them. A
     // brick sampled from a coarser level (multiresolution) is read from that level in the brick
-    // store, which every worker reads; coarse bricks this frame does not use are dropped.
+    // store, which every worker reads; coarse bricks this frame does not use are dropped. The
+    // reading is done with the projection, off this thread, which keeps answering heartbeats.
     const std::vector<uint8_t> levels = d->renderer->levels(from_proto(plan.camera()), f->settings);
     for (int k = 1; k < d->volume->levels(); ++k) {
       BrickedVolume& level = d->volume->level(k);
@@ -234,12 +244,9 @@ class Worker {
         if (level.resident(b.id) && levels[b.id] != k) level.evict(b.id);
     }
     for (int b : f->projects)
-      if (b >= 0 && b < int(levels.size()) && (levels[b] > 0 || !f->awaiting.count(b))) {
-        if (Status st = d->volume->level(levels[b]).load(b); !st.ok()) {
-          fail(plan, st.message());
-          return;
-        }
-      }
+      if (b >= 0 && b < int(levels.size()) && (levels[b] > 0 || !f->awaiting.count(b)) &&
+          !d->volume->level(levels[b]).resident(b))
+        f->loads.push_back({levels[b], b});
     // Evictions after the sends, never a brick this frame projects.
     for (int b : plan.evictions())
       if (std::find(f->projects.begin(), f->projects.end(), b) == f->projects.end() && b >= 0 &&
@@ -300,6 +307,7 @@ class Worker {
     if (f.launched) return;
     if (!f.awaiting.empty() && now_ms() - f.started_ms < 2000) return;
     for (int b : f.awaiting) {
+      keep_alive();
       log(kName, "warning", (long long)f.id, id_,
           "brick " + std::to_string(b) + " did not arrive; loading it from the dataset file");
       if (Status st = f.dataset->volume->load(b); !st.ok()) {
@@ -312,10 +320,14 @@ class Worker {
     Camera camera = from_proto(f.plan.camera());
     TransferFunction tf = f.tf;
     Renderer* r = f.dataset->renderer.get();
-    f.projection = std::async(std::launch::async,
-                              [r, camera, tf, s = f.settings, projects = f.projects, tiles = &f.tiles] {
-                                return r->project(camera, tf, s, projects, *tiles);
-                              });
+    BrickedVolume* v = f.dataset->volume.get();
+    f.projection = std::async(std::launch::async, [r, v, camera, tf, s = f.settings,
+                                                   loads = std::move(f.loads),
+                                                   projects = f.projects, tiles = &f.tiles]() {
+      for (auto [level, b] : loads)
+        if (Status st = v->level(level).load(b); !st.ok()) return Result<FrameStats>(st);
+      return r->project(camera, tf, s, projects, *tiles);
+    });
     f.launched = true;
   }
 
@@ -432,6 +444,7 @@ class Worker {
   FrameStats project_stats_;
   int id_ = -1;
   double heard_ms_ = 0;
+  double heartbeat_sent_ms_ = 0;
   int64_t malformed_ = 0;
 };
 

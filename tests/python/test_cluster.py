@@ -152,9 +152,18 @@ def test_memory_budgets_bound_the_caches(tmp_path):
     finally:
         c.stop()
     # 2 slots a worker cannot hold one copy of 18 bricks: a clear error, not a wrong picture.
-    c = Cluster(tmp_path, memory_budget=2 * brick + 100, workers=3, renders=False)
+    # (rendasunder-cluster refuses such budgets at start; workers started on their own are told
+    # by the coordinator.)
+    split = tmp_path / "split"
+    split.mkdir()
+    c = SplitCluster(split, workers=3, memory_budget=2 * brick + 100)
     try:
-        r = c.render(tmp_path / "none.ppm", "--size", "64x48", check=False)
+        deadline = time.time() + 20
+        while c.logs().count("worker joined") < 3 and time.time() < deadline:
+            time.sleep(0.2)
+        r = subprocess.run([str(BIN / "rendasunder-render"), "--coordinator", c.url, "--dataset", "ct",
+                            "--data", str(c.data), "--timeout", "10", "--size", "64x48", "--out",
+                            str(split / "none.ppm")], capture_output=True, text=True, env=ENV)
         assert r.returncode != 0 and "do not fit in 3 workers' memory budgets (2 slots each)" in r.stderr
     finally:
         c.stop()
@@ -303,7 +312,7 @@ class SplitCluster:
     """A coordinator and workers started one by one, not by rendasunder-cluster (which stops
     them all when its coordinator exits), so that a test can kill and restart the coordinator."""
 
-    def __init__(self, tmp_path, workers=2):
+    def __init__(self, tmp_path, workers=2, memory_budget=0):
         self.data = tmp_path / "data"
         self.data.mkdir()
         (self.data / "ct").symlink_to(ct_head())
@@ -313,7 +322,7 @@ class SplitCluster:
         self.start_coordinator()
         self.workers = [subprocess.Popen(
             [str(BIN / "rendasunder-worker"), "--coordinator", f"tcp://127.0.0.1:{self.port + 1}",
-             "--data", str(self.data), "--threads", "1"],
+             "--data", str(self.data), "--threads", "1", "--memory-budget", str(memory_budget)],
             stdout=self.log, stderr=subprocess.STDOUT, env=ENV) for _ in range(workers)]
 
     def start_coordinator(self):
