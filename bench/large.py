@@ -15,6 +15,7 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -47,10 +48,23 @@ def run(dataset, args, multires, frames_dir):
         if r.returncode != 0:
             sys.exit(f"{command_text(cmd)} failed:\n{r.stderr}")
         out = r.stdout
+        memory = worker_memory(port)
     finally:
         cluster.terminate()
         cluster.wait(timeout=20)
-    return cmd, [json.loads(line) for line in out.splitlines()]
+    return cmd, [json.loads(line) for line in out.splitlines()], memory
+
+
+def worker_memory(port):
+    """Each worker's anonymous resident memory (its bricks; the mapped store is page cache)."""
+    pids = subprocess.run(["pgrep", "-f", f"rendasunder-worker --coordinator tcp://127.0.0.1:{port + 1}"],
+                          capture_output=True, text=True).stdout.split()
+    sizes = []
+    for pid in pids:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("RssAnon:"):
+                sizes.append(int(line.split()[1]) * 1024)
+    return sizes
 
 
 def psnr(a, b):
@@ -80,18 +94,20 @@ def main():
     rows, images = [], {}
     for multires in (False, True):
         frames_dir = OUT / f"large_{'multires' if multires else 'full'}"
-        cmd, frames = run(name, args, multires, frames_dir)
+        cmd, frames, memory = run(name, args, multires, frames_dir)
         images[multires] = frames_dir
         mean = lambda k: statistics.mean(f[k] for f in frames)
         row = {"multiresolution": multires, "frames": len(frames), "ms": mean("ms"),
                "median_ms": statistics.median(f["ms"] for f in frames),
                "brick_bytes": mean("brick_bytes"), "tile_bytes": mean("tile_bytes"),
-               "measured_balance": mean("measured_balance"), "first_ms": frames[0]["ms"]}
+               "measured_balance": mean("measured_balance"), "first_ms": frames[0]["ms"],
+               "encode_ms": mean("encode_ms"), "worker_max_gib": max(memory, default=0) / 2 ** 30}
         rows.append(row)
         print(f"  {'multires' if multires else 'full    '}: mean {row['ms']:.0f} ms/frame "
               f"(median {row['median_ms']:.0f}, first {row['first_ms']:.0f}), bricks moved "
               f"{row['brick_bytes'] / 2 ** 20:.1f} MiB/frame, tiles {row['tile_bytes'] / 2 ** 20:.1f} "
-              f"MiB/frame, balance {row['measured_balance']:.3f}")
+              f"MiB/frame, balance {row['measured_balance']:.3f}, largest worker "
+              f"{row['worker_max_gib']:.2f} GiB (anonymous resident)")
         print(f"    command: {command_text(cmd)}")
     values = [psnr(read_png(p), read_png(images[True] / p.name))
               for p in sorted(images[False].glob("f*.png"))]

@@ -1,5 +1,7 @@
 #include "frame.h"
 
+#include <immintrin.h>
+
 #include <algorithm>
 #include <bit>
 #include <cstring>
@@ -46,24 +48,53 @@ float from_half(uint16_t h) {
   return std::bit_cast<float>(x);
 }
 
-// A pixel in half precision; MIP's value goes as value and remainder (about 22 bits).
-void append_half(Rgba c, Mode mode, std::vector<uint16_t>& out) {
-  if (mode == Mode::mip) c.g = c.r - from_half(to_half(c.r));
-  for (float v : {c.r, c.g, c.b, c.a}) out.push_back(to_half(v));
+// n floats to halves and back, eight at a time with F16C where the build has it (x86-64-v3 and
+// -march=native here); the same rounding, to nearest even, either way.
+void to_halves(const float* in, size_t n, uint16_t* out) {
+  size_t i = 0;
+#ifdef __F16C__
+  for (; i + 8 <= n; i += 8)
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i),
+                     _mm256_cvtps_ph(_mm256_loadu_ps(in + i), _MM_FROUND_TO_NEAREST_INT));
+#endif
+  for (; i < n; ++i) out[i] = to_half(in[i]);
 }
 
-Rgba read_half(const uint16_t* h, Mode mode) {
-  Rgba c{from_half(h[0]), from_half(h[1]), from_half(h[2]), from_half(h[3])};
-  if (mode == Mode::mip) c = {c.r + c.g, 0, 0, c.a};
-  return c;
+void from_halves(const uint16_t* in, size_t n, float* out) {
+  size_t i = 0;
+#ifdef __F16C__
+  for (; i + 8 <= n; i += 8)
+    _mm256_storeu_ps(out + i,
+                     _mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(in + i))));
+#endif
+  for (; i < n; ++i) out[i] = from_half(in[i]);
+}
+
+static_assert(sizeof(Rgba) == 4 * sizeof(float), "pixels are four packed floats");
+
+// Pixels in half precision; MIP's value goes as value and remainder (about 22 bits).
+void append_halves(const Rgba* c, size_t n, Mode mode, std::vector<uint16_t>& out) {
+  size_t at = out.size();
+  out.resize(at + 4 * n);
+  if (mode != Mode::mip) return to_halves(&c->r, 4 * n, out.data() + at);
+  for (size_t i = 0; i < n; ++i) {
+    Rgba m = c[i];
+    m.g = m.r - from_half(to_half(m.r));
+    to_halves(&m.r, 4, out.data() + at + 4 * i);
+  }
+}
+
+void read_halves(const uint16_t* h, size_t n, Mode mode, Rgba* out) {
+  from_halves(h, 4 * n, &out->r);
+  if (mode == Mode::mip)
+    for (size_t i = 0; i < n; ++i) out[i] = {out[i].r + out[i].g, 0, 0, out[i].a};
 }
 
 }  // namespace
 
 std::vector<uint16_t> encode_region(const ImageRGBA& image, Mode mode) {
   std::vector<uint16_t> out;
-  out.reserve(image.pixels.size() * 4);
-  for (const Rgba& c : image.pixels) append_half(c, mode, out);
+  append_halves(image.pixels.data(), image.pixels.size(), mode, out);
   return out;
 }
 
@@ -71,7 +102,7 @@ Status decode_region(const std::vector<uint16_t>& halves, Mode mode, ImageRGBA& 
   if (halves.size() != image.pixels.size() * 4)
     return Status::error("region image has " + std::to_string(halves.size() / 4) +
                          " pixels, its rectangle " + std::to_string(image.pixels.size()));
-  for (size_t i = 0; i < image.pixels.size(); ++i) image.pixels[i] = read_half(&halves[4 * i], mode);
+  read_halves(halves.data(), image.pixels.size(), mode, image.pixels.data());
   return {};
 }
 
@@ -128,9 +159,8 @@ std::vector<TilePiece> split_tile(const BrickTile& tile, const std::vector<Pixel
     p.rect = used;
     p.rgba.reserve(size_t(used.width()) * used.height() * 4);
     for (int y = used.y0; y < used.y1; ++y)
-      for (int x = used.x0; x < used.x1; ++x) {
-        append_half(tile.pixels[size_t(y - t.y0) * t.width() + (x - t.x0)], mode, p.rgba);
-      }
+      append_halves(&tile.pixels[size_t(y - t.y0) * t.width() + (used.x0 - t.x0)],
+                    size_t(used.width()), mode, p.rgba);
   }
   return pieces;
 }
@@ -140,7 +170,7 @@ BrickTile decode_piece(const TilePiece& p, Mode mode) {
   t.brick = p.brick;
   t.rect = p.rect;
   t.pixels.resize(p.rgba.size() / 4);
-  for (size_t i = 0; i < t.pixels.size(); ++i) t.pixels[i] = read_half(&p.rgba[4 * i], mode);
+  read_halves(p.rgba.data(), t.pixels.size(), mode, t.pixels.data());
   return t;
 }
 
