@@ -5,7 +5,10 @@ as in the thesis' measurements of time per ray-voxel intersection), 400x300, gra
 object-blocked partition, on the largest real dataset and on a synthetic 1 GiB volume
 (blobs:1024, which fits in no cache). For
 each brick setting: median time per sample and the max/min ratio across the 132 views, the view
-dependence that bricking removes. Writes CSVs and a plot per dataset to build/bench/.
+dependence that bricking removes. On the synthetic volume also auto bricks with multiresolution
+(`--multires`, a documented trade of detail for speed), where far bricks are sampled from coarser
+levels: fewer samples, each touching fewer bytes. Writes CSVs and a plot per dataset to
+build/bench/.
 """
 
 import argparse
@@ -15,7 +18,7 @@ from common import OUT, command_text, largest_real_dataset, median, plot, render
     source_name, write_csv
 
 SWEEP = {"real": ["whole", "auto", "16", "32", "64", "128"],
-         "synthetic": ["whole", "auto", "32", "64", "128", "256"]}
+         "synthetic": ["whole", "auto", "32", "64", "128", "256", "auto+multires"]}
 
 
 def main():
@@ -23,8 +26,10 @@ def main():
     parser.add_argument("--frames", type=int, default=132)
     parser.add_argument("--synthetic", default="blobs:1024")
     parser.add_argument("--skip-synthetic", action="store_true")
+    parser.add_argument("--skip-real", action="store_true")
+    parser.add_argument("--settings", nargs="*", help="a subset of the sweep, e.g. auto auto+multires")
     args = parser.parse_args()
-    sources = [("real", largest_real_dataset())]
+    sources = [] if args.skip_real else [("real", largest_real_dataset())]
     if not args.skip_synthetic:
         sources.append(("synthetic", args.synthetic))
     for kind, source in sources:
@@ -32,18 +37,22 @@ def main():
         print(f"chapter 4: {name}, axisorbit {args.frames} frames, 400x300, 1 thread, ERT and "
               "skipping off")
         series, rows = {}, []
-        for bricks in SWEEP[kind]:
+        for setting in [s for s in SWEEP[kind] if not args.settings or s in args.settings]:
+            bricks, *options = setting.split("+")
             cmd, frames = render_suite(source, "--suite", "axisorbit", "--frames", args.frames,
                                        "--size", "400x300", "--threads", 1, "--ert", 1,
                                        "--no-skip-empty", "--bricks", bricks, "--tf",
-                                       "grayscale")
+                                       "grayscale", *[f"--{o}" for o in options])
             ns = [f["ns_per_sample"] for f in frames]
-            label = f"{bricks} ({frames[0]['bricks']} bricks, edge {frames[0]['brick_edge']})"
+            label = (f"{bricks} ({frames[0]['bricks']} bricks, edge {frames[0]['brick_edge']})"
+                     + "".join(f", {o}" for o in options))
             series[label] = ([f["frame"] for f in frames], ns)
             for f in frames:
-                rows.append({"bricks": bricks, **f})
-            print(f"  {label:34s} median {median(frames, 'ns_per_sample'):6.2f} ns/sample  "
-                  f"max/min {max(ns) / min(ns):5.2f}  median frame {median(frames, 'ms'):7.1f} ms")
+                rows.append({**f, "bricks": setting})
+            ms = [f["ms"] for f in frames]
+            print(f"  {label:44s} median {median(frames, 'ns_per_sample'):6.2f} ns/sample  "
+                  f"max/min {max(ns) / min(ns):5.2f}  median frame {median(frames, 'ms'):7.1f} ms"
+                  f" (max/min {max(ms) / min(ms):4.2f})")
             print(f"    {command_text(cmd)}")
         csv_path = OUT / f"chapter4_{name}.csv"
         write_csv(csv_path, rows, ["bricks", "frame", "ms", "samples", "ns_per_sample", "bricks",

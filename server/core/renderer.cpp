@@ -655,8 +655,8 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
     }
   find_footprints(f);
   if (rays && (packets || s.partition == Partition::object_blocked)) {
-    // A pixel's ray meets many bricks: make it once, and only where the frame's bricks (all, or
-    // a worker's share) cover the screen.
+    // A pixel's ray meets many bricks: make it once, and only where the footprints of the
+    // frame's bricks (all that may show something, or a worker's share) cover the screen.
     std::vector<int> lo(s.height, s.width), hi(s.height, 0);
     auto cover = [&](const PixelRect& r) {
       for (int y = r.y0; y < r.y1; ++y) lo[y] = std::min(lo[y], r.x0), hi[y] = std::max(hi[y], r.x1);
@@ -665,7 +665,7 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
       for (int b : *only)
         if (b >= 0 && b < int(footprints_.size())) cover(footprints_[b]);
     } else {
-      cover({0, 0, s.width, s.height});
+      for (const PixelRect& r : footprints_) cover(r);
     }
     rays_.resize(size_t(s.width) * s.height);
 #pragma omp parallel for num_threads(f.threads) schedule(static)
