@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "bricks.h"
+#include "load_balancer.h"
 #include "signals.h"
 
 namespace {
@@ -34,13 +35,15 @@ void check_budgets(const std::string& data, int workers, long long budget) {
       largest *= std::min(edge, cells) + 3;
     }
     const long long share = (bricks + workers - 1) / workers;
-    if (share * largest > budget) {
+    if (ra::brick_slots(budget, largest) < share) {
+      const long long need = (share * largest * 4 / 3 + (1 << 20) - 1) >> 20;
       std::fprintf(stderr,
                    "rendasunder-cluster: error: dataset '%s' has %lld bricks of up to %lld KiB: "
-                   "each of %d workers must hold %lld of them (%lld MiB), more than "
-                   "--memory-budget %lld MiB; give a budget of at least %lld MiB or more workers\n",
+                   "each of %d workers must hold %lld of them (%lld MiB, three quarters of its "
+                   "budget), more than --memory-budget %lld MiB allows; give a budget of at least "
+                   "%lld MiB or more workers\n",
                    id.c_str(), bricks, largest >> 10, workers, share, (share * largest) >> 20,
-                   budget >> 20, (share * largest + (1 << 20) - 1) >> 20);
+                   budget >> 20, need);
       std::exit(2);
     }
   }

@@ -267,7 +267,8 @@ class Coordinator {
   }
 
   // The replication factor the workers' memory budgets allow (§6.2: the caches together hold
-  // R x B copies): each worker has budget / (largest brick) slots, the smallest budget for all.
+  // R x B copies): each worker has brick_slots(budget, largest brick) slots, the smallest budget
+  // for all.
   // Not even one copy of every brick fitting is an error naming the shortfall.
   Result<double> replication(const Dataset& d, const std::vector<std::string>& workers) {
     const int n = int(workers.size()), bricks = int(d.volume->bricks().size());
@@ -277,7 +278,7 @@ class Coordinator {
       brick_bytes = std::max<int64_t>(brick_bytes, int64_t(d.volume->brick_bytes(b)));
     for (const std::string& id : workers)
       if (int64_t budget = links_[id].memory_budget; budget > 0)
-        slots = std::min(slots, budget / brick_bytes);
+        slots = std::min(slots, brick_slots(budget, brick_bytes));
     if (slots == std::numeric_limits<int64_t>::max()) return r;
     if (slots * n < bricks)
       return Status::error("the dataset's " + std::to_string(bricks) + " bricks of up to " +
@@ -331,7 +332,9 @@ class Coordinator {
     for (const auto& [id, w] : links_) f->workers.push_back(id);
     const int n = int(f->workers.size());
     // A changed set of workers starts the caches afresh: round-robin, extra copies for R > 1.
-    if (d->placed_on != f->workers) {
+    // Each worker is then told all it holds, and drops the rest.
+    const bool placed = d->placed_on != f->workers;
+    if (placed) {
       auto r = replication(*d, f->workers);
       if (!r.ok()) {
         reply_error(p.client, req.request_id, pb::ERROR_CODE_UNAVAILABLE, r.message());
@@ -377,6 +380,9 @@ class Coordinator {
       for (const std::string& id : f->workers) plan->add_tile_endpoints(links_[id].tile_endpoint);
       for (int b : f->plan.front_to_back) plan->add_front_to_back(b);
       for (int b : f->plan.projects[w]) plan->add_projects(b);
+      if (placed)
+        for (int b = 0; b < d->holdings.bricks(); ++b)
+          if (d->holdings.held[w][b]) plan->add_holdings(b);
       for (const Transfer& t : f->plan.assignment.transfers)
         if (t.from == w || t.to == w) {
           auto* x = plan->add_transfers();

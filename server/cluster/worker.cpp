@@ -68,9 +68,12 @@ class Worker {
       ra::poll(items, 2, std::chrono::milliseconds(frame_ && !frame_->projected ? 2 : o_.heartbeat_ms / 2));
       if (items[0].revents & ZMQ_POLLIN) on_coordinator();
       if (items[1].revents & ZMQ_POLLIN) on_peer();
+      // Judged on what has just been read: time this thread spends working below is not the
+      // coordinator's silence.
+      const bool silent = now_ms() - heard_ms_ > double(o_.heartbeat_ms) * o_.liveness;
       if (frame_) step_frame();
       keep_alive();
-      if (now_ms() - heard_ms_ > double(o_.heartbeat_ms) * o_.liveness) {
+      if (silent) {
         log(kName, "warning", -1, id_, "coordinator silent; reconnecting");
         connect();
       }
@@ -248,10 +251,18 @@ class Worker {
           !d->volume->level(levels[b]).resident(b))
         f->loads.push_back({levels[b], b});
     // Evictions after the sends, never a brick this frame projects.
+    auto projected = [&](int b) {
+      return std::find(f->projects.begin(), f->projects.end(), b) != f->projects.end();
+    };
     for (int b : plan.evictions())
-      if (std::find(f->projects.begin(), f->projects.end(), b) == f->projects.end() && b >= 0 &&
-          b < int(d->volume->bricks().size()))
-        d->volume->evict(b);
+      if (!projected(b) && b >= 0 && b < int(d->volume->bricks().size())) d->volume->evict(b);
+    if (plan.holdings_size() > 0) {  // the caches start afresh: keep only what is ours now
+      std::vector<uint8_t> keep(d->volume->bricks().size(), 0);
+      for (int b : plan.holdings())
+        if (b >= 0 && b < int(keep.size())) keep[b] = 1;
+      for (const Brick& b : d->volume->bricks())
+        if (!keep[b.id] && !projected(b.id) && !f->awaiting.count(b.id)) d->volume->evict(b.id);
+    }
     frame_ = std::move(f);
     // Pieces and bricks that came before the plan.
     auto early = early_.find(frame_->id);
@@ -306,15 +317,11 @@ class Worker {
     Frame& f = *frame_;
     if (f.launched) return;
     if (!f.awaiting.empty() && now_ms() - f.started_ms < 2000) return;
-    for (int b : f.awaiting) {
-      keep_alive();
+    if (!f.awaiting.empty())
       log(kName, "warning", (long long)f.id, id_,
-          "brick " + std::to_string(b) + " did not arrive; loading it from the dataset file");
-      if (Status st = f.dataset->volume->load(b); !st.ok()) {
-        fail(f.plan, st.message());
-        return;
-      }
-    }
+          std::to_string(f.awaiting.size()) + " bricks did not arrive (brick " +
+              std::to_string(*f.awaiting.begin()) + ", ...); loading them from the dataset file");
+    for (int b : f.awaiting) f.loads.push_back({0, b});  // read with the projection, below
     f.awaiting.clear();
     f.transfer_ms = now_ms() - f.started_ms;
     Camera camera = from_proto(f.plan.camera());

@@ -17,11 +17,19 @@ namespace {
 
 constexpr size_t kSlack = 64;  // bytes readable past a brick's last voxel
 
+// A loaded brick has pages of its own, returned to the system when it is evicted: bricks come
+// and go by the thousand in a worker, and a heap would keep the holes (a worker's memory must
+// follow its budget).
+size_t mapped_bytes(size_t bytes) { return (bytes + kSlack + 4095) / 4096 * 4096; }
+
 uint8_t* allocate_brick(size_t bytes) {
-  void* p = std::aligned_alloc(64, (bytes + kSlack + 63) / 64 * 64);
-  RA_CHECK(p != nullptr);
+  void* p = mmap(nullptr, mapped_bytes(bytes), PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS,
+                 -1, 0);
+  RA_CHECK(p != MAP_FAILED);
   return static_cast<uint8_t*>(p);
 }
+
+void free_brick(uint8_t* p, size_t bytes) { munmap(p, mapped_bytes(bytes)); }
 
 }  // namespace
 
@@ -190,7 +198,8 @@ BrickedVolume::~BrickedVolume() {
   if (block_) {
     std::free(block_);
   } else {
-    for (uint8_t* p : data_) std::free(p);
+    for (const Brick& b : bricks_)
+      if (data_[b.id]) free_brick(data_[b.id], brick_bytes(b));
   }
 }
 
@@ -219,7 +228,7 @@ Status BrickedVolume::install(int brick, const uint8_t* stored, size_t bytes) {
 
 void BrickedVolume::evict(int brick) {
   if (block_ || !data_[brick]) return;  // bricks built from memory stay
-  std::free(data_[brick]);
+  free_brick(data_[brick], brick_bytes(bricks_[brick]));
   data_[brick] = nullptr;
 }
 

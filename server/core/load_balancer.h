@@ -23,6 +23,12 @@ struct Holdings {
   int used(int worker) const;
 };
 
+// Brick cache slots a worker's memory budget gives: three quarters of it hold bricks, the rest is
+// the frame's working memory (rays, tiles, bricks in transit).
+inline int64_t brick_slots(int64_t budget_bytes, int64_t brick_bytes) {
+  return budget_bytes / 4 * 3 / brick_bytes;
+}
+
 // Initial placement: round-robin, then with replication factor R > 1 the caches are filled with
 // fairly assigned extra copies, R x B copies in all (slots per worker = ceil(R x B / N)).
 Result<Holdings> initial_placement(int bricks, int workers, double replication);

@@ -139,10 +139,11 @@ def test_transfer_functions_are_told_apart(cluster, tmp_path):
 
 
 def test_memory_budgets_bound_the_caches(tmp_path):
-    # The CT head is 18 bricks of at most 99^3 bytes (auto edge 96 plus borders). 9 slots a
-    # worker: 3 workers hold 27 copies, so R=3 becomes 1.5, and the pictures stay right.
+    # The CT head is 18 bricks of at most 99^3 bytes (auto edge 96 plus borders). Three
+    # quarters of a budget hold bricks: 12 bricks' worth gives 9 slots a worker, 3 workers hold
+    # 27 copies, so R=3 becomes 1.5, and the pictures stay right.
     brick = 99 ** 3
-    c = Cluster(tmp_path, replication=3, memory_budget=9 * brick + 100)
+    c = Cluster(tmp_path, replication=3, memory_budget=12 * brick + 400)
     try:
         for i, cam in enumerate(cameras(3, seed=5)):
             got = tmp_path / f"b{i}.ppm"
@@ -156,7 +157,7 @@ def test_memory_budgets_bound_the_caches(tmp_path):
     # by the coordinator.)
     split = tmp_path / "split"
     split.mkdir()
-    c = SplitCluster(split, workers=3, memory_budget=2 * brick + 100)
+    c = SplitCluster(split, workers=3, memory_budget=3 * brick)
     try:
         deadline = time.time() + 20
         while c.logs().count("worker joined") < 3 and time.time() < deadline:
