@@ -46,6 +46,10 @@ struct Frame {
   int64_t tile_bytes = 0, brick_bytes = 0;
 };
 
+// How long bricks from other workers are awaited before they are read from the dataset file:
+// a sender that has the brick sends it at once, one that has not (or died) sends nothing.
+constexpr double kAwaitMs = 300;
+
 class Worker {
  public:
   Worker(const WorkerOptions& o, const CurveKeys* keys, const std::atomic<bool>& stop)
@@ -194,7 +198,10 @@ class Worker {
 
   void start_frame(const pb::FramePlan& plan) {
     // A new plan replaces the frame in flight (a re-plan): that frame's projection ends first,
-    // since it reads bricks this plan may evict.
+    // since it reads bricks this plan may evict. Heartbeats go on meanwhile.
+    if (frame_ && frame_->launched && !frame_->projected)
+      while (frame_->projection.wait_for(std::chrono::milliseconds(50)) != std::future_status::ready)
+        keep_alive();
     frame_.reset();
     auto f = std::make_unique<Frame>();
     f->id = plan.frame_id();
@@ -280,10 +287,9 @@ class Worker {
     if (t.brick() < 0 || t.brick() >= int(v.bricks().size()) || t.to_worker() < 0 ||
         t.to_worker() >= f.plan.tile_endpoints_size())
       return;
-    if (Status st = v.load(t.brick()); !st.ok()) {  // the plan says it holds it; make it so
-      log(kName, "error", (long long)f.id, id_, st.message());
-      return;
-    }
+    // A brick this worker holds but has never read stays unsent: the receiver reads it from the
+    // dataset file itself, as fast as this worker would, and this thread stays free.
+    if (!v.resident(t.brick())) return;
     pb::PeerMessage m;
     auto* b = m.mutable_brick_transfer();
     b->set_frame_id(f.id);
@@ -312,11 +318,11 @@ class Worker {
   }
 
   // Projection starts once every awaited brick is here; a sender that does not deliver within
-  // two seconds is replaced by the dataset file.
+  // kAwaitMs is replaced by the dataset file.
   void launch_if_ready() {
     Frame& f = *frame_;
     if (f.launched) return;
-    if (!f.awaiting.empty() && now_ms() - f.started_ms < 2000) return;
+    if (!f.awaiting.empty() && now_ms() - f.started_ms < kAwaitMs) return;
     if (!f.awaiting.empty())
       log(kName, "warning", (long long)f.id, id_,
           std::to_string(f.awaiting.size()) + " bricks did not arrive (brick " +
