@@ -524,15 +524,7 @@ class Coordinator {
 }  // namespace
 
 int run_coordinator(const CoordinatorOptions& options, const std::atomic<bool>& stop) {
-  return with_curve_keys(kName, options.curve_key, [&](const CurveKeys* keys) {
-    try {
-      Coordinator c(options, keys, stop);
-      return c.run();
-    } catch (const zmq::error_t& e) {
-      log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
-      return 1;
-    }
-  });
+  return run_process<Coordinator>(kName, options, stop);
 }
 
 }  // namespace ra

@@ -37,6 +37,21 @@ int with_curve_keys(const char* process, const std::string& path, Serve serve) {
   return serve(&*keys);
 }
 
+// A cluster process's main: its object made with the CURVE keys (if any) and run, a ZeroMQ
+// failure logged as one line and exit status 1.
+template <class Process, class Options>
+int run_process(const char* name, const Options& options, const std::atomic<bool>& stop) {
+  return with_curve_keys(name, options.curve_key, [&](const CurveKeys* keys) {
+    try {
+      Process p(options, keys, stop);
+      return p.run();
+    } catch (const zmq::error_t& e) {
+      log(name, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
+      return 1;
+    }
+  });
+}
+
 void curve_server(zmq::socket_t& s, const CurveKeys& keys);
 void curve_client(zmq::socket_t& s, const CurveKeys& keys);
 

@@ -464,15 +464,7 @@ class Worker {
 }  // namespace
 
 int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
-  return with_curve_keys(kName, options.curve_key, [&](const CurveKeys* keys) {
-    try {
-      Worker w(options, keys, stop);
-      return w.run();
-    } catch (const zmq::error_t& e) {
-      log(kName, "error", -1, -1, std::string("ZeroMQ: ") + e.what());
-      return 1;
-    }
-  });
+  return run_process<Worker>(kName, options, stop);
 }
 
 }  // namespace ra

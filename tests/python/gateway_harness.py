@@ -2,6 +2,7 @@
 its sessions: shared by the gateway tests and the gateway benchmark."""
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -76,6 +77,19 @@ class Gateway:
 
     def post(self, path, json=None, **kw):
         return httpx.post(self.url + path, json=json, timeout=60, **kw)
+
+
+@contextlib.contextmanager
+def cluster_and_gateway(work: Path, workers: int):
+    """A real cluster over the CT head and a gateway in front of it, stopped after."""
+    from test_cluster import Cluster
+    cluster = Cluster(work, workers=workers)
+    gateway = Gateway(work, cluster.url, cluster.data)
+    try:
+        yield cluster, gateway
+    finally:
+        gateway.stop()
+        cluster.stop()
 
 
 class Live:

@@ -17,7 +17,7 @@ import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed
 
-from gateway_harness import Gateway, Live, camera, free_port, rpb, spb
+from gateway_harness import Gateway, Live, camera, cluster_and_gateway, free_port, rpb, spb
 from test_cluster import BIN, ENV, Cluster, SplitCluster, ct_head
 
 CT_CENTRE = (122.02, 122.02, 80.25)
@@ -25,12 +25,8 @@ CT_CENTRE = (122.02, 122.02, 80.25)
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    work = tmp_path_factory.mktemp("gateway")
-    cluster = Cluster(work, workers=2)
-    gateway = Gateway(work, cluster.url, cluster.data)
-    yield cluster, gateway
-    gateway.stop()
-    cluster.stop()
+    with cluster_and_gateway(tmp_path_factory.mktemp("gateway"), workers=2) as s:
+        yield s
 
 
 @pytest.fixture

@@ -504,15 +504,10 @@ def test_interrupted_run_leaves_nothing(tmp_path_factory, stage, sig):
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    from gateway_harness import Gateway
-    from test_cluster import Cluster
+    from gateway_harness import cluster_and_gateway
 
-    work = tmp_path_factory.mktemp("ingest_gateway")
-    cluster = Cluster(work, workers=1)
-    gateway = Gateway(work, cluster.url, cluster.data)
-    yield cluster, gateway
-    gateway.stop()
-    cluster.stop()
+    with cluster_and_gateway(tmp_path_factory.mktemp("ingest_gateway"), workers=1) as s:
+        yield s
 
 
 def wait_for(gw, location: str, timeout=60) -> dict:
