@@ -266,6 +266,17 @@ class Coordinator {
     tf_order_.push_back(key);
   }
 
+  // The dataset's largest brick and the smallest memory budget among `workers` (0: none is set).
+  std::pair<int64_t, int64_t> brick_and_budget(const Dataset& d,
+                                               const std::vector<std::string>& workers) {
+    int64_t brick_bytes = 1, budget = 0;
+    for (const Brick& b : d.volume->bricks())
+      brick_bytes = std::max<int64_t>(brick_bytes, int64_t(d.volume->brick_bytes(b)));
+    for (const std::string& id : workers)
+      if (int64_t w = links_[id].memory_budget; w > 0) budget = budget > 0 ? std::min(budget, w) : w;
+    return {brick_bytes, budget};
+  }
+
   // The replication factor the workers' memory budgets allow (§6.2: the caches together hold
   // R x B copies): each worker has brick_slots(budget, largest brick) slots, the smallest budget
   // for all.
@@ -273,13 +284,9 @@ class Coordinator {
   Result<double> replication(const Dataset& d, const std::vector<std::string>& workers) {
     const int n = int(workers.size()), bricks = int(d.volume->bricks().size());
     double r = std::clamp(o_.replication, 1.0, double(n));
-    int64_t brick_bytes = 1, slots = std::numeric_limits<int64_t>::max();
-    for (const Brick& b : d.volume->bricks())
-      brick_bytes = std::max<int64_t>(brick_bytes, int64_t(d.volume->brick_bytes(b)));
-    for (const std::string& id : workers)
-      if (int64_t budget = links_[id].memory_budget; budget > 0)
-        slots = std::min(slots, brick_slots(budget, brick_bytes));
-    if (slots == std::numeric_limits<int64_t>::max()) return r;
+    auto [brick_bytes, budget] = brick_and_budget(d, workers);
+    if (budget == 0) return r;
+    const int64_t slots = brick_slots(budget, brick_bytes);
     if (slots * n < bricks)
       return Status::error("the dataset's " + std::to_string(bricks) + " bricks of up to " +
                            std::to_string(brick_bytes >> 10) + " KiB do not fit in " +
@@ -341,6 +348,8 @@ class Coordinator {
         return;
       }
       d->holdings = *initial_placement(int(d->volume->bricks().size()), n, *r);
+      auto [brick_bytes, budget] = brick_and_budget(*d, f->workers);
+      d->holdings.transit = budget > 0 ? int(transit_slots(budget, brick_bytes)) : 0;
       d->placed_on = f->workers;
       d->cost.clear();
     }

@@ -209,5 +209,35 @@ TEST(ClusterFrame, WorkersLoadOnlyTheirBricks) {
   EXPECT_FALSE(part.render(c, tf(), s, img).ok());
 }
 
+// Bricks never measured (newly in view) are estimated from their footprints at the time per pixel
+// of the bricks measured, so the two kinds of estimate are in the same unit.
+TEST(ClusterFrame, UnmeasuredBricksCostAtTheMeasuredTimePerPixel) {
+  auto v = make_synthetic("blobs:48");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume volume(*v, 12);
+  Renderer r(volume);
+  RenderSettings s;
+  s.width = 64;
+  s.height = 48;
+  auto fp = r.footprints(orbit_camera(volume_box(v->dims, v->spacing), 25, 15, 1.5f), tf(), s);
+  ASSERT_TRUE(fp.ok());
+  std::vector<double> cost(volume.bricks().size(), 0);
+  double measured = 0, measured_area = 0, unmeasured_area = 0;
+  for (size_t i = 0; i < fp->front_to_back.size(); ++i) {
+    int b = fp->front_to_back[i];
+    double area = double(fp->rect[b].width()) * fp->rect[b].height();
+    if (i % 2 == 0 && area > 0) {
+      cost[b] = 1000 * area * double(1 + i % 3);  // 1000 to 3000 ns a pixel
+      measured += cost[b], measured_area += area;
+    } else {
+      unmeasured_area += area;
+    }
+  }
+  Holdings h = *initial_placement(int(volume.bricks().size()), 2, 1.0);
+  FramePlan plan = plan_frame(*fp, s.width, s.height, cost, h, 0.5);
+  double work = plan.assignment.work[0] + plan.assignment.work[1];
+  EXPECT_NEAR(work, measured + unmeasured_area * measured / measured_area, 1e-6 * work);
+}
+
 }  // namespace
 }  // namespace ra

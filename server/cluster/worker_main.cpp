@@ -1,4 +1,6 @@
 // rendasunder-worker: options in, run_worker out.
+#include <malloc.h>
+
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -33,6 +35,10 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
+  // Bricks in transit and tile batches are buffers of a megabyte or so, made and freed every frame.
+  // A fixed mmap threshold gives each its own pages, returned when it is freed; glibc's sliding
+  // threshold would put them on the heap after the first free, where they fragment and stay.
+  mallopt(M_MMAP_THRESHOLD, 256 << 10);
   ra::stop_on_signals();
   return ra::run_worker(o, ra::stop_flag());
 }

@@ -70,7 +70,13 @@ Assignment balance_load(const std::vector<BrickDemand>& demand, Holdings& h, dou
       if (allowed(w) && (best < 0 || out.work[w] < out.work[best])) best = w;
     return best;
   };
-  std::vector<int> sent(workers, 0);
+  std::vector<int> sent(workers, 0), moved(workers, 0);  // moved: sent or received
+  auto may_move = [&](int w, int n) { return h.transit == 0 || moved[w] + n <= h.transit; };
+  auto move = [&](int brick, int from, int to) {
+    out.transfers.push_back({brick, from, to});
+    h.held[to][brick] = 1;
+    ++moved[from], ++moved[to];
+  };
   std::vector<std::vector<uint8_t>> projecting(workers, std::vector<uint8_t>(bricks, 0));
   for (int b : order) {
     const double cost = demand[b].cost;
@@ -93,12 +99,14 @@ Assignment balance_load(const std::vector<BrickDemand>& demand, Holdings& h, dou
       }
     }
     if (!holds(chosen)) {
-      // Fair choice of sender among the holders: the one that has sent the fewest so far.
+      RA_CHECK(h.copies(b) >= 1);  // at least one copy of every brick exists at all times
+      // Fair choice of sender among the holders that may still send: the one that has sent the
+      // fewest so far.
       int from = -1;
       for (int w = 0; w < workers; ++w)
-        if (h.held[w][b] && (from < 0 || sent[w] < sent[from])) from = w;
-      RA_CHECK(from >= 0);  // at least one copy of every brick exists at all times
-      if (h.used(chosen) >= h.slots) {
+        if (h.held[w][b] && may_move(w, 1) && (from < 0 || sent[w] < sent[from])) from = w;
+      bool moves = from >= 0 && may_move(chosen, 1);
+      if (moves && h.used(chosen) >= h.slots) {
         // Make room: a brick the receiver does not project this frame and that has another copy.
         // The cheapest goes first: it is the least likely to be wanted here again.
         int victim = -1;
@@ -109,7 +117,7 @@ Assignment balance_load(const std::vector<BrickDemand>& demand, Holdings& h, dou
         if (victim >= 0) {
           h.held[chosen][victim] = 0;
           out.evictions.push_back({chosen, victim});
-        } else {
+        } else if (may_move(chosen, 2) && may_move(from, 2)) {
           // Every brick here is a last copy (replication 1 with full caches): swap one the
           // receiver does not project for this one, so both stay full and each brick keeps a copy.
           int swap = -1;
@@ -117,23 +125,24 @@ Assignment balance_load(const std::vector<BrickDemand>& demand, Holdings& h, dou
             if (h.held[chosen][v] && !projecting[chosen][v] && !h.held[from][v] &&
                 (swap < 0 || demand[v].cost < demand[swap].cost))
               swap = v;
-          if (swap < 0) {
-            // Nothing may go: keep the brick with a holder rather than lose a last copy.
-            chosen = least_loaded([&](int w) { return h.held[w][b] != 0; });
-          } else {
-            out.transfers.push_back({swap, chosen, from});
+          if (swap >= 0) {
+            move(swap, chosen, from);
+            h.held[chosen][swap] = 0;
+            h.held[from][b] = 0;
             out.evictions.push_back({chosen, swap});
             out.evictions.push_back({from, b});
-            h.held[chosen][swap] = 0;
-            h.held[from][swap] = 1;
-            h.held[from][b] = 0;
           }
+          moves = swap >= 0;
+        } else {
+          moves = false;
         }
       }
-      if (!h.held[chosen][b]) {
-        h.held[chosen][b] = 1;
+      if (moves) {
+        move(b, from, chosen);
         ++sent[from];
-        out.transfers.push_back({b, from, chosen});
+      } else {
+        // Nothing may go, or no more this frame: the brick stays with a holder.
+        chosen = least_loaded([&](int w) { return h.held[w][b] != 0; });
       }
     }
     out.worker[b] = chosen;

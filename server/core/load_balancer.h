@@ -4,6 +4,7 @@
 // evictions that make room out. No sockets and no clocks, so it is tested and replayed offline.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -15,7 +16,8 @@ namespace ra {
 // Which worker holds which brick. There is no master copy: any copy serves (§6.2).
 struct Holdings {
   int workers = 0;
-  int slots = 0;  // cache slots per worker
+  int slots = 0;    // cache slots per worker
+  int transit = 0;  // bricks a worker may send or receive in one frame; 0: no limit
   std::vector<std::vector<uint8_t>> held;  // held[w][b]
 
   int bricks() const { return held.empty() ? 0 : int(held[0].size()); }
@@ -27,6 +29,12 @@ struct Holdings {
 // the frame's working memory (rays, tiles, bricks in transit).
 inline int64_t brick_slots(int64_t budget_bytes, int64_t brick_bytes) {
   return budget_bytes / 4 * 3 / brick_bytes;
+}
+
+// Bricks a worker may have in transit in one frame, sent and received together: half of the
+// working memory that brick_slots leaves, so moving bricks never takes a worker past its budget.
+inline int64_t transit_slots(int64_t budget_bytes, int64_t brick_bytes) {
+  return std::max<int64_t>(1, budget_bytes / 8 / brick_bytes);
 }
 
 // Initial placement: round-robin, then with replication factor R > 1 the caches are filled with
@@ -63,7 +71,9 @@ struct Assignment {
 //  3. else the least-loaded worker (a holder among equals), which then receives the brick from a
 //     holder chosen fairly (the one that has sent the fewest bricks this frame), evicting a brick
 //     it is not projecting of which another copy remains; where every brick it holds is a last
-//     copy (replication 1), it swaps one of them with the sender instead.
+//     copy (replication 1), it swaps one of them with the sender instead. Once the receiver or
+//     every holder has spent the frame's transit slots, the brick stays with its least-loaded
+//     holder: the costliest bricks move first, and the rest wait for the next frames.
 // Bricks with zero cost and no compositor are not assigned. `holdings` is updated in place with
 // the transfers and evictions, so the next frame starts from the new caches. Workers carry out
 // their transfers (send) before their evictions, so a brick may be sent and dropped in one frame.

@@ -143,6 +143,52 @@ TEST(LoadBalancer, SendersAreChosenFairly) {
   EXPECT_LE(std::abs(from0 - from1), 1);
 }
 
+// A worker sends and receives at most `transit` bricks a frame; the costliest move first, the rest
+// stay with their holders, and the next frames move more.
+TEST(LoadBalancer, TransitSlotsCapTheBricksMovedInAFrame) {
+  Holdings h;
+  h.workers = 2;
+  h.slots = 8;
+  h.transit = 2;
+  h.held = {{1, 1, 1, 1, 1, 1, 1, 1}, {0, 0, 0, 0, 0, 0, 0, 0}};
+  std::vector<BrickDemand> d(8);
+  for (int b = 0; b < 8; ++b) d[b] = {double(8 - b), {0}};  // brick 0 the costliest
+  Assignment a = balance_load(d, h, 0.95);
+  ASSERT_EQ(a.transfers.size(), 2u);
+  EXPECT_EQ(a.transfers[0].brick, 2);  // bricks 0 and 1 fill worker 0 up to the limit first
+  for (int b = 0; b < 8; ++b) EXPECT_TRUE(h.held[a.worker[b]][b]);
+  EXPECT_LT(a.estimated_balance, 0.95);
+  // Over frames of the same demand, the balance reaches the threshold.
+  for (int frame = 0; frame < 4 && a.estimated_balance < 0.95; ++frame) a = balance_load(d, h, 0.95);
+  EXPECT_GE(a.estimated_balance, 0.95 - 1e-9);
+}
+
+// With replication 1 and full caches every move is a swap, two bricks in transit on each side.
+TEST(LoadBalancer, SwapsCountTwiceAgainstTransit) {
+  std::mt19937 rng(5);
+  for (int transit : {1, 2, 5}) {
+    auto h = initial_placement(60, 3, 1.0);
+    ASSERT_TRUE(h.ok());
+    h->transit = transit;
+    for (int frame = 0; frame < 30; ++frame) {
+      std::vector<BrickDemand> d(60);
+      std::uniform_real_distribution<double> u(0.5, 2);
+      for (int b = 0; b < 60; ++b) d[b] = {std::abs(b - frame * 2 % 60) < 12 ? u(rng) : 0, {0}};
+      Assignment a = balance_load(d, *h, 0.95);
+      std::vector<int> moved(3, 0);
+      for (const Transfer& t : a.transfers) ++moved[t.from], ++moved[t.to];
+      for (int w = 0; w < 3; ++w) {
+        ASSERT_LE(moved[w], transit) << "worker " << w << ", frame " << frame;
+        ASSERT_LE(h->used(w), h->slots);
+      }
+      for (int b = 0; b < 60; ++b) {
+        ASSERT_GE(h->copies(b), 1);
+        if (a.worker[b] >= 0) ASSERT_TRUE(h->held[a.worker[b]][b]);
+      }
+    }
+  }
+}
+
 // Bricks sampled from a coarse level go to whoever balances best and never move.
 TEST(LoadBalancer, BricksAnyWorkerReadsNeverMove) {
   auto h = initial_placement(8, 2, 1.0);

@@ -9,6 +9,7 @@ import re
 import signal
 import socket
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -166,6 +167,65 @@ def test_memory_budgets_bound_the_caches(tmp_path):
                             "--data", str(c.data), "--timeout", "10", "--size", "64x48", "--out",
                             str(split / "none.ppm")], capture_output=True, text=True, env=ENV)
         assert r.returncode != 0 and "do not fit in 3 workers' memory budgets (2 slots each)" in r.stderr
+    finally:
+        c.stop()
+
+
+def anonymous_resident(pid):
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("RssAnon:"):
+            return int(line.split()[1]) * 1024
+    return 0
+
+
+@pytest.mark.skipif("asan" in os.environ.get("RENDASUNDER_BUILD", ""),
+                    reason="AddressSanitizer keeps freed memory in quarantine")
+def test_workers_keep_their_budget_while_bricks_move(tmp_path):
+    # A 384^3 volume is 64 bricks of 99^3 bytes; three workers of 32 MiB have 25 slots each (75
+    # for 64 bricks: full caches, so moves are swaps) and 4 bricks of transit a frame. Close views
+    # at threshold 0.95 move bricks every frame; no worker's memory may grow by more than its
+    # budget, sampled all along, not only at the end.
+    n, budget = 384, 32 << 20
+    data = tmp_path / "data"
+    (data / "vol").mkdir(parents=True)
+    rng = __import__("numpy").random.default_rng(4)
+    volume = rng.integers(0, 256, (n, n, n), dtype="uint8")  # every brick costs, none is empty
+    (data / "vol" / "vol.raw").write_bytes(volume.tobytes())
+    (data / "vol" / "meta.json").write_text(json.dumps(
+        {"name": "vol", "raw_file": "vol.raw", "dims": [n, n, n], "dtype": "uint8",
+         "spacing_mm": [1, 1, 1]}))
+    c = Cluster(tmp_path, workers=3, threshold=0.95, memory_budget=budget, renders=False)
+    try:
+        pids = c.worker_pids()
+        assert len(pids) == 3
+        baseline = {pid: anonymous_resident(pid) for pid in pids}
+        peak = dict(baseline)
+        done = threading.Event()
+
+        def sample():
+            while not done.wait(0.02):
+                for pid in pids:
+                    peak[pid] = max(peak[pid], anonymous_resident(pid))
+
+        sampler = threading.Thread(target=sample)
+        sampler.start()
+        moved = 0
+        try:
+            for i, cam in enumerate(cameras(16, seed=9)):
+                r = subprocess.run(
+                    [str(BIN / "rendasunder-render"), "--coordinator", c.url, "--dataset", "vol",
+                     "--data", str(data), "--tf", "grayscale", "--timeout", "60", "--stats",
+                     "--size", "160x120", "--out", str(tmp_path / f"m{i}.ppm"), *map(str, cam)],
+                    capture_output=True, text=True, env=ENV, timeout=120)
+                assert r.returncode == 0, r.stderr
+                moved += json.loads(r.stdout.splitlines()[-1])["bricks_moved"]
+        finally:
+            done.set()
+            sampler.join()
+        assert moved > 0, "no bricks moved: the test shows nothing"
+        for pid in pids:
+            grown = peak[pid] - baseline[pid]
+            assert grown <= budget, f"worker {pid} grew by {grown >> 20} MiB, budget {budget >> 20} MiB"
     finally:
         c.stop()
 
