@@ -441,7 +441,8 @@ class Coordinator {
     Dataset& d = datasets_.at(frame_->request.request.dataset);
     if (d.cost.size() != d.volume->bricks().size()) d.cost.assign(d.volume->bricks().size(), 0);
     for (int i = 0; i < r.bricks_size() && i < r.brick_cost_ns_size(); ++i)
-      if (r.bricks(i) >= 0 && r.bricks(i) < int(d.cost.size())) d.cost[r.bricks(i)] = r.brick_cost_ns(i);
+      if (int b = r.bricks(i); b >= 0 && b < int(d.cost.size()))
+        d.cost[b] = full_resolution_cost(r.brick_cost_ns(i), frame_->plan.level[b]);
     FrameStats s = frame_stats_from_proto(r.stats());
     frame_->stats.samples += s.samples;
     frame_->stats.samples_skipped += s.samples_skipped;

@@ -120,21 +120,25 @@ FramePlan plan_frame(const Renderer::Footprints& fp, int width, int height,
   plan.front_to_back = fp.front_to_back;
   plan.rank.assign(bricks, -1);
   for (size_t i = 0; i < fp.front_to_back.size(); ++i) plan.rank[fp.front_to_back[i]] = int(i);
-  // Frame coherence (§2.1.5): last frame's cost predicts this one's; a brick never measured
-  // costs in proportion to its footprint, at the time per pixel of the bricks measured.
+  plan.level = fp.level;
+  plan.level.resize(bricks, 0);
+  // Frame coherence (§2.1.5): last frame's cost predicts this one's, at this frame's level; a
+  // brick never measured costs in proportion to its footprint, at the time per pixel of the
+  // bricks measured.
   auto measured = [&](int b) { return b < int(last_cost.size()) && last_cost[b] > 0; };
+  auto predicted = [&](int b) { return std::ldexp(last_cost[b], -plan.level[b]); };
   auto area = [&](int b) { return double(fp.rect[b].width()) * fp.rect[b].height(); };
   double measured_cost = 0, measured_area = 0;
   for (int b : fp.front_to_back)
-    if (measured(b)) measured_cost += last_cost[b], measured_area += area(b);
+    if (measured(b)) measured_cost += predicted(b), measured_area += area(b);
   const double per_pixel = measured_area > 0 ? measured_cost / measured_area : 1;
   std::vector<BrickDemand> demand(bricks);
   for (int b : fp.front_to_back) {
     const PixelRect& r = fp.rect[b];
-    demand[b].cost = measured(b) ? last_cost[b] : area(b) * per_pixel;
+    demand[b].cost = measured(b) ? predicted(b) : area(b) * per_pixel;
     for (int w = 0; w < workers; ++w)
       if (!intersect(r, plan.regions[w]).empty()) demand[b].compositors.push_back(w);
-    demand[b].anywhere = b < int(fp.level.size()) && fp.level[b] > 0;
+    demand[b].anywhere = plan.level[b] > 0;
   }
   plan.assignment = balance_load(demand, holdings, threshold);
   plan.projects.assign(workers, {});

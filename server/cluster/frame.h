@@ -3,6 +3,8 @@
 // region. The ZeroMQ processes call these; the tests run them in one process.
 #pragma once
 
+#include <cmath>
+
 #include <cstdint>
 #include <vector>
 
@@ -21,12 +23,18 @@ struct FramePlan {
   std::vector<int> rank;           // rank[b]: position of brick b in front_to_back, -1 if none
   Assignment assignment;           // who projects which brick, transfers, evictions
   std::vector<std::vector<int>> projects;  // projects[w]: bricks worker w projects
+  std::vector<uint8_t> level;      // level[b]: the resolution level brick b is sampled from
 };
 
+// A brick's measured cost in full-resolution terms: level k takes 2^k times the step, so half
+// the samples per level on the same rays. `last_cost` below is in these terms.
+inline double full_resolution_cost(double ns, int level) { return std::ldexp(ns, level); }
+
 // The coordinator's plan (§6.2): footprints and visibility order, regions, each brick's estimated
-// cost (last frame's measured cost where there is one, else its footprint's area), and the
-// three-tier assignment. `holdings` is updated with the planned transfers and evictions. Bricks
-// sampled from a coarser level move nowhere: every worker reads those from the brick store.
+// cost (last frame's measured cost at this frame's level where there is one, else its
+// footprint's area at the measured bricks' time per pixel), and the three-tier assignment.
+// `holdings` is updated with the planned transfers and evictions. Bricks sampled from a coarser
+// level move nowhere: every worker reads those from the brick store.
 FramePlan plan_frame(const Renderer::Footprints& footprints, int width, int height,
                      const std::vector<double>& last_cost, Holdings& holdings, double threshold);
 

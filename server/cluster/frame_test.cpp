@@ -209,34 +209,40 @@ TEST(ClusterFrame, WorkersLoadOnlyTheirBricks) {
   EXPECT_FALSE(part.render(c, tf(), s, img).ok());
 }
 
-// Bricks never measured (newly in view) are estimated from their footprints at the time per pixel
+// A brick's last cost predicts this frame's at this frame's level (half the samples a level);
+// bricks never measured (newly in view) are estimated from their footprints at the time per pixel
 // of the bricks measured, so the two kinds of estimate are in the same unit.
-TEST(ClusterFrame, UnmeasuredBricksCostAtTheMeasuredTimePerPixel) {
-  auto v = make_synthetic("blobs:48");
+TEST(ClusterFrame, CostEstimatesFollowLevelsAndMeasuredTimePerPixel) {
+  auto v = make_synthetic("blobs:128");
   ASSERT_TRUE(v.ok());
-  BrickedVolume volume(*v, 12);
+  BrickedVolume volume(*v, 32, 3);
   Renderer r(volume);
   RenderSettings s;
-  s.width = 64;
-  s.height = 48;
-  auto fp = r.footprints(orbit_camera(volume_box(v->dims, v->spacing), 25, 15, 1.5f), tf(), s);
+  s.width = 96;
+  s.height = 72;
+  s.multiresolution = true;
+  auto fp = r.footprints(orbit_camera(volume_box(v->dims, v->spacing), 30, 20, 6), tf(), s);
   ASSERT_TRUE(fp.ok());
   std::vector<double> cost(volume.bricks().size(), 0);
-  double measured = 0, measured_area = 0, unmeasured_area = 0;
+  double predicted = 0, predicted_area = 0, unmeasured_area = 0;
+  int coarse = 0;
   for (size_t i = 0; i < fp->front_to_back.size(); ++i) {
     int b = fp->front_to_back[i];
     double area = double(fp->rect[b].width()) * fp->rect[b].height();
+    coarse += fp->level[b] > 0;
     if (i % 2 == 0 && area > 0) {
-      cost[b] = 1000 * area * double(1 + i % 3);  // 1000 to 3000 ns a pixel
-      measured += cost[b], measured_area += area;
+      cost[b] = full_resolution_cost(1000 * area * double(1 + i % 3), fp->level[b]);
+      predicted += 1000 * area * double(1 + i % 3), predicted_area += area;
     } else {
       unmeasured_area += area;
     }
   }
+  ASSERT_GT(coarse, 0) << "the far view samples no coarser level";
   Holdings h = *initial_placement(int(volume.bricks().size()), 2, 1.0);
   FramePlan plan = plan_frame(*fp, s.width, s.height, cost, h, 0.5);
+  EXPECT_EQ(plan.level, fp->level);
   double work = plan.assignment.work[0] + plan.assignment.work[1];
-  EXPECT_NEAR(work, measured + unmeasured_area * measured / measured_area, 1e-6 * work);
+  EXPECT_NEAR(work, predicted + unmeasured_area * predicted / predicted_area, 1e-6 * work);
 }
 
 }  // namespace
