@@ -37,7 +37,7 @@ struct Dataset {
   std::unique_ptr<Renderer> renderer;     // footprints and the finishing step
   Holdings holdings;
   std::vector<std::string> placed_on;     // the worker identities `holdings` refers to
-  std::vector<double> cost;
+  BrickHistory history;
 };
 
 struct Pending {
@@ -351,14 +351,14 @@ class Coordinator {
       auto [brick_bytes, budget] = brick_and_budget(*d, f->workers);
       d->holdings.transit = budget > 0 ? int(transit_slots(budget, brick_bytes)) : 0;
       d->placed_on = f->workers;
-      d->cost.clear();
+      d->history = {};
     }
     auto fp = d->renderer->footprints(req.camera, tf->second, req.settings);
     if (!fp.ok()) {
       reply_error(p.client, req.request_id, pb::ERROR_CODE_INVALID_REQUEST, fp.message());
       return;
     }
-    f->plan = plan_frame(*fp, req.settings.width, req.settings.height, d->cost, d->holdings,
+    f->plan = plan_frame(*fp, req.settings.width, req.settings.height, d->history, d->holdings,
                          o_.lb_threshold);
     for (int b : f->plan.front_to_back)
       if (f->plan.assignment.worker[b] >= 0)
@@ -439,10 +439,10 @@ class Coordinator {
     std::memcpy(halves.data(), r.rgba().data(), halves.size() * 2);
     frame_->received[w] = true;
     Dataset& d = datasets_.at(frame_->request.request.dataset);
-    if (d.cost.size() != d.volume->bricks().size()) d.cost.assign(d.volume->bricks().size(), 0);
+    std::vector<double>& cost = d.history.cost;  // sized by the plan
     for (int i = 0; i < r.bricks_size() && i < r.brick_cost_ns_size(); ++i)
-      if (int b = r.bricks(i); b >= 0 && b < int(d.cost.size()))
-        d.cost[b] = full_resolution_cost(r.brick_cost_ns(i), frame_->plan.level[b]);
+      if (int b = r.bricks(i); b >= 0 && b < int(cost.size()))
+        cost[b] = full_resolution_cost(r.brick_cost_ns(i), frame_->plan.level[b]);
     FrameStats s = frame_stats_from_proto(r.stats());
     frame_->stats.samples += s.samples;
     frame_->stats.samples_skipped += s.samples_skipped;

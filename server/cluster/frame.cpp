@@ -113,7 +113,7 @@ std::vector<PixelRect> composition_regions(int width, int height, int workers) {
 }
 
 FramePlan plan_frame(const Renderer::Footprints& fp, int width, int height,
-                     const std::vector<double>& last_cost, Holdings& holdings, double threshold) {
+                     BrickHistory& history, Holdings& holdings, double threshold) {
   const int bricks = int(fp.rect.size()), workers = holdings.workers;
   FramePlan plan;
   plan.regions = composition_regions(width, height, workers);
@@ -125,8 +125,11 @@ FramePlan plan_frame(const Renderer::Footprints& fp, int width, int height,
   // Frame coherence (§2.1.5): last frame's cost predicts this one's, at this frame's level; a
   // brick never measured costs in proportion to its footprint, at the time per pixel of the
   // bricks measured.
-  auto measured = [&](int b) { return b < int(last_cost.size()) && last_cost[b] > 0; };
-  auto predicted = [&](int b) { return std::ldexp(last_cost[b], -plan.level[b]); };
+  history.cost.resize(bricks, 0);
+  history.reader.resize(bricks, -1);
+  history.level.resize(bricks, 0);
+  auto measured = [&](int b) { return history.cost[b] > 0; };
+  auto predicted = [&](int b) { return std::ldexp(history.cost[b], -plan.level[b]); };
   auto area = [&](int b) { return double(fp.rect[b].width()) * fp.rect[b].height(); };
   double measured_cost = 0, measured_area = 0;
   for (int b : fp.front_to_back)
@@ -139,8 +142,14 @@ FramePlan plan_frame(const Renderer::Footprints& fp, int width, int height,
     for (int w = 0; w < workers; ++w)
       if (!intersect(r, plan.regions[w]).empty()) demand[b].compositors.push_back(w);
     demand[b].anywhere = plan.level[b] > 0;
+    if (demand[b].anywhere && history.level[b] == plan.level[b]) demand[b].reader = history.reader[b];
   }
   plan.assignment = balance_load(demand, holdings, threshold);
+  for (int b = 0; b < bricks; ++b) {
+    const bool coarse = plan.level[b] > 0 && plan.assignment.worker[b] >= 0;
+    history.reader[b] = coarse ? plan.assignment.worker[b] : -1;
+    history.level[b] = coarse ? plan.level[b] : 0;
+  }
   plan.projects.assign(workers, {});
   for (int b = 0; b < bricks; ++b)
     if (plan.assignment.worker[b] >= 0) plan.projects[plan.assignment.worker[b]].push_back(b);

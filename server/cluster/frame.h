@@ -27,16 +27,24 @@ struct FramePlan {
 };
 
 // A brick's measured cost in full-resolution terms: level k takes 2^k times the step, so half
-// the samples per level on the same rays. `last_cost` below is in these terms.
+// the samples per level on the same rays. BrickHistory::cost is in these terms.
 inline double full_resolution_cost(double ns, int level) { return std::ldexp(ns, level); }
+
+// What the frames before tell the planner about each brick.
+struct BrickHistory {
+  std::vector<double> cost;     // the last measured cost, full-resolution terms; 0: never measured
+  std::vector<int> reader;      // the worker that last projected it from a coarser level, -1: none
+  std::vector<uint8_t> level;   // that level (a worker keeps the brick while its level holds)
+};
 
 // The coordinator's plan (§6.2): footprints and visibility order, regions, each brick's estimated
 // cost (last frame's measured cost at this frame's level where there is one, else its
 // footprint's area at the measured bricks' time per pixel), and the three-tier assignment.
 // `holdings` is updated with the planned transfers and evictions. Bricks sampled from a coarser
-// level move nowhere: every worker reads those from the brick store.
+// level move nowhere: every worker reads those from the brick store, and the one that read a
+// brick at this level last keeps it while the balance allows; `history` records the readers.
 FramePlan plan_frame(const Renderer::Footprints& footprints, int width, int height,
-                     const std::vector<double>& last_cost, Holdings& holdings, double threshold);
+                     BrickHistory& history, Holdings& holdings, double threshold);
 
 // A piece of a tile as it travels to a compositing worker: its non-empty part within one
 // region, premultiplied RGBA in half precision (8 bytes a pixel: compositing 500 of them shows no

@@ -19,7 +19,7 @@ struct Cluster {
   Renderer coordinator;
   std::vector<std::unique_ptr<Renderer>> workers;
   Holdings holdings;
-  std::vector<double> cost;
+  BrickHistory history;
   int transfers = 0;
 
   Cluster(const BrickedVolume& v, int n, double replication) : volume(v), coordinator(v) {
@@ -31,17 +31,17 @@ struct Cluster {
                double threshold) {
     auto fp = coordinator.footprints(c, tf, s);
     RA_CHECK(fp.ok());
-    FramePlan plan = plan_frame(*fp, s.width, s.height, cost, holdings, threshold);
+    FramePlan plan = plan_frame(*fp, s.width, s.height, history, holdings, threshold);
     transfers += int(plan.assignment.transfers.size());
     const int n = int(workers.size());
     std::vector<std::vector<TilePiece>> inbox(n);
-    cost.assign(volume.bricks().size(), 0);
+    history.cost.assign(volume.bricks().size(), 0);
     for (int w = 0; w < n; ++w) {
       for (int b : plan.projects[w]) RA_CHECK(holdings.held[w][b]);  // only bricks it holds
       std::vector<BrickTile> tiles;
       RA_CHECK(workers[w]->project(c, tf, s, plan.projects[w], tiles).ok());
       for (const BrickTile& t : tiles) {
-        cost[t.brick] = t.cost_ns;
+        history.cost[t.brick] = full_resolution_cost(t.cost_ns, plan.level[t.brick]);
         std::vector<TilePiece> pieces = split_tile(t, plan.regions, s.mode);
         for (int to = 0; to < n; ++to)
           if (!pieces[to].rgba.empty()) inbox[to].push_back(std::move(pieces[to]));
@@ -239,10 +239,17 @@ TEST(ClusterFrame, CostEstimatesFollowLevelsAndMeasuredTimePerPixel) {
   }
   ASSERT_GT(coarse, 0) << "the far view samples no coarser level";
   Holdings h = *initial_placement(int(volume.bricks().size()), 2, 1.0);
-  FramePlan plan = plan_frame(*fp, s.width, s.height, cost, h, 0.5);
+  BrickHistory history{cost, {}, {}};
+  FramePlan plan = plan_frame(*fp, s.width, s.height, history, h, 0.5);
   EXPECT_EQ(plan.level, fp->level);
   double work = plan.assignment.work[0] + plan.assignment.work[1];
   EXPECT_NEAR(work, predicted + unmeasured_area * predicted / predicted_area, 1e-6 * work);
+  // The same view again: each coarse brick stays with the worker that has read it.
+  FramePlan again = plan_frame(*fp, s.width, s.height, history, h, 0.5);
+  for (int b : fp->front_to_back)
+    if (fp->level[b] > 0) {
+      EXPECT_EQ(again.assignment.worker[b], plan.assignment.worker[b]) << b;
+    }
 }
 
 }  // namespace

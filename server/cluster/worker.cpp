@@ -245,13 +245,17 @@ class Worker {
     }
     // Bricks nobody sends come from the dataset file: the first time a worker holds them. A
     // brick sampled from a coarser level (multiresolution) is read from that level in the brick
-    // store, which every worker reads; coarse bricks this frame does not use are dropped. The
-    // reading is done with the projection, off this thread, which keeps answering heartbeats.
+    // store, which every worker reads; coarse bricks this worker does not project this frame
+    // are dropped (the planner leaves a coarse brick with its reader while it can). The reading
+    // is done with the projection, off this thread, which keeps answering heartbeats.
     const std::vector<uint8_t> levels = d->renderer->levels(from_proto(plan.camera()), f->settings);
+    std::vector<uint8_t> mine(levels.size(), 0);
+    for (int b : f->projects)
+      if (b >= 0 && b < int(mine.size())) mine[b] = 1;
     for (int k = 1; k < d->volume->levels(); ++k) {
       BrickedVolume& level = d->volume->level(k);
       for (const Brick& b : level.bricks())
-        if (level.resident(b.id) && levels[b.id] != k) level.evict(b.id);
+        if (level.resident(b.id) && (levels[b.id] != k || !mine[b.id])) level.evict(b.id);
     }
     for (int b : f->projects)
       if (b >= 0 && b < int(levels.size()) && (levels[b] > 0 || !f->awaiting.count(b)) &&

@@ -313,17 +313,24 @@ Vec3 BrickedVolume::brick_hi_world(const Brick& b) const {
              spacing_);
 }
 
-static long l2_cache_bytes() {
-  long l2 = sysconf(_SC_LEVEL2_CACHE_SIZE);
-  if (l2 > 0) return l2;
-  std::ifstream in("/sys/devices/system/cpu/cpu0/cache/index2/size");
+// A cache's size in bytes (level 2 or 3), from sysconf or sysfs; `guess` when the machine will
+// not say.
+static long cache_bytes(int level, long guess) {
+  long bytes = sysconf(level == 2 ? _SC_LEVEL2_CACHE_SIZE : _SC_LEVEL3_CACHE_SIZE);
+  if (bytes > 0) return bytes;
+  std::ifstream in("/sys/devices/system/cpu/cpu0/cache/index" + std::to_string(level) + "/size");
   long kib = 0;
   if (in >> kib) return kib * 1024;
-  return 1 << 20;  // a conservative guess when the machine will not say
+  return guess;
+}
+
+long last_level_cache_bytes() {
+  static const long bytes = cache_bytes(3, cache_bytes(2, 1 << 20));
+  return bytes;
 }
 
 AutoBrick auto_brick_edge(int bits) {
-  long l2 = l2_cache_bytes();
+  long l2 = cache_bytes(2, 1 << 20);  // a conservative guess
   double voxels = double(l2) / 2 / (bits / 8);
   int edge = int(std::cbrt(voxels)) - 3;
   edge = std::max(8, edge / 8 * 8);

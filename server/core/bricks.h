@@ -137,4 +137,8 @@ struct AutoBrick {
 };
 AutoBrick auto_brick_edge(int bits);
 
+// The last-level cache's size in bytes (L3, else L2): a volume larger than this comes from
+// memory brick by brick.
+long last_level_cache_bytes();
+
 }  // namespace ra

@@ -82,7 +82,8 @@ Assignment balance_load(const std::vector<BrickDemand>& demand, Holdings& h, dou
     const double cost = demand[b].cost;
     const auto& comp = demand[b].compositors;
     auto composites = [&](int w) { return std::find(comp.begin(), comp.end(), w) != comp.end(); };
-    auto holds = [&](int w) { return demand[b].anywhere || h.held[w][b]; };
+    const bool anywhere = demand[b].anywhere;
+    auto holds = [&](int w) { return anywhere ? w == demand[b].reader : h.held[w][b] != 0; };
     int first = least_loaded([&](int w) { return holds(w) && composites(w); });
     int chosen = -1;
     if (first >= 0 && out.work[first] + cost <= limit) {
@@ -98,7 +99,7 @@ Assignment balance_load(const std::vector<BrickDemand>& demand, Holdings& h, dou
           if (holds(w) && out.work[w] == out.work[chosen]) chosen = w;
       }
     }
-    if (!holds(chosen)) {
+    if (!holds(chosen) && !anywhere) {
       RA_CHECK(h.copies(b) >= 1);  // at least one copy of every brick exists at all times
       // Fair choice of sender among the holders that may still send: the one that has sent the
       // fewest so far.

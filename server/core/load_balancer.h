@@ -45,8 +45,10 @@ struct BrickDemand {
   double cost = 0;                 // estimated cost (last frame's measured cost)
   std::vector<int> compositors;    // workers whose composition region the brick's tile overlaps
   // Sampled from a coarser level, which every worker reads from the brick store itself: any
-  // worker may project it, and no brick moves for it.
+  // worker may project it, and no brick moves for it. `reader` has read it already (-1: none):
+  // it counts as the brick's holder, so the brick stays there while the balance allows.
   bool anywhere = false;
+  int reader = -1;
 };
 
 struct Transfer {

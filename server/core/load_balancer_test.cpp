@@ -183,7 +183,9 @@ TEST(LoadBalancer, SwapsCountTwiceAgainstTransit) {
       }
       for (int b = 0; b < 60; ++b) {
         ASSERT_GE(h->copies(b), 1);
-        if (a.worker[b] >= 0) ASSERT_TRUE(h->held[a.worker[b]][b]);
+        if (a.worker[b] >= 0) {
+          ASSERT_TRUE(h->held[a.worker[b]][b]);
+        }
       }
     }
   }
@@ -205,6 +207,25 @@ TEST(LoadBalancer, BricksAnyWorkerReadsNeverMove) {
   EXPECT_TRUE(a.evictions.empty());
   EXPECT_EQ(h->held, before.held);
   EXPECT_GE(a.estimated_balance, 0.9);
+}
+
+// A coarse brick stays with the worker that has read it while that keeps the balance, and goes
+// to the least-loaded worker, without a transfer, when it does not.
+TEST(LoadBalancer, BricksAnyWorkerReadsStayWithTheirReader) {
+  auto h = initial_placement(4, 2, 1.0);
+  ASSERT_TRUE(h.ok());
+  std::vector<BrickDemand> demand(4);
+  for (int b = 0; b < 4; ++b) {
+    demand[b].cost = 1;
+    demand[b].compositors = {0};
+    demand[b].anywhere = true;
+    demand[b].reader = 1;  // worker 1 read them all; worker 0 composites them
+  }
+  Assignment a = balance_load(demand, *h, 0.5);  // one worker may take all
+  for (int b = 0; b < 4; ++b) EXPECT_EQ(a.worker[b], 1);
+  a = balance_load(demand, *h, 0.9);  // two each
+  EXPECT_NEAR(a.estimated_balance, 1, 1e-9);
+  EXPECT_TRUE(a.transfers.empty());
 }
 
 }  // namespace

@@ -83,6 +83,9 @@ struct Renderer::Frame {
   int threads = 1;
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
   const Ray* rays = nullptr;      // every pixel's ray, made once: it meets many bricks
+  // The volume is larger than the last-level cache: each brick comes from memory, and the
+  // object partition fetches it whole into L2 before its rays need it (see prefetch_brick).
+  bool prefetch = false;
 
   Frame(const RenderSettings& settings, const Camera& c) : s(settings), view(c, s.width, s.height) {}
 
@@ -457,6 +460,15 @@ void Renderer::sort_front_to_back(const Frame& f, std::vector<int>& order) const
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return depth(a) < depth(b); });
 }
 
+// Asks for a brick's voxels in L2, line by line in address order. The hardware streams such a
+// sweep at full bandwidth, while the rays' own first touches, a slice apart when they run along
+// Z, each wait for memory in turn. The picture does not change; a brick fits in L2 (auto edge).
+static void prefetch_brick(const BrickedVolume& v, int b) {
+  const Brick& brick = v.bricks()[b];
+  const char* c = reinterpret_cast<const char*>(v.voxels<uint8_t>(brick));
+  for (size_t i = 0, n = v.brick_bytes(brick); i < n; i += 64) __builtin_prefetch(c + i, 0, 2);
+}
+
 // The projection step of the object partition: bricks from a queue sorted by last frame's cost
 // (§5.1.2), each into its own tile over its footprint.
 template <class T, bool Shade, Mode M>
@@ -490,6 +502,7 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
       tile.pixels.assign(size_t(r.width()) * r.height(), Rgba{0, 0, 0, 0});
       int64_t taken = 0;
       if (use_packets) {
+        if (f.prefetch) prefetch_brick(*f.volume[f.level[b]], b);
         PacketCount count = march_region<T>(f, b, r, tile.pixels.data(), r.width());
         taken = count.taken;
         t.skipped += count.skipped;
@@ -616,6 +629,8 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   float voxel = std::min({sp.x, sp.y, sp.z});
   f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
   f.threads = s.threads > 0 ? s.threads : omp_get_max_threads();
+  const Dims& d = volume_.dims();
+  f.prefetch = double(d[0]) * d[1] * d[2] * (volume_.bits() / 8) > double(last_level_cache_bytes());
   f.levels = s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1;
   if (int(level_state_.size()) < f.levels) level_state_.resize(f.levels);
   static const bool cpu_has_packets = packets_supported();
