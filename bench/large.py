@@ -5,7 +5,7 @@ a brick store once (cached in build/bench/data). Four workers of one thread each
 limited to 1.5 GiB (`--memory-budget`), render typicalview at 800x600 through
 `rendasunder-cluster` with replication 1: no worker can hold the volume, together they do. The
 same frames again with `--multires`, and the PSNR of those frames against the full-resolution
-ones.
+ones. Each worker's peak memory is sampled while the frames render.
 """
 
 import argparse
@@ -123,8 +123,8 @@ def main():
     args = parser.parse_args()
     name = f"blobs{args.edge}"
     print(f"large volume: {name} ({args.edge ** 3 / 2 ** 30:.2f} GiB), {args.workers} workers x 1 "
-          f"thread, {args.budget / 2 ** 30:.2f} GiB each, threshold {args.threshold}, typicalview {args.frames} frames at "
-          f"{args.size}")
+          f"thread, {args.budget / 2 ** 30:.2f} GiB each, threshold {args.threshold}, typicalview "
+          f"{args.frames} frames at {args.size}")
     store = synthetic_store(name, args.edge)
     levels = len(json.loads((store / "meta.json").read_text())["levels"])
     rows, images = [], {}
@@ -141,9 +141,8 @@ def main():
                "bricks_moved_max": max(f["bricks_moved"] for f in frames),
                "worker_peak_gib": max(memory, default=0) / 2 ** 30}
         rows.append(row)
-        write_csv(OUT / f"large_frames_{'multires' if multires else 'full'}.csv",
-                  [{k: f[k] for k in ("frame", "ms", "bricks_moved", "brick_bytes", "measured_balance")}
-                   for f in frames], ["frame", "ms", "bricks_moved", "brick_bytes", "measured_balance"])
+        write_csv(OUT / f"large_frames_{'multires' if multires else 'full'}.csv", frames,
+                  ["frame", "ms", "bricks_moved", "brick_bytes", "measured_balance"])
         print(f"  {'multires' if multires else 'full    '}: mean {row['ms']:.0f} ms/frame "
               f"(median {row['median_ms']:.0f}, first {row['first_ms']:.0f}), bricks moved "
               f"{row['brick_bytes'] / 2 ** 20:.1f} MiB/frame ({row['bricks_moved']:.1f} bricks, at most "

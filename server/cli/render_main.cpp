@@ -41,6 +41,8 @@ rendering:
   --partition image-tiled|object-blocked|bisection (object-blocked)
   --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (16)  --no-skip-empty
   --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
+  --no-prefetch                      leave bricks of a volume beyond the last-level cache to the
+                                     rays (the object partition fetches them whole by default)
   --multires                         sample far bricks from coarser levels (rays farther apart
                                      than voxels); the bricks' edge must be even
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)
@@ -168,6 +170,7 @@ Options parse(int argc, char** argv) {
     else if (f == "--tile-size") o.render.tile_size = a.integer(f);
     else if (f == "--no-skip-empty") o.render.skip_empty = false;
     else if (f == "--no-packets") o.render.packets = false;
+    else if (f == "--no-prefetch") o.render.prefetch = false;
     else if (f == "--multires") o.render.multiresolution = true;
     else if (f == "--shading") o.render.shading = true;
     else if (f == "--clip") {

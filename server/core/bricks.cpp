@@ -324,13 +324,18 @@ static long cache_bytes(int level, long guess) {
   return guess;
 }
 
+long l2_cache_bytes() {
+  static const long bytes = cache_bytes(2, 1 << 20);  // a conservative guess
+  return bytes;
+}
+
 long last_level_cache_bytes() {
-  static const long bytes = cache_bytes(3, cache_bytes(2, 1 << 20));
+  static const long bytes = cache_bytes(3, l2_cache_bytes());
   return bytes;
 }
 
 AutoBrick auto_brick_edge(int bits) {
-  long l2 = cache_bytes(2, 1 << 20);  // a conservative guess
+  long l2 = l2_cache_bytes();
   double voxels = double(l2) / 2 / (bits / 8);
   int edge = int(std::cbrt(voxels)) - 3;
   edge = std::max(8, edge / 8 * 8);

@@ -137,8 +137,9 @@ struct AutoBrick {
 };
 AutoBrick auto_brick_edge(int bits);
 
-// The last-level cache's size in bytes (L3, else L2): a volume larger than this comes from
-// memory brick by brick.
+// Cache sizes in bytes: L2, and the last level (L3, else L2). A volume larger than the last
+// level comes from memory brick by brick.
+long l2_cache_bytes();
 long last_level_cache_bytes();
 
 }  // namespace ra

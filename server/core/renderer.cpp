@@ -462,11 +462,14 @@ void Renderer::sort_front_to_back(const Frame& f, std::vector<int>& order) const
 
 // Asks for a brick's voxels in L2, line by line in address order. The hardware streams such a
 // sweep at full bandwidth, while the rays' own first touches, a slice apart when they run along
-// Z, each wait for memory in turn. The picture does not change; a brick fits in L2 (auto edge).
+// Z, each wait for memory in turn. The picture does not change. A brick larger than L2 (not
+// the auto edge) is left to the rays.
 static void prefetch_brick(const BrickedVolume& v, int b) {
   const Brick& brick = v.bricks()[b];
+  const size_t n = v.brick_bytes(brick);
+  if (n > size_t(l2_cache_bytes())) return;
   const char* c = reinterpret_cast<const char*>(v.voxels<uint8_t>(brick));
-  for (size_t i = 0, n = v.brick_bytes(brick); i < n; i += 64) __builtin_prefetch(c + i, 0, 2);
+  for (size_t i = 0; i < n; i += 64) __builtin_prefetch(c + i, 0, 2);
 }
 
 // The projection step of the object partition: bricks from a queue sorted by last frame's cost
@@ -630,7 +633,8 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
   f.threads = s.threads > 0 ? s.threads : omp_get_max_threads();
   const Dims& d = volume_.dims();
-  f.prefetch = double(d[0]) * d[1] * d[2] * (volume_.bits() / 8) > double(last_level_cache_bytes());
+  f.prefetch = s.prefetch &&
+               double(d[0]) * d[1] * d[2] * (volume_.bits() / 8) > double(last_level_cache_bytes());
   f.levels = s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1;
   if (int(level_state_.size()) < f.levels) level_state_.resize(f.levels);
   static const bool cpu_has_packets = packets_supported();
