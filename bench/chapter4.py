@@ -30,6 +30,10 @@ def main():
     parser.add_argument("--skip-synthetic", action="store_true")
     parser.add_argument("--skip-real", action="store_true")
     parser.add_argument("--settings", nargs="*", help="a subset of the sweep, e.g. auto auto+multires")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="render each view N times and keep its fastest: the other tenants "
+                             "of a shared machine only ever add time, but the repeats also find "
+                             "part of the view's bricks still in L3")
     args = parser.parse_args()
     sources = [] if args.skip_real else [("real", largest_real_dataset())]
     if not args.skip_synthetic:
@@ -37,14 +41,20 @@ def main():
     for kind, source in sources:
         name = source_name(source)
         print(f"chapter 4: {name}, axisorbit {args.frames} frames, 400x300, 1 thread, ERT and "
-              "skipping off")
+              "skipping off" + (f", fastest of {args.repeat} per view" if args.repeat > 1 else ""))
         series, rows = {}, []
         for setting in [s for s in SWEEP[kind] if not args.settings or s in args.settings]:
             bricks, *options = setting.split("+")
             cmd, frames = render_suite(source, "--suite", "axisorbit", "--frames", args.frames,
                                        "--size", "400x300", "--threads", 1, "--ert", 1,
                                        "--no-skip-empty", "--bricks", bricks, "--tf",
-                                       "grayscale", *[f"--{o}" for o in options])
+                                       "grayscale", "--repeat", args.repeat,
+                                       *[f"--{o}" for o in options])
+            fastest = {}
+            for f in frames:  # --repeat prints every rendering of a view
+                if f["frame"] not in fastest or f["ms"] < fastest[f["frame"]]["ms"]:
+                    fastest[f["frame"]] = f
+            frames = [fastest[k] for k in sorted(fastest)]
             ns = [f["ns_per_sample"] for f in frames]
             label = (f"{bricks} ({frames[0]['bricks']} bricks, edge {frames[0]['brick_edge']})"
                      + "".join(f", {o}" for o in options))
