@@ -13,6 +13,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zmq
 
@@ -188,7 +189,7 @@ def test_workers_keep_their_budget_while_bricks_move(tmp_path):
     n, budget = 384, 32 << 20
     data = tmp_path / "data"
     (data / "vol").mkdir(parents=True)
-    rng = __import__("numpy").random.default_rng(4)
+    rng = np.random.default_rng(4)
     volume = rng.integers(0, 256, (n, n, n), dtype="uint8")  # every brick costs, none is empty
     (data / "vol" / "vol.raw").write_bytes(volume.tobytes())
     (data / "vol" / "meta.json").write_text(json.dumps(
