@@ -266,40 +266,36 @@ class Coordinator {
     tf_order_.push_back(key);
   }
 
-  // The dataset's largest brick and the smallest memory budget among `workers` (0: none is set).
-  std::pair<int64_t, int64_t> brick_and_budget(const Dataset& d,
-                                               const std::vector<std::string>& workers) {
-    int64_t brick_bytes = 1, budget = 0;
+  // The caches afresh for `workers` (§6.2): R x B copies, round-robin with fair extra copies.
+  // R is what the memory budgets allow: each worker has brick_slots(budget, largest brick)
+  // slots and transit_slots of the same, the smallest budget for all. Not even one copy of every
+  // brick fitting is an error naming the shortfall.
+  Result<Holdings> placement(const Dataset& d, const std::vector<std::string>& workers) {
+    const int n = int(workers.size()), bricks = int(d.volume->bricks().size());
+    double r = std::clamp(o_.replication, 1.0, double(n));
+    int64_t brick_bytes = 1, budget = 0;  // budget 0: none is set
     for (const Brick& b : d.volume->bricks())
       brick_bytes = std::max<int64_t>(brick_bytes, int64_t(d.volume->brick_bytes(b)));
     for (const std::string& id : workers)
       if (int64_t w = links_[id].memory_budget; w > 0) budget = budget > 0 ? std::min(budget, w) : w;
-    return {brick_bytes, budget};
-  }
-
-  // The replication factor the workers' memory budgets allow (§6.2: the caches together hold
-  // R x B copies): each worker has brick_slots(budget, largest brick) slots, the smallest budget
-  // for all.
-  // Not even one copy of every brick fitting is an error naming the shortfall.
-  Result<double> replication(const Dataset& d, const std::vector<std::string>& workers) {
-    const int n = int(workers.size()), bricks = int(d.volume->bricks().size());
-    double r = std::clamp(o_.replication, 1.0, double(n));
-    auto [brick_bytes, budget] = brick_and_budget(d, workers);
-    if (budget == 0) return r;
-    const int64_t slots = brick_slots(budget, brick_bytes);
-    if (slots * n < bricks)
-      return Status::error("the dataset's " + std::to_string(bricks) + " bricks of up to " +
-                           std::to_string(brick_bytes >> 10) + " KiB do not fit in " +
-                           std::to_string(n) + " workers' memory budgets (" +
-                           std::to_string(slots) + " slots each)");
-    double fits = double(slots * n) / bricks;
-    if (fits < r) {
-      log(kName, "warning", -1, -1,
-          "memory budgets hold " + std::to_string(slots) + " bricks a worker: replication " +
-              std::to_string(fits) + " instead of " + std::to_string(r));
-      r = fits;
+    if (budget > 0) {
+      const int64_t slots = brick_slots(budget, brick_bytes);
+      if (slots * n < bricks)
+        return Status::error("the dataset's " + std::to_string(bricks) + " bricks of up to " +
+                             std::to_string(brick_bytes >> 10) + " KiB do not fit in " +
+                             std::to_string(n) + " workers' memory budgets (" +
+                             std::to_string(slots) + " slots each)");
+      double fits = double(slots * n) / bricks;
+      if (fits < r) {
+        log(kName, "warning", -1, -1,
+            "memory budgets hold " + std::to_string(slots) + " bricks a worker: replication " +
+                std::to_string(fits) + " instead of " + std::to_string(r));
+        r = fits;
+      }
     }
-    return r;
+    Holdings h = *initial_placement(bricks, n, r);
+    h.transit = budget > 0 ? int(transit_slots(budget, brick_bytes)) : 0;
+    return h;
   }
 
   // Sessions take turns: the next frame is the oldest request of the session served longest ago;
@@ -342,14 +338,12 @@ class Coordinator {
     // Each worker is then told all it holds, and drops the rest.
     const bool placed = d->placed_on != f->workers;
     if (placed) {
-      auto r = replication(*d, f->workers);
-      if (!r.ok()) {
-        reply_error(p.client, req.request_id, pb::ERROR_CODE_UNAVAILABLE, r.message());
+      auto h = placement(*d, f->workers);
+      if (!h.ok()) {
+        reply_error(p.client, req.request_id, pb::ERROR_CODE_UNAVAILABLE, h.message());
         return;
       }
-      d->holdings = *initial_placement(int(d->volume->bricks().size()), n, *r);
-      auto [brick_bytes, budget] = brick_and_budget(*d, f->workers);
-      d->holdings.transit = budget > 0 ? int(transit_slots(budget, brick_bytes)) : 0;
+      d->holdings = std::move(*h);
       d->placed_on = f->workers;
       d->history = {};
     }

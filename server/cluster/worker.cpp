@@ -249,7 +249,7 @@ class Worker {
     // are dropped (the planner leaves a coarse brick with its reader while it can). The reading
     // is done with the projection, off this thread, which keeps answering heartbeats.
     const std::vector<uint8_t> levels = d->renderer->levels(from_proto(plan.camera()), f->settings);
-    std::vector<uint8_t> mine(levels.size(), 0);
+    std::vector<uint8_t> mine(d->volume->bricks().size(), 0);  // the bricks this frame projects
     for (int b : f->projects)
       if (b >= 0 && b < int(mine.size())) mine[b] = 1;
     for (int k = 1; k < d->volume->levels(); ++k) {
@@ -262,17 +262,14 @@ class Worker {
           !d->volume->level(levels[b]).resident(b))
         f->loads.push_back({levels[b], b});
     // Evictions after the sends, never a brick this frame projects.
-    auto projected = [&](int b) {
-      return std::find(f->projects.begin(), f->projects.end(), b) != f->projects.end();
-    };
     for (int b : plan.evictions())
-      if (!projected(b) && b >= 0 && b < int(d->volume->bricks().size())) d->volume->evict(b);
+      if (b >= 0 && b < int(mine.size()) && !mine[b]) d->volume->evict(b);
     if (plan.holdings_size() > 0) {  // the caches start afresh: keep only what is ours now
       std::vector<uint8_t> keep(d->volume->bricks().size(), 0);
       for (int b : plan.holdings())
         if (b >= 0 && b < int(keep.size())) keep[b] = 1;
       for (const Brick& b : d->volume->bricks())
-        if (!keep[b.id] && !projected(b.id) && !f->awaiting.count(b.id)) d->volume->evict(b.id);
+        if (!keep[b.id] && !mine[b.id] && !f->awaiting.count(b.id)) d->volume->evict(b.id);
     }
     frame_ = std::move(f);
     // Pieces and bricks that came before the plan.
