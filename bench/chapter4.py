@@ -5,7 +5,7 @@ as in the thesis' measurements of time per ray-voxel intersection), 400x300, gra
 object-blocked partition, on the largest real dataset and on a synthetic 1 GiB volume
 (blobs:1024, which fits in no cache). For
 each brick setting: median time per sample and the max/min ratio across the 132 views, the view
-dependence that bricking removes. On the synthetic volume also auto bricks without fetching each
+dependence that bricking removes. On the synthetic volume also auto bricks without reading each
 brick whole into L2 first (`--no-prefetch`: the rays fetch what they touch), and with multiresolution
 (`--multires`, a documented trade of detail for speed), where far bricks are sampled from coarser
 levels: fewer samples, each touching fewer bytes. Writes CSVs and a plot per dataset to

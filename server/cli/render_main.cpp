@@ -41,8 +41,8 @@ rendering:
   --partition image-tiled|object-blocked|bisection (object-blocked)
   --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (16)  --no-skip-empty
   --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
-  --no-prefetch                      leave bricks of a volume beyond the last-level cache to the
-                                     rays (the object partition fetches them whole by default)
+  --no-prefetch                      leave each brick to its rays (the object partition reads
+                                     it whole into L2 before they march, by default)
   --multires                         sample far bricks from coarser levels (rays farther apart
                                      than voxels); the bricks' edge must be even
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)

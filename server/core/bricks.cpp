@@ -315,22 +315,15 @@ Vec3 BrickedVolume::brick_hi_world(const Brick& b) const {
 
 // A cache's size in bytes (level 2 or 3), from sysconf or sysfs; `guess` when the machine will
 // not say.
-static long cache_bytes(int level, long guess) {
-  long bytes = sysconf(level == 2 ? _SC_LEVEL2_CACHE_SIZE : _SC_LEVEL3_CACHE_SIZE);
-  if (bytes > 0) return bytes;
-  std::ifstream in("/sys/devices/system/cpu/cpu0/cache/index" + std::to_string(level) + "/size");
-  long kib = 0;
-  if (in >> kib) return kib * 1024;
-  return guess;
-}
-
 long l2_cache_bytes() {
-  static const long bytes = cache_bytes(2, 1 << 20);  // a conservative guess
-  return bytes;
-}
-
-long last_level_cache_bytes() {
-  static const long bytes = cache_bytes(3, l2_cache_bytes());
+  static const long bytes = [] {
+    long b = sysconf(_SC_LEVEL2_CACHE_SIZE);
+    if (b > 0) return b;
+    std::ifstream in("/sys/devices/system/cpu/cpu0/cache/index2/size");
+    long kib = 0;
+    if (in >> kib) return kib * 1024;
+    return 1L << 20;  // a conservative guess
+  }();
   return bytes;
 }
 

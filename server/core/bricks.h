@@ -137,9 +137,7 @@ struct AutoBrick {
 };
 AutoBrick auto_brick_edge(int bits);
 
-// Cache sizes in bytes: L2, and the last level (L3, else L2). A volume larger than the last
-// level comes from memory brick by brick.
+// The L2 cache's size in bytes, from sysfs (a conservative guess where it is not given).
 long l2_cache_bytes();
-long last_level_cache_bytes();
 
 }  // namespace ra

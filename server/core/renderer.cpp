@@ -83,9 +83,6 @@ struct Renderer::Frame {
   int threads = 1;
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
   const Ray* rays = nullptr;      // every pixel's ray, made once: it meets many bricks
-  // The volume is larger than the last-level cache: each brick comes from memory, and the
-  // object partition fetches it whole into L2 before its rays need it (see prefetch_brick).
-  bool prefetch = false;
 
   Frame(const RenderSettings& settings, const Camera& c) : s(settings), view(c, s.width, s.height) {}
 
@@ -460,16 +457,22 @@ void Renderer::sort_front_to_back(const Frame& f, std::vector<int>& order) const
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return depth(a) < depth(b); });
 }
 
-// Asks for a brick's voxels in L2, line by line in address order. The hardware streams such a
-// sweep at full bandwidth, while the rays' own first touches, a slice apart when they run along
-// Z, each wait for memory in turn. The picture does not change. A brick larger than L2 (not
-// the auto edge) is left to the rays.
-static void prefetch_brick(const BrickedVolume& v, int b) {
+// Reads a brick's voxels into L2 before its rays march: one load a cache line, in address order.
+// The hardware streams such a sweep at full bandwidth, and the march then finds every voxel in
+// L2 whichever way its rays run. Rays left to fetch for themselves wait for memory at each new
+// line, and more so the more lines a sample's gathers span: views along a diagonal were 30-60%
+// slower per sample than views along an axis. Prefetch hints in place of the loads retire at
+// once, the march starts before the voxels arrive, and the diagonal views stayed 30% slower
+// (bench/RESULTS.md). The picture does not change. A brick larger than L2 (not the auto edge)
+// is left to the rays.
+static void fetch_brick(const BrickedVolume& v, int b) {
   const Brick& brick = v.bricks()[b];
   const size_t n = v.brick_bytes(brick);
-  if (n > size_t(l2_cache_bytes())) return;
-  const char* c = reinterpret_cast<const char*>(v.voxels<uint8_t>(brick));
-  for (size_t i = 0; i < n; i += 64) __builtin_prefetch(c + i, 0, 2);
+  if (n == 0 || n > size_t(l2_cache_bytes())) return;
+  const uint8_t* c = v.voxels<uint8_t>(brick);
+  unsigned sum = c[n - 1];
+  for (size_t i = 0; i < n; i += 64) sum += c[i];
+  asm volatile("" : : "r"(sum));  // the loads are the point: keep them
 }
 
 // The projection step of the object partition: bricks from a queue sorted by last frame's cost
@@ -505,7 +508,7 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
       tile.pixels.assign(size_t(r.width()) * r.height(), Rgba{0, 0, 0, 0});
       int64_t taken = 0;
       if (use_packets) {
-        if (f.prefetch) prefetch_brick(*f.volume[f.level[b]], b);
+        if (f.s.prefetch) fetch_brick(*f.volume[f.level[b]], b);
         PacketCount count = march_region<T>(f, b, r, tile.pixels.data(), r.width());
         taken = count.taken;
         t.skipped += count.skipped;
@@ -632,9 +635,6 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   float voxel = std::min({sp.x, sp.y, sp.z});
   f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
   f.threads = s.threads > 0 ? s.threads : omp_get_max_threads();
-  const Dims& d = volume_.dims();
-  f.prefetch = s.prefetch &&
-               double(d[0]) * d[1] * d[2] * (volume_.bits() / 8) > double(last_level_cache_bytes());
   f.levels = s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1;
   if (int(level_state_.size()) < f.levels) level_state_.resize(f.levels);
   static const bool cpu_has_packets = packets_supported();

@@ -37,8 +37,8 @@ struct RenderSettings {
   int tile_size = 16;        // pixels per side of an image tile (image-tiled and bisection cells)
   bool skip_empty = true;    // skip bricks and macrocells the transfer function hides
   bool packets = true;       // AVX-512 packets of 16 rays where the CPU has them (composite mode)
-  // The object partition fetches each brick whole into L2 before its rays, where the volume is
-  // larger than the last-level cache. Off: the rays fetch what they touch. Same picture.
+  // The object partition reads each brick whole into L2 before its rays march. Off: the rays
+  // fetch what they touch. Same picture.
   bool prefetch = true;
   ClipPlane clip;            // none by default
   // Sample far bricks from coarser levels (BrickedVolume::level, thesis §8.1): fewer samples

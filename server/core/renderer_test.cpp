@@ -541,6 +541,31 @@ TEST(Renderer, SixteenBitVolumesRenderLikeEightBit) {
 }
 
 // The AVX-512 packet kernel against the scalar reference: same samples, same picture.
+// The object partition reads each brick into L2 before its rays march: the same picture and the
+// same samples as without, for 8- and 16-bit voxels and several brick edges.
+TEST(Renderer, ReadingBricksAheadChangesNothing) {
+  auto v8 = make_synthetic("blobs:64");
+  ASSERT_TRUE(v8.ok());
+  Volume v16 = widened(*v8, 40);
+  for (const Volume* v : {&*v8, &v16})
+    for (int edge : {16, 24, 64}) {
+      BrickedVolume b(*v, edge);
+      const TransferFunction tf = v->bits == 8 ? blob_tf() : widened(blob_tf(), 40);
+      for (const Camera& c : random_cameras(3)) {
+        RenderSettings s;
+        s.width = 64;
+        s.height = 48;
+        s.partition = Partition::object_blocked;
+        FrameStats ahead, left;
+        Image8 a = test::render8(b, c, tf, s, &ahead);
+        s.prefetch = false;
+        Image8 im = test::render8(b, c, tf, s, &left);
+        ASSERT_EQ(max_channel_difference(a, im), 0) << v->bits << " bits, edge " << edge;
+        EXPECT_EQ(ahead.samples, left.samples);
+      }
+    }
+}
+
 TEST(Renderer, PacketsMatchTheScalarKernel) {
   auto v8 = make_synthetic("blobs:64");
   ASSERT_TRUE(v8.ok());
