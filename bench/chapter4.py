@@ -15,8 +15,8 @@ build/bench/.
 import argparse
 import sys
 
-from common import OUT, command_text, largest_real_dataset, median, plot, render_suite, \
-    source_name, write_csv
+from common import OUT, ROUNDS_HELP, command_text, fastest_of_rounds, largest_real_dataset, \
+    median, plot, source_name, write_csv
 
 SWEEP = {"real": ["whole", "auto", "16", "32", "64", "128"],
          "synthetic": ["whole", "auto", "auto+no-prefetch", "32", "64", "128", "256",
@@ -30,10 +30,9 @@ def main():
     parser.add_argument("--skip-synthetic", action="store_true")
     parser.add_argument("--skip-real", action="store_true")
     parser.add_argument("--settings", nargs="*", help="a subset of the sweep, e.g. auto auto+multires")
-    parser.add_argument("--repeat", type=int, default=1,
-                        help="render each view N times and keep its fastest: the other tenants "
-                             "of a shared machine only ever add time, but the repeats also find "
-                             "part of the view's bricks still in L3")
+    parser.add_argument("--rounds", type=int, default=1, help=ROUNDS_HELP + " (131 other "
+                        "views pass between two renderings of a view: none finds its bricks "
+                        "still in cache)")
     args = parser.parse_args()
     sources = [] if args.skip_real else [("real", largest_real_dataset())]
     if not args.skip_synthetic:
@@ -41,20 +40,20 @@ def main():
     for kind, source in sources:
         name = source_name(source)
         print(f"chapter 4: {name}, axisorbit {args.frames} frames, 400x300, 1 thread, ERT and "
-              "skipping off" + (f", fastest of {args.repeat} per view" if args.repeat > 1 else ""))
-        series, rows = {}, []
+              "skipping off" + (f", fastest of {args.rounds} rounds per view"
+                                if args.rounds > 1 else ""))
+        settings = {}
         for setting in [s for s in SWEEP[kind] if not args.settings or s in args.settings]:
             bricks, *options = setting.split("+")
-            cmd, frames = render_suite(source, "--suite", "axisorbit", "--frames", args.frames,
-                                       "--size", "400x300", "--threads", 1, "--ert", 1,
-                                       "--no-skip-empty", "--bricks", bricks, "--tf",
-                                       "grayscale", "--repeat", args.repeat,
-                                       *[f"--{o}" for o in options])
-            fastest = {}
-            for f in frames:  # --repeat prints every rendering of a view
-                if f["frame"] not in fastest or f["ms"] < fastest[f["frame"]]["ms"]:
-                    fastest[f["frame"]] = f
-            frames = [fastest[k] for k in sorted(fastest)]
+            settings[setting] = ["--suite", "axisorbit", "--frames", args.frames, "--size",
+                                 "400x300", "--threads", 1, "--ert", 1, "--no-skip-empty",
+                                 "--bricks", bricks, "--tf", "grayscale",
+                                 *[f"--{o}" for o in options]]
+        commands, fastest = fastest_of_rounds(args.rounds, source, settings)
+        series, rows = {}, []
+        for setting in settings:
+            bricks, *options = setting.split("+")
+            frames = fastest[setting]
             ns = [f["ns_per_sample"] for f in frames]
             label = (f"{bricks} ({frames[0]['bricks']} bricks, edge {frames[0]['brick_edge']})"
                      + "".join(f", {o}" for o in options))
@@ -65,7 +64,7 @@ def main():
             print(f"  {label:44s} median {median(frames, 'ns_per_sample'):6.2f} ns/sample  "
                   f"max/min {max(ns) / min(ns):5.2f}  median frame {median(frames, 'ms'):7.1f} ms"
                   f" (max/min {max(ms) / min(ms):4.2f})")
-            print(f"    {command_text(cmd)}")
+            print(f"    {command_text(commands[setting])}")
         csv_path = OUT / f"chapter4_{name}.csv"
         write_csv(csv_path, rows, ["bricks", "frame", "ms", "samples", "ns_per_sample", "bricks",
                                    "brick_edge"])

@@ -8,37 +8,38 @@ off, 1 and 2 threads, time per frame over axisorbit (Fig. 5.7) and parallel spee
 import argparse
 import sys
 
-from common import OUT, command_text, largest_real_dataset, median, plot, render_suite, \
-    source_name, write_csv
+from common import OUT, ROUNDS_HELP, command_text, fastest_of_rounds, largest_real_dataset, \
+    median, plot, source_name, write_csv
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--frames", type=int, default=132)
+    parser.add_argument("--rounds", type=int, default=1, help=ROUNDS_HELP)
     args = parser.parse_args()
     source = largest_real_dataset()
     name = source_name(source)
-    print(f"chapter 5: {name}, axisorbit {args.frames} frames, 400x300, auto bricks")
+    print(f"chapter 5: {name}, axisorbit {args.frames} frames, 400x300, auto bricks"
+          + (f", fastest of {args.rounds} rounds per view" if args.rounds > 1 else ""))
+    settings = {(partition, "off" if ert == "1" else "on", threads):
+                ["--suite", "axisorbit", "--frames", args.frames, "--size", "400x300",
+                 "--threads", threads, "--ert", ert, "--partition", partition, "--tf", "grayscale"]
+                for partition in ("image-tiled", "object-blocked") for ert in ("1", "0.95")
+                for threads in (1, 2)}
+    commands, fastest = fastest_of_rounds(args.rounds, source, settings)
     series, rows, medians = {}, [], {}
-    for partition in ("image-tiled", "object-blocked"):
-        for ert in ("1", "0.95"):
-            for threads in (1, 2):
-                cmd, frames = render_suite(source, "--suite", "axisorbit", "--frames",
-                                           args.frames, "--size", "400x300", "--threads", threads,
-                                           "--ert", ert, "--partition", partition, "--tf",
-                                           "grayscale")
-                clipping = "off" if ert == "1" else "on"
-                key = (partition, clipping, threads)
-                medians[key] = median(frames, "ms")
-                for f in frames:
-                    rows.append({"partition": partition, "clipping": clipping, **f})
-                if threads == 2:
-                    series[f"{partition}, clipping {clipping}"] = (
-                        [f["frame"] for f in frames], [f["ms"] for f in frames])
-                print(f"  {partition:14s} clipping {clipping:3s} {threads} thread(s): median "
-                      f"{medians[key]:7.1f} ms/frame, {median(frames, 'ns_per_sample'):5.2f} "
-                      f"ns/sample, load balance {median(frames, 'load_balance'):.3f}")
-                print(f"    {command_text(cmd)}")
+    for key, frames in fastest.items():
+        partition, clipping, threads = key
+        medians[key] = median(frames, "ms")
+        for f in frames:
+            rows.append({"partition": partition, "clipping": clipping, **f})
+        if threads == 2:
+            series[f"{partition}, clipping {clipping}"] = (
+                [f["frame"] for f in frames], [f["ms"] for f in frames])
+        print(f"  {partition:14s} clipping {clipping:3s} {threads} thread(s): median "
+              f"{medians[key]:7.1f} ms/frame, {median(frames, 'ns_per_sample'):5.2f} "
+              f"ns/sample, load balance {median(frames, 'load_balance'):.3f}")
+        print(f"    {command_text(commands[key])}")
     print("  parallel speedup, 2 threads over 1 (median frame time):")
     for partition in ("image-tiled", "object-blocked"):
         for clipping in ("off", "on"):

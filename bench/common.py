@@ -45,6 +45,26 @@ def render_suite(source, *args):
     return cmd, [json.loads(line) for line in out.splitlines()]
 
 
+ROUNDS_HELP = ("pass over the suite N times, the settings in turn within each round, and keep "
+               "each view's fastest rendering: the other tenants of a shared machine only ever "
+               "add time, and a slow spell hits different views in different rounds")
+
+
+def fastest_of_rounds(rounds, source, settings):
+    """Runs render_suite(source, *args) for each setting (key -> args), `rounds` times, the
+    settings in turn within a round; returns (key -> command, key -> frames), each frame the
+    fastest of its renderings."""
+    commands, fastest = {}, {key: {} for key in settings}
+    for _ in range(rounds):
+        for key, args in settings.items():
+            commands[key], frames = render_suite(source, *args)
+            best = fastest[key]
+            for f in frames:
+                if f["frame"] not in best or f["ms"] < best[f["frame"]]["ms"]:
+                    best[f["frame"]] = f
+    return commands, {key: [best[k] for k in sorted(best)] for key, best in fastest.items()}
+
+
 def command_text(cmd):
     return shlex.join([str(Path(c).relative_to(ROOT)) if c.startswith(str(ROOT)) else c
                        for c in cmd])
