@@ -313,8 +313,6 @@ Vec3 BrickedVolume::brick_hi_world(const Brick& b) const {
              spacing_);
 }
 
-// A cache's size in bytes (level 2 or 3), from sysconf or sysfs; `guess` when the machine will
-// not say.
 long l2_cache_bytes() {
   static const long bytes = [] {
     long b = sysconf(_SC_LEVEL2_CACHE_SIZE);

@@ -137,7 +137,7 @@ struct AutoBrick {
 };
 AutoBrick auto_brick_edge(int bits);
 
-// The L2 cache's size in bytes, from sysfs (a conservative guess where it is not given).
+// The L2 cache's size in bytes, from sysconf or sysfs (1 MiB where the machine does not say).
 long l2_cache_bytes();
 
 }  // namespace ra

@@ -540,7 +540,6 @@ TEST(Renderer, SixteenBitVolumesRenderLikeEightBit) {
   EXPECT_GT(psnr(a, b), 35);
 }
 
-// The AVX-512 packet kernel against the scalar reference: same samples, same picture.
 // The object partition reads each brick into L2 before its rays march: the same picture and the
 // same samples as without, for 8- and 16-bit voxels and several brick edges.
 TEST(Renderer, ReadingBricksAheadChangesNothing) {
@@ -566,6 +565,7 @@ TEST(Renderer, ReadingBricksAheadChangesNothing) {
     }
 }
 
+// The AVX-512 packet kernel against the scalar reference: same samples, same picture.
 TEST(Renderer, PacketsMatchTheScalarKernel) {
   auto v8 = make_synthetic("blobs:64");
   ASSERT_TRUE(v8.ok());
