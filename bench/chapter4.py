@@ -42,17 +42,15 @@ def main():
         print(f"chapter 4: {name}, axisorbit {args.frames} frames, 400x300, 1 thread, ERT and "
               "skipping off" + (f", fastest of {args.rounds} rounds per view"
                                 if args.rounds > 1 else ""))
-        settings = {}
-        for setting in [s for s in SWEEP[kind] if not args.settings or s in args.settings]:
-            bricks, *options = setting.split("+")
-            settings[setting] = ["--suite", "axisorbit", "--frames", args.frames, "--size",
-                                 "400x300", "--threads", 1, "--ert", 1, "--no-skip-empty",
-                                 "--bricks", bricks, "--tf", "grayscale",
-                                 *[f"--{o}" for o in options]]
+        parts = {s: s.split("+") for s in SWEEP[kind] if not args.settings or s in args.settings}
+        settings = {setting: ["--suite", "axisorbit", "--frames", args.frames, "--size",
+                              "400x300", "--threads", 1, "--ert", 1, "--no-skip-empty",
+                              "--bricks", bricks, "--tf", "grayscale",
+                              *[f"--{o}" for o in options]]
+                    for setting, (bricks, *options) in parts.items()}
         commands, fastest = fastest_of_rounds(args.rounds, source, settings)
         series, rows = {}, []
-        for setting in settings:
-            bricks, *options = setting.split("+")
+        for setting, (bricks, *options) in parts.items():
             frames = fastest[setting]
             ns = [f["ns_per_sample"] for f in frames]
             label = (f"{bricks} ({frames[0]['bricks']} bricks, edge {frames[0]['brick_edge']})"

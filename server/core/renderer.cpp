@@ -468,7 +468,7 @@ void Renderer::sort_front_to_back(const Frame& f, std::vector<int>& order) const
 static void fetch_brick(const BrickedVolume& v, int b) {
   const Brick& brick = v.bricks()[b];
   const size_t n = v.brick_bytes(brick);
-  if (n == 0 || n > size_t(l2_cache_bytes())) return;
+  if (n > size_t(l2_cache_bytes())) return;
   const uint8_t* c = v.voxels<uint8_t>(brick);
   unsigned sum = c[n - 1];
   for (size_t i = 0; i < n; i += 64) sum += c[i];
