@@ -14,6 +14,7 @@
 #include "bricks.h"
 #include "flight_path.h"
 #include "codec.h"
+#include "dynamic_resolution.h"
 #include "curve.h"
 #include "renderer.h"
 #include "rendasunder/v1/render.pb.h"
@@ -49,6 +50,7 @@ rendering:
   --clip NX NY NZ OFFSET             keep only the world points p with dot(N, p) <= OFFSET
   --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm (grayscale)
   --print-presets BITS               print every preset for BITS-bit data as one JSON object
+  --print-defaults                   print the limits and defaults other programs share, as JSON
 output:
   --out FILE.png|.ppm|.jpg           one frame (with --suite: a pattern such as f%03d.png)
   --quality Q                        JPEG quality (90)
@@ -116,6 +118,38 @@ class Args {
   char** argv_;
 };
 
+// What the gateway and the browser take from the core instead of copying: what validate()
+// accepts, the settings' defaults, the first view and dynamic resolution's share of rays.
+std::string defaults_json() {
+  const ra::RenderSettings s;
+  const ra::Orbit first;
+  auto decimal = [](float x) {  // 0.01, not the float's 0.009999999776
+    char text[32];
+    std::snprintf(text, sizeof text, "%.7g", double(x));
+    return std::strtod(text, nullptr);
+  };
+  nlohmann::json ray_share = nlohmann::json::array();
+  for (int level = 0; level <= ra::kMaxResolutionLevel; ++level)
+    ray_share.push_back(ra::ray_share(level));
+  nlohmann::json doc = {
+      {"limits",
+       {{"image_side", ra::kMaxImageSide},
+        {"step", {decimal(ra::kMinStep), decimal(ra::kMaxStep)}},
+        {"ert", {0, 1}},  // 0 < ert <= 1
+        {"resolution_level", ra::kMaxResolutionLevel},
+        {"transfer_function_points", ra::kMaxTransferFunctionPoints}}},
+      {"defaults",
+       {{"width", s.width},
+        {"height", s.height},
+        {"step", decimal(s.step)},
+        {"ert", decimal(s.ert)},
+        {"orbit", {{"azimuth", decimal(first.azimuth)},
+                   {"elevation", decimal(first.elevation)},
+                   {"distance", decimal(first.distance)}}}}},
+      {"ray_share", ray_share}};
+  return doc.dump();
+}
+
 Options parse(int argc, char** argv) {
   Options o;
   Args a(argc, argv);
@@ -134,6 +168,10 @@ Options parse(int argc, char** argv) {
         out += (out.size() > 1 ? ", \"" : "\"") + name + "\": " +
                ra::transfer_function_to_json(*ra::transfer_function_preset(name, (1 << bits) - 1));
       std::printf("%s}\n", out.c_str());
+      std::exit(0);
+    }
+    if (f == "--print-defaults") {
+      std::printf("%s\n", defaults_json().c_str());
       std::exit(0);
     }
     if (f == "--meta") o.meta = a.value(f);
@@ -276,7 +314,8 @@ std::vector<ra::Camera> cameras(const Options& o, const ra::VolumeBox& box) {
     c.up = *o.up;
     c.fov_deg = o.fov;
   } else {
-    auto [az, el, dist] = o.orbit.value_or(std::array<float, 3>{30, 20, 3});
+    const ra::Orbit first;
+    auto [az, el, dist] = o.orbit.value_or(std::array<float, 3>{first.azimuth, first.elevation, first.distance});
     c = ra::orbit_camera(box, az, el, dist, o.fov);
   }
   c.ortho_height = o.ortho;

@@ -34,6 +34,11 @@ Status validate(const Camera& c);
 Camera orbit_camera(const VolumeBox& box, float azimuth_deg, float elevation_deg, float distance,
                     float fov_deg = 30);
 
+// The first view of a volume when none is given: the CLI's, the gateway's and the browser's.
+struct Orbit {
+  float azimuth = 30, elevation = 20, distance = 3;  // degrees, degrees, half diagonals
+};
+
 // Per-frame ray set-up: pixel (x, y), y down, maps to a ray from `origin` along unit `direction`.
 struct View {
   Vec3 eye, forward, right, up;

@@ -14,6 +14,16 @@ int resolution_stride(int x, int y, int width, int height, int level) {
   return 1 << std::clamp(band + level - 2, 0, 2);
 }
 
+double ray_share(int level) {
+  constexpr double area[3] = {0.25, 0.3125, 0.4375};
+  double share = 0;
+  for (int band = 0; band < 3; ++band) {
+    const int stride = 1 << std::clamp(band + level - 2, 0, 2);
+    share += area[band] / (stride * stride);
+  }
+  return share;
+}
+
 namespace {
 // The lattice points around pixel coordinate x at stride s: x0 <= x <= x1.
 inline void lattice(int x, int s, int n, int& x0, int& x1) {

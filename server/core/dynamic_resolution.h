@@ -22,6 +22,10 @@ constexpr int kMaxResolutionLevel = 3;
 
 int resolution_stride(int x, int y, int width, int height, int level);
 
+// The share of a full frame's rays cast at `level`, in the limit of a large image (the bands
+// cover 1/4, 5/16 and 7/16 of the screen).
+double ray_share(int level);
+
 // cast[y * width + x] = 1 where a ray is cast.
 void build_ray_mask(int width, int height, int level, std::vector<uint8_t>& cast);
 

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 namespace ra {
 namespace {
 
@@ -48,6 +50,16 @@ TEST(DynamicResolution, UpsamplingIsExactForLinearImages) {
         ASSERT_NEAR(im.at(x, y).g, float(y) / h, 1e-5);
         ASSERT_NEAR(im.at(x, y).a, 1, 1e-5);
       }
+  }
+}
+
+// ray_share is what the gateway's ladder predicts with: it must be the mask's share of pixels.
+TEST(DynamicResolution, RayShareIsTheMasksShareOfPixels) {
+  std::vector<uint8_t> cast;
+  for (int level = 0; level <= kMaxResolutionLevel; ++level) {
+    build_ray_mask(1600, 1200, level, cast);
+    double cast_share = double(std::count(cast.begin(), cast.end(), 1)) / double(cast.size());
+    EXPECT_NEAR(ray_share(level), cast_share, 0.005) << "level " << level;
   }
 }
 

@@ -49,12 +49,11 @@ bool parse_partition(const std::string& name, Partition& p) {
 }
 
 Status validate(const RenderSettings& s) {
-  constexpr int kMaxSide = 16384;
-  if (s.width < 1 || s.height < 1 || s.width > kMaxSide || s.height > kMaxSide)
+  if (s.width < 1 || s.height < 1 || s.width > kMaxImageSide || s.height > kMaxImageSide)
     return Status::error("image size " + std::to_string(s.width) + "x" + std::to_string(s.height) +
-                         " must be between 1x1 and " + std::to_string(kMaxSide) + "x" +
-                         std::to_string(kMaxSide));
-  if (!std::isfinite(s.step) || s.step < 0.01f || s.step > 100)
+                         " must be between 1x1 and " + std::to_string(kMaxImageSide) + "x" +
+                         std::to_string(kMaxImageSide));
+  if (!std::isfinite(s.step) || s.step < kMinStep || s.step > kMaxStep)
     return Status::error("sample step must be between 0.01 and 100 voxels");
   if (!std::isfinite(s.ert) || s.ert <= 0 || s.ert > 1)
     return Status::error("early termination opacity must be in (0, 1]");

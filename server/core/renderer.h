@@ -47,6 +47,11 @@ struct RenderSettings {
   bool multiresolution = false;
 };
 
+// What validate(RenderSettings) accepts; `rendasunder-render --print-defaults` tells the gateway
+// and the client, so nobody copies them.
+constexpr int kMaxImageSide = 16384;
+constexpr float kMinStep = 0.01f, kMaxStep = 100;  // voxels; early termination is in (0, 1]
+
 Status validate(const RenderSettings& s);
 
 struct FrameStats {

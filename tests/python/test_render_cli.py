@@ -163,3 +163,11 @@ def test_unknown_suite():
 def test_unwritable_output():
     fails_with(run("--synthetic", "blobs:16", "--size", "8x8", "--out", "/no/dir/x.png"),
                "/no/dir/x.png")
+
+
+def test_print_defaults_gives_the_limits_others_share():
+    doc = json.loads(subprocess.run([str(RENDER), "--print-defaults"],
+                                    capture_output=True, text=True, check=True).stdout)
+    assert doc["limits"]["step"] == [0.01, 100] and doc["limits"]["image_side"] == 16384
+    assert doc["defaults"]["orbit"] == {"azimuth": 30, "elevation": 20, "distance": 3}
+    assert doc["ray_share"][0] == 1 and doc["ray_share"] == sorted(doc["ray_share"], reverse=True)
