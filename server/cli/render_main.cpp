@@ -17,7 +17,6 @@
 #include "dynamic_resolution.h"
 #include "curve.h"
 #include "renderer.h"
-#include "rendasunder/v1/render.pb.h"
 
 #include <zmq.hpp>
 
@@ -383,7 +382,7 @@ int render_through_cluster(const Options& o) {
     req.format = ends_with(o.out, ".png") || ends_with(o.out, ".ppm") ? ra::ImageFormat::png
                                                                       : ra::ImageFormat::jpeg;
     req.jpeg_quality = o.quality;
-    (void)socket.send(zmq::buffer(ra::encode_frame_request(req)), zmq::send_flags::none);
+    (void)socket.send(zmq::buffer(ra::encode(req)), zmq::send_flags::none);
     zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
     if (zmq::poll(&item, 1, std::chrono::seconds(o.timeout_s)) == 0)
       fail("no answer from the cluster at " + o.coordinator + " within " +
@@ -392,15 +391,14 @@ int render_through_cluster(const Options& o) {
                                 : " (is --curve-key the cluster's key?)"));
     zmq::message_t reply;
     (void)socket.recv(reply, zmq::recv_flags::none);
-    ra::pb::FrameResult result;
-    if (!result.ParseFromArray(reply.data(), int(reply.size())))
-      fail("the cluster sent a malformed reply");
-    if (result.has_error())
-      fail("cluster: " + ra::pb::ErrorCode_Name(result.error().code()) + ": " +
-           result.error().message());
+    auto result = ra::decode_frame_result(
+        std::string_view(static_cast<const char*>(reply.data()), reply.size()));
+    if (!result.ok()) fail("the cluster sent a malformed reply: " + result.message());
+    if (result->error)
+      fail("cluster: " + ra::error_code_name(result->error->code) + ": " + result->error->message);
     if (o.stats) {
-      nlohmann::json j = stats_json(i + 1, ra::frame_stats_from_proto(result.stats()));
-      ra::ClusterStats c = ra::cluster_stats_from_proto(result.stats());
+      nlohmann::json j = stats_json(i + 1, result->stats);
+      const ra::ClusterStats& c = result->cluster;
       j["plan_ms"] = c.plan_ms;
       j["encode_ms"] = c.encode_ms;
       j["tile_bytes"] = c.tile_bytes;
@@ -420,7 +418,7 @@ int render_through_cluster(const Options& o) {
     }
     if (o.out.empty()) continue;
     std::string path = frame_path(o.out, int(i + 1));
-    std::vector<uint8_t> bytes(result.image().begin(), result.image().end());
+    std::vector<uint8_t> bytes(result->image.begin(), result->image.end());
     ra::Status st;
     if (ends_with(path, ".ppm")) {
       auto image = ra::decode_png(bytes);

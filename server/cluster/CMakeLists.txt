@@ -1,6 +1,7 @@
-# The cluster: frame logic (transport-free), the codec at the wire's edge, and the ZeroMQ
-# processes built on them.
-add_library(rendasunder_cluster frame.cpp codec.cpp coordinator.cpp worker.cpp curve.cpp)
+# The cluster: frame logic and the processes' cores (transport-free), the codec at the wire's
+# edge, and the ZeroMQ shells built on them.
+add_library(rendasunder_cluster frame.cpp caches.cpp codec.cpp coordinator_core.cpp worker_core.cpp
+  coordinator.cpp worker.cpp curve.cpp)
 target_include_directories(rendasunder_cluster PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(rendasunder_cluster PUBLIC rendasunder_core rendasunder_proto cppzmq)
 

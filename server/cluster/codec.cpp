@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 namespace ra {
 
@@ -21,6 +22,29 @@ Status check_id(const std::string& id, const char* what, bool required) {
   if (!plain || id[0] == '.')
     return Status::error(std::string(what) + " '" + id +
                          "' may only hold letters, digits, '_', '-' and '.' (not first)");
+  return {};
+}
+
+// What a frame request and a worker's plan both carry: a valid camera, settings (threads 0: each
+// process's own) and a transfer function reference.
+template <class Message>
+Status read_view(const Message& msg, Camera& camera, RenderSettings& settings,
+                 TransferFunctionRef& tf) {
+  if (!msg.has_camera()) return Status::error("camera is missing");
+  camera = from_proto(msg.camera());
+  if (Status st = validate(camera); !st.ok()) return st;
+  if (msg.has_settings()) {
+    Result<RenderSettings> s = from_proto(msg.settings());
+    if (!s.ok()) return s.status();
+    settings = *s;
+  }
+  settings.threads = 0;
+  if (Status st = validate(settings); !st.ok()) return st;
+  if (!msg.has_transfer_function()) return Status::error("transfer function is missing");
+  tf = from_proto(msg.transfer_function());
+  if (Status st = check_id(tf.id, "transfer function id", true); !st.ok()) return st;
+  if (tf.body)
+    if (Status st = validate(*tf.body); !st.ok()) return st;
   return {};
 }
 
@@ -247,7 +271,7 @@ void to_proto(const FrameRequest& r, pb::FrameRequest* out) {
   out->set_session(r.session);
 }
 
-std::string encode_frame_request(const FrameRequest& r) {
+std::string encode(const FrameRequest& r) {
   pb::FrameRequest msg;
   to_proto(r, &msg);
   return msg.SerializeAsString();
@@ -267,24 +291,8 @@ Result<FrameRequest> decode_frame_request(std::string_view bytes) {
   r.dataset = msg.dataset();
   if (Status st = check_id(r.dataset, "dataset id", true); !st.ok()) return fail(st.message());
 
-  if (!msg.has_camera()) return fail("camera is missing");
-  r.camera = from_proto(msg.camera());
-  if (Status st = validate(r.camera); !st.ok()) return fail(st.message());
-
-  if (msg.has_settings()) {
-    Result<RenderSettings> s = from_proto(msg.settings());
-    if (!s.ok()) return fail(s.message());
-    r.settings = *s;
-  }
-  r.settings.threads = 0;  // each process's own
-  if (Status st = validate(r.settings); !st.ok()) return fail(st.message());
-
-  if (!msg.has_transfer_function()) return fail("transfer function is missing");
-  r.transfer_function = from_proto(msg.transfer_function());
-  if (Status st = check_id(r.transfer_function.id, "transfer function id", true); !st.ok())
+  if (Status st = read_view(msg, r.camera, r.settings, r.transfer_function); !st.ok())
     return fail(st.message());
-  if (r.transfer_function.body)
-    if (Status st = validate(*r.transfer_function.body); !st.ok()) return fail(st.message());
 
   switch (msg.format()) {
     case pb::IMAGE_FORMAT_UNSPECIFIED:
@@ -298,6 +306,335 @@ Result<FrameRequest> decode_frame_request(std::string_view bytes) {
   r.session = msg.session();
   if (Status st = check_id(r.session, "session id", false); !st.ok()) return fail(st.message());
   return r;
+}
+
+// --- Errors and frame results --------------------------------------------------------------
+
+std::string error_code_name(ErrorCode code) {
+  return std::string(pb::ErrorCode_Name(pb::ErrorCode(int(code))));
+}
+
+namespace {
+
+void put_error(const Error& e, pb::Error* out) {
+  out->set_code(pb::ErrorCode(int(e.code)));
+  out->set_message(e.message);
+}
+
+Result<Error> get_error(const pb::Error& e) {
+  if (!pb::ErrorCode_IsValid(e.code()) || e.code() == pb::ERROR_CODE_UNSPECIFIED)
+    return Status::error("unknown error code " + std::to_string(int(e.code())));
+  return Error{ErrorCode(int(e.code())), e.message()};
+}
+
+template <class Message>
+Status parse(std::string_view bytes, Message& msg) {
+  if (bytes.size() > kMaxMessageBytes)
+    return Status::error(std::to_string(bytes.size()) + " bytes is more than the limit of " +
+                         std::to_string(kMaxMessageBytes));
+  if (!msg.ParseFromArray(bytes.data(), int(bytes.size())))
+    return Status::error("malformed protobuf (" + std::to_string(bytes.size()) + " bytes)");
+  return {};
+}
+
+// A rectangle's pixel count in 64 bits; -1 if it is inverted. Coordinates are int32 on the wire,
+// so neither the sides nor their product overflow here.
+int64_t pixels(const PixelRect& r) {
+  const int64_t w = int64_t(r.x1) - r.x0, h = int64_t(r.y1) - r.y0;
+  return w < 0 || h < 0 ? -1 : w * h;
+}
+
+bool inside(const PixelRect& r, int width, int height) {
+  return pixels(r) >= 0 && r.x0 >= 0 && r.y0 >= 0 && r.x1 <= width && r.y1 <= height;
+}
+
+// Half-precision pixels (4 halves each) from a bytes field that must hold exactly `count`.
+Status read_halves(const std::string& bytes, int64_t count, std::vector<uint16_t>& out) {
+  if (count < 0 || int64_t(bytes.size()) != count * 8)
+    return Status::error(std::to_string(bytes.size()) + " bytes of pixels for a rectangle of " +
+                         std::to_string(std::max<int64_t>(count, 0)) + " pixels");
+  out.resize(bytes.size() / 2);
+  std::memcpy(out.data(), bytes.data(), bytes.size());
+  return {};
+}
+
+Status check_bricks(const google::protobuf::RepeatedField<int32_t>& bricks, const char* what) {
+  for (int b : bricks)
+    if (b < 0) return Status::error(std::string(what) + " names brick " + std::to_string(b));
+  return {};
+}
+
+}  // namespace
+
+std::string encode(const FrameResult& r) {
+  pb::FrameResult msg;
+  msg.set_request_id(r.request_id);
+  if (r.error) {
+    put_error(*r.error, msg.mutable_error());
+  } else {
+    msg.set_image(r.image);
+    msg.set_format(r.format == ImageFormat::png ? pb::IMAGE_FORMAT_PNG : pb::IMAGE_FORMAT_JPEG);
+    msg.set_width(r.width);
+    msg.set_height(r.height);
+    to_proto(r.stats, msg.mutable_stats());
+    to_proto(r.cluster, msg.mutable_stats());
+  }
+  return msg.SerializeAsString();
+}
+
+Result<FrameResult> decode_frame_result(std::string_view bytes) {
+  auto fail = [](const std::string& what) { return Status::error("frame result: " + what); };
+  pb::FrameResult msg;
+  if (Status st = parse(bytes, msg); !st.ok()) return fail(st.message());
+  FrameResult r;
+  r.request_id = msg.request_id();
+  if (msg.has_error()) {
+    auto e = get_error(msg.error());
+    if (!e.ok()) return fail(e.message());
+    r.error = *e;
+    return r;
+  }
+  r.image = std::move(*msg.mutable_image());
+  r.format = msg.format() == pb::IMAGE_FORMAT_PNG ? ImageFormat::png : ImageFormat::jpeg;
+  r.width = msg.width();
+  r.height = msg.height();
+  r.stats = frame_stats_from_proto(msg.stats());
+  r.cluster = cluster_stats_from_proto(msg.stats());
+  return r;
+}
+
+// --- Coordinator and workers --------------------------------------------------------------------
+
+namespace {
+
+void put_plan(const WorkerPlan& p, pb::FramePlan* out) {
+  out->set_frame_id(p.frame_id);
+  out->set_worker(p.worker);
+  out->set_dataset(p.dataset);
+  out->set_brick_edge(p.brick_edge);
+  to_proto(p.camera, out->mutable_camera());
+  to_proto(p.settings, out->mutable_settings());
+  to_proto(p.transfer_function, out->mutable_transfer_function());
+  for (const PixelRect& r : p.regions) to_proto(r, out->add_regions());
+  for (const std::string& e : p.tile_endpoints) out->add_tile_endpoints(e);
+  out->mutable_front_to_back()->Assign(p.front_to_back.begin(), p.front_to_back.end());
+  out->mutable_projects()->Assign(p.projects.begin(), p.projects.end());
+  for (const Transfer& t : p.transfers) {
+    auto* x = out->add_transfers();
+    x->set_brick(t.brick);
+    x->set_from_worker(t.from);
+    x->set_to_worker(t.to);
+  }
+  out->mutable_evictions()->Assign(p.evictions.begin(), p.evictions.end());
+  out->mutable_holdings()->Assign(p.holdings.begin(), p.holdings.end());
+}
+
+Result<WorkerPlan> get_plan(const pb::FramePlan& msg) {
+  WorkerPlan p;
+  p.frame_id = msg.frame_id();
+  p.worker = msg.worker();
+  p.dataset = msg.dataset();
+  if (Status st = check_id(p.dataset, "dataset id", true); !st.ok()) return st;
+  p.brick_edge = msg.brick_edge();
+  if (p.brick_edge < 1 || p.brick_edge > 4096)
+    return Status::error("brick edge " + std::to_string(p.brick_edge) + " is not 1..4096");
+  if (Status st = read_view(msg, p.camera, p.settings, p.transfer_function); !st.ok()) return st;
+  const int n = msg.regions_size();
+  if (n < 1 || msg.tile_endpoints_size() != n)
+    return Status::error(std::to_string(n) + " regions and " +
+                         std::to_string(msg.tile_endpoints_size()) + " tile endpoints");
+  if (p.worker < 0 || p.worker >= n)
+    return Status::error("worker " + std::to_string(p.worker) + " of " + std::to_string(n));
+  for (const auto& r : msg.regions()) {
+    p.regions.push_back(from_proto(r));
+    if (!inside(p.regions.back(), p.settings.width, p.settings.height))
+      return Status::error("a region lies outside the image");
+  }
+  p.tile_endpoints.assign(msg.tile_endpoints().begin(), msg.tile_endpoints().end());
+  for (const auto* list : {&msg.front_to_back(), &msg.projects(), &msg.evictions(), &msg.holdings()})
+    if (Status st = check_bricks(*list, "the plan"); !st.ok()) return st;
+  p.front_to_back.assign(msg.front_to_back().begin(), msg.front_to_back().end());
+  p.projects.assign(msg.projects().begin(), msg.projects().end());
+  for (const auto& t : msg.transfers()) {
+    if (t.brick() < 0 || t.from_worker() < 0 || t.from_worker() >= n || t.to_worker() < 0 ||
+        t.to_worker() >= n)
+      return Status::error("a transfer of brick " + std::to_string(t.brick()) + " from worker " +
+                           std::to_string(t.from_worker()) + " to " +
+                           std::to_string(t.to_worker()) + " of " + std::to_string(n));
+    p.transfers.push_back({t.brick(), t.from_worker(), t.to_worker()});
+  }
+  p.evictions.assign(msg.evictions().begin(), msg.evictions().end());
+  p.holdings.assign(msg.holdings().begin(), msg.holdings().end());
+  return p;
+}
+
+void put_region(const RegionResult& r, pb::RegionImage* out) {
+  out->set_frame_id(r.frame_id);
+  out->set_worker(r.worker);
+  if (r.error) {
+    put_error(*r.error, out->mutable_error());
+    return;
+  }
+  to_proto(r.rect, out->mutable_rect());
+  out->set_rgba(r.rgba.data(), r.rgba.size() * 2);
+  out->mutable_bricks()->Assign(r.bricks.begin(), r.bricks.end());
+  out->mutable_brick_cost_ns()->Assign(r.brick_cost_ns.begin(), r.brick_cost_ns.end());
+  to_proto(r.stats, out->mutable_stats());
+  to_proto(r.worker_stats, out->mutable_worker_stats());
+}
+
+Result<RegionResult> get_region(const pb::RegionImage& msg) {
+  RegionResult r;
+  r.frame_id = msg.frame_id();
+  r.worker = msg.worker();
+  if (msg.has_error()) {
+    auto e = get_error(msg.error());
+    if (!e.ok()) return e.status();
+    r.error = *e;
+    return r;
+  }
+  r.rect = from_proto(msg.rect());
+  if (Status st = read_halves(msg.rgba(), pixels(r.rect), r.rgba); !st.ok()) return st;
+  if (msg.bricks_size() != msg.brick_cost_ns_size())
+    return Status::error(std::to_string(msg.bricks_size()) + " bricks and " +
+                         std::to_string(msg.brick_cost_ns_size()) + " costs");
+  if (Status st = check_bricks(msg.bricks(), "the region"); !st.ok()) return st;
+  for (double ns : msg.brick_cost_ns())
+    if (!std::isfinite(ns) || ns < 0) return Status::error("a brick cost is not a finite time");
+  r.bricks.assign(msg.bricks().begin(), msg.bricks().end());
+  r.brick_cost_ns.assign(msg.brick_cost_ns().begin(), msg.brick_cost_ns().end());
+  r.stats = frame_stats_from_proto(msg.stats());
+  r.worker_stats = from_proto(msg.worker_stats());
+  return r;
+}
+
+}  // namespace
+
+std::string encode(const WorkerMessage& m) {
+  pb::WorkerMessage msg;
+  if (const auto* r = std::get_if<Registration>(&m)) {
+    auto* x = msg.mutable_registration();
+    x->set_threads(r->threads);
+    x->set_memory_budget_bytes(r->memory_budget_bytes);
+    x->set_tile_endpoint(r->tile_endpoint);
+    x->set_host(r->host);
+  } else if (std::holds_alternative<Heartbeat>(m)) {
+    msg.mutable_heartbeat();
+  } else {
+    put_region(std::get<RegionResult>(m), msg.mutable_region_image());
+  }
+  return msg.SerializeAsString();
+}
+
+Result<WorkerMessage> decode_worker_message(std::string_view bytes) {
+  auto fail = [](const std::string& what) { return Status::error("worker message: " + what); };
+  pb::WorkerMessage msg;
+  if (Status st = parse(bytes, msg); !st.ok()) return fail(st.message());
+  switch (msg.body_case()) {
+    case pb::WorkerMessage::kRegistration: {
+      const auto& x = msg.registration();
+      return WorkerMessage{Registration{x.threads(), std::max<int64_t>(0, x.memory_budget_bytes()),
+                                        x.tile_endpoint(), x.host()}};
+    }
+    case pb::WorkerMessage::kHeartbeat: return WorkerMessage{Heartbeat{}};
+    case pb::WorkerMessage::kRegionImage: {
+      auto r = get_region(msg.region_image());
+      if (!r.ok()) return fail("region image: " + r.message());
+      return WorkerMessage{std::move(*r)};
+    }
+    default: return fail("no known body");
+  }
+}
+
+std::string encode(const CoordinatorMessage& m) {
+  pb::CoordinatorMessage msg;
+  if (const auto* w = std::get_if<Welcome>(&m)) {
+    auto* x = msg.mutable_welcome();
+    x->set_worker(w->worker);
+    x->set_heartbeat_interval_ms(w->heartbeat_ms);
+    x->set_heartbeat_liveness(w->liveness);
+  } else if (std::holds_alternative<Heartbeat>(m)) {
+    msg.mutable_heartbeat();
+  } else {
+    put_plan(std::get<WorkerPlan>(m), msg.mutable_frame_plan());
+  }
+  return msg.SerializeAsString();
+}
+
+Result<CoordinatorMessage> decode_coordinator_message(std::string_view bytes) {
+  auto fail = [](const std::string& what) { return Status::error("coordinator message: " + what); };
+  pb::CoordinatorMessage msg;
+  if (Status st = parse(bytes, msg); !st.ok()) return fail(st.message());
+  switch (msg.body_case()) {
+    case pb::CoordinatorMessage::kWelcome: {
+      const auto& x = msg.welcome();
+      return CoordinatorMessage{
+          Welcome{x.worker(), x.heartbeat_interval_ms(), x.heartbeat_liveness()}};
+    }
+    case pb::CoordinatorMessage::kHeartbeat: return CoordinatorMessage{Heartbeat{}};
+    case pb::CoordinatorMessage::kFramePlan: {
+      auto p = get_plan(msg.frame_plan());
+      if (!p.ok()) return fail("frame plan: " + p.message());
+      return CoordinatorMessage{std::move(*p)};
+    }
+    default: return fail("no known body");
+  }
+}
+
+std::string encode(const PeerMessage& m) {
+  pb::PeerMessage msg;
+  if (const auto* b = std::get_if<TileBatch>(&m)) {
+    auto* x = msg.mutable_tile_batch();
+    x->set_frame_id(b->frame_id);
+    x->set_from_worker(b->from_worker);
+    x->set_last(b->last);
+    for (const TilePiece& piece : b->pieces) {
+      auto* p = x->add_pieces();
+      p->set_brick(piece.brick);
+      to_proto(piece.rect, p->mutable_rect());
+      p->set_rgba(piece.rgba.data(), piece.rgba.size() * 2);
+    }
+  } else {
+    const auto& t = std::get<BrickTransfer>(m);
+    auto* x = msg.mutable_brick_transfer();
+    x->set_frame_id(t.frame_id);
+    x->set_dataset(t.dataset);
+    x->set_brick(t.brick);
+    x->set_from_worker(t.from_worker);
+    x->set_voxels(t.voxels);
+  }
+  return msg.SerializeAsString();
+}
+
+Result<PeerMessage> decode_peer_message(std::string_view bytes) {
+  auto fail = [](const std::string& what) { return Status::error("peer message: " + what); };
+  pb::PeerMessage msg;
+  if (Status st = parse(bytes, msg); !st.ok()) return fail(st.message());
+  switch (msg.body_case()) {
+    case pb::PeerMessage::kTileBatch: {
+      const auto& x = msg.tile_batch();
+      TileBatch b{x.frame_id(), x.from_worker(), {}, x.last()};
+      b.pieces.resize(size_t(x.pieces_size()));
+      for (int i = 0; i < x.pieces_size(); ++i) {
+        const pb::TilePiece& p = x.pieces(i);
+        TilePiece& piece = b.pieces[size_t(i)];
+        piece.brick = p.brick();
+        piece.rect = from_proto(p.rect());
+        if (piece.brick < 0) return fail("a tile piece of brick " + std::to_string(piece.brick));
+        if (Status st = read_halves(p.rgba(), pixels(piece.rect), piece.rgba); !st.ok())
+          return fail("tile piece of brick " + std::to_string(piece.brick) + ": " + st.message());
+      }
+      return PeerMessage{std::move(b)};
+    }
+    case pb::PeerMessage::kBrickTransfer: {
+      auto& x = *msg.mutable_brick_transfer();
+      if (Status st = check_id(x.dataset(), "dataset id", true); !st.ok()) return fail(st.message());
+      if (x.brick() < 0) return fail("a transfer of brick " + std::to_string(x.brick()));
+      return PeerMessage{BrickTransfer{x.frame_id(), x.dataset(), x.brick(), x.from_worker(),
+                                       std::move(*x.mutable_voxels())}};
+    }
+    default: return fail("no known body");
+  }
 }
 
 }  // namespace ra

@@ -1,75 +1,23 @@
-// The one place where wire types (proto/rendasunder/v1/render.proto) meet the core's structs.
-// Everything else in C++ works on ra:: structs; processes call these at their sockets.
+// The one place where wire types (proto/rendasunder/v1/render.proto) meet the structs of
+// messages.h. Everything else in C++ works on ra:: structs; the processes' ZeroMQ shells call
+// encode and decode_* at their sockets, and their cores never see a protobuf type.
 //
-// to_proto fills a message from a struct; from_proto reads one back. Conversions that can meet a
-// value the core has no name for (an unknown enum number) return a Result. decode_* parse bytes
-// from a socket and validate everything, so what they return is safe to render.
+// encode() turns a message into bytes. decode_*() parse bytes from a socket and validate what a
+// message can say about itself (messages.h), once, so what they return is safe to act on; an
+// error names the message and the problem. to_proto/from_proto convert the parts; conversions
+// that can meet a value the core has no name for (an unknown enum number) return a Result.
 #pragma once
 
-#include <cstdint>
-#include <optional>
 #include <string>
 #include <string_view>
-#include <vector>
 
-#include "camera.h"
-#include "renderer.h"
+#include "messages.h"
 #include "rendasunder/v1/render.pb.h"
 #include "status.h"
-#include "transfer_function.h"
 
 namespace ra {
 
 namespace pb = ::rendasunder::v1;
-
-// Limits on what a request may carry.
-constexpr size_t kMaxFrameRequestBytes = 1 << 20;
-constexpr size_t kMaxIdLength = 128;  // dataset, transfer function and session ids
-
-enum class ImageFormat { jpeg, png };
-
-// A transfer function by (id, version); the body comes with the first use of a version.
-struct TransferFunctionRef {
-  std::string id;
-  uint64_t version = 0;
-  std::optional<TransferFunction> body;
-};
-
-// What a client asks the coordinator for: one frame.
-struct FrameRequest {
-  uint64_t request_id = 0;
-  std::string dataset;
-  Camera camera;
-  RenderSettings settings;
-  TransferFunctionRef transfer_function;
-  ImageFormat format = ImageFormat::jpeg;
-  int jpeg_quality = 0;  // 1..100; 0: the coordinator's default
-  std::string session;
-};
-
-// One worker's part of a cluster frame.
-struct WorkerStats {
-  int worker = -1;
-  double project_ms = 0, composite_ms = 0, transfer_ms = 0;
-  int64_t tile_bytes = 0;  // tile-piece bytes it sent
-  int bricks = 0;          // bricks it projected
-};
-
-// A projected brick's screen rectangle and the worker that projected it.
-struct BrickFootprint {
-  int brick = -1, worker = -1;
-  PixelRect rect;
-};
-
-// The cluster's figures for a frame, beside the core's FrameStats.
-struct ClusterStats {
-  double plan_ms = 0, encode_ms = 0;
-  std::vector<WorkerStats> workers;
-  int64_t tile_bytes = 0, brick_bytes = 0;
-  int bricks_moved = 0;
-  double estimated_balance = 1, measured_balance = 1;
-  std::vector<BrickFootprint> footprints;  // front to back
-};
 
 void to_proto(Vec3 v, pb::Vec3* out);
 Vec3 from_proto(const pb::Vec3& v);
@@ -101,11 +49,26 @@ void to_proto(const WorkerStats& w, pb::WorkerStats* out);
 WorkerStats from_proto(const pb::WorkerStats& w);
 
 void to_proto(const FrameRequest& r, pb::FrameRequest* out);
-std::string encode_frame_request(const FrameRequest& r);
+std::string encode(const FrameRequest& r);
 // Parses and validates a FrameRequest from a socket: malformed or oversized bytes, a missing or
 // invalid camera (NaN, infinity, degenerate), settings out of range (image size), unknown enum
 // numbers, a bad dataset or transfer function id, an invalid transfer function body and a JPEG
 // quality outside 0..100 each give an error naming the problem.
 Result<FrameRequest> decode_frame_request(std::string_view bytes);
+
+std::string encode(const FrameResult& r);
+Result<FrameResult> decode_frame_result(std::string_view bytes);
+
+// Between the coordinator and its workers, and between workers. Plans: a valid camera, settings
+// and transfer function, regions inside the image, one tile endpoint a region, the recipient and
+// every transfer's workers among them. Regions and tile pieces: pixels for exactly their
+// rectangle (in 64-bit arithmetic), one cost a brick. Ids of bricks are not negative; whether
+// they exist is the receiver's to check.
+std::string encode(const WorkerMessage& m);
+std::string encode(const CoordinatorMessage& m);
+std::string encode(const PeerMessage& m);
+Result<WorkerMessage> decode_worker_message(std::string_view bytes);
+Result<CoordinatorMessage> decode_coordinator_message(std::string_view bytes);
+Result<PeerMessage> decode_peer_message(std::string_view bytes);
 
 }  // namespace ra

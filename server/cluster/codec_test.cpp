@@ -253,7 +253,7 @@ TEST(Codec, PixelRectRoundTrip) {
 
 TEST(Codec, FrameRequestRoundTrip) {
   FrameRequest r = test_request();
-  auto back = decode_frame_request(encode_frame_request(r));
+  auto back = decode_frame_request(encode(r));
   ASSERT_TRUE(back.ok()) << back.message();
   EXPECT_EQ(back->request_id, r.request_id);
   EXPECT_EQ(back->dataset, r.dataset);
@@ -310,7 +310,7 @@ TEST(CodecDecode, GarbageBytes) {
 TEST(CodecDecode, EmptyBytesLackEverything) { expect_refused("", "dataset id is missing"); }
 
 TEST(CodecDecode, TruncatedMessages) {
-  const std::string full = encode_frame_request(test_request());
+  const std::string full = encode(test_request());
   // Cut inside the camera: its declared length runs past the end.
   pb::FrameRequest head;
   head.set_request_id(test_request().request_id);

@@ -1,27 +1,27 @@
-// Protobuf messages over ZeroMQ: the few helpers every process uses. Malformed or oversized
-// messages are counted and dropped by the caller; nothing here throws past the call.
+// The ZeroMQ side of the cluster's processes: the few helpers every shell uses. Messages are
+// encoded and decoded by codec.h; nothing here throws past the call but connect and bind.
 #pragma once
-
-#include <google/protobuf/message.h>
 
 #include <cerrno>
 #include <chrono>
-#include <cstdio>
 #include <string>
+#include <string_view>
 #include <zmq.hpp>
+
+#include "log.h"
 
 namespace ra {
 
-constexpr size_t kMaxMessageBytes = size_t(256) << 20;  // a 4K frame of half-float tiles fits
-
-inline bool parse(const zmq::message_t& m, google::protobuf::Message& out) {
-  return m.size() <= kMaxMessageBytes && out.ParseFromArray(m.data(), int(m.size()));
+// Bytes from codec.h's encode() as a ZeroMQ message, without copying them again.
+inline zmq::message_t message(std::string bytes) {
+  auto* owned = new std::string(std::move(bytes));
+  return zmq::message_t(
+      owned->data(), owned->size(),
+      [](void*, void* hint) { delete static_cast<std::string*>(hint); }, owned);
 }
 
-inline zmq::message_t pack(const google::protobuf::Message& m) {
-  zmq::message_t out(m.ByteSizeLong());
-  m.SerializeToArray(out.data(), int(out.size()));
-  return out;
+inline std::string_view view(const zmq::message_t& m) {
+  return {static_cast<const char*>(m.data()), m.size()};
 }
 
 // zmq::poll that treats a signal (EINTR) as a timeout: the caller's loop then sees its stop flag.
@@ -34,20 +34,28 @@ inline int poll(zmq::pollitem_t* items, size_t n, std::chrono::milliseconds time
   }
 }
 
-inline double now_ms() {
-  return std::chrono::duration<double, std::milli>(
-             std::chrono::steady_clock::now().time_since_epoch())
-      .count();
+// Reads one [routing id][payload] message from a ROUTER socket without waiting. A message of
+// another shape leaves `payload` empty (it then decodes as an error); false: nothing to read.
+inline bool receive_routed(zmq::socket_t& s, std::string& identity, zmq::message_t& payload) {
+  zmq::message_t id;
+  if (!s.recv(id, zmq::recv_flags::dontwait)) return false;
+  identity = id.to_string();
+  if (!id.more() || !s.recv(payload, zmq::recv_flags::dontwait)) {
+    payload.rebuild(size_t(0));
+    return true;
+  }
+  if (payload.more()) {  // extra frames: drop them and the message
+    zmq::message_t extra;
+    while (s.recv(extra, zmq::recv_flags::dontwait) && extra.more()) {
+    }
+    payload.rebuild(size_t(0));
+  }
+  return true;
 }
 
-// One log line with severity; `frame` and `worker` are printed when known (>= 0).
-inline void log(const char* process, const char* severity, long long frame, int worker,
-                const std::string& message) {
-  char where[64] = "";
-  if (frame >= 0 && worker >= 0) std::snprintf(where, sizeof where, " frame=%lld worker=%d", frame, worker);
-  else if (frame >= 0) std::snprintf(where, sizeof where, " frame=%lld", frame);
-  else if (worker >= 0) std::snprintf(where, sizeof where, " worker=%d", worker);
-  std::fprintf(stderr, "%s %s%s: %s\n", process, severity, where, message.c_str());
+inline void send_routed(zmq::socket_t& s, const std::string& identity, std::string bytes) {
+  (void)s.send(zmq::buffer(identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+  (void)s.send(message(std::move(bytes)), zmq::send_flags::dontwait);
 }
 
 }  // namespace ra

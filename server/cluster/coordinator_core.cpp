@@ -1,0 +1,376 @@
+#include "coordinator_core.h"
+
+#include <algorithm>
+#include <cstring>
+
+#include "log.h"
+
+namespace ra {
+namespace {
+
+constexpr const char* kName = "rendasunder-coordinator";
+
+}  // namespace
+
+CoordinatorCore::CoordinatorCore(CoordinatorCoreOptions options) : o_(std::move(options)) {}
+CoordinatorCore::~CoordinatorCore() = default;
+
+CoordinatorOutbox CoordinatorCore::take() { return std::exchange(out_, {}); }
+
+void CoordinatorCore::reply_error(const std::string& client, uint64_t request_id, ErrorCode code,
+                                  const std::string& message) {
+  FrameResult r;
+  r.request_id = request_id;
+  r.error = Error{code, message};
+  out_.to_clients.emplace_back(client, std::move(r));
+}
+
+CoordinatorOutbox CoordinatorCore::on_request(const std::string& client,
+                                              Result<FrameRequest> request, double now) {
+  (void)now;
+  if (!request.ok()) {
+    ++counters_.malformed;
+    reply_error(client, 0, ErrorCode::invalid_request, request.message());
+    return take();
+  }
+  const std::string session = client + "/" + request->session;
+  const int of_session = int(std::count_if(queue_.begin(), queue_.end(),
+                                           [&](const Pending& p) { return p.session == session; }));
+  if (int(queue_.size()) >= o_.max_pending || of_session >= o_.max_pending_per_session)
+    reply_error(client, request->request_id, ErrorCode::overloaded,
+                "too many frames pending; retry later");
+  else
+    queue_.push_back({client, session, std::move(*request)});
+  return take();
+}
+
+CoordinatorOutbox CoordinatorCore::on_worker(const std::string& worker,
+                                             Result<WorkerMessage> message, double now) {
+  if (!message.ok()) {
+    ++counters_.malformed;
+    log(kName, "warning", -1, -1, "dropped a message from a worker: " + message.message());
+    return take();
+  }
+  if (const auto* r = std::get_if<Registration>(&*message)) {
+    on_registration(worker, *r, now);
+    return take();
+  }
+  auto it = links_.find(worker);
+  if (it == links_.end()) return take();  // not registered: it will re-register
+  it->second.heard_ms = now;              // any message counts as a heartbeat
+  if (auto* r = std::get_if<RegionResult>(&*message)) on_region(worker, std::move(*r), now);
+  return take();
+}
+
+void CoordinatorCore::on_registration(const std::string& id, const Registration& r, double now) {
+  WorkerLink& w = links_[id];
+  w = WorkerLink{r.tile_endpoint, r.threads, r.memory_budget_bytes, now, {}};
+  out_.to_workers.emplace_back(
+      id, Welcome{int(registrations_++), o_.heartbeat_ms, o_.liveness});
+  log(kName, "info", -1, -1, "worker joined, tiles at " + w.tile_endpoint + "; " +
+                                 std::to_string(links_.size()) + " workers");
+}
+
+CoordinatorOutbox CoordinatorCore::tick(double now) {
+  if (now - last_beat_ >= o_.heartbeat_ms) {
+    for (const auto& [id, w] : links_) out_.to_workers.emplace_back(id, Heartbeat{});
+    last_beat_ = now;
+    reap(now);
+  }
+  if (frame_ && now - frame_->started_ms > kFrameTimeoutMs)
+    fail_frame(ErrorCode::internal, "frame timed out");
+  while (!frame_ && !queue_.empty()) start_next(now);
+  return take();
+}
+
+// Workers silent for `liveness` intervals are gone: their frame is planned again without them.
+void CoordinatorCore::reap(double now) {
+  bool lost_in_frame = false;
+  for (auto it = links_.begin(); it != links_.end();) {
+    if (now - it->second.heard_ms > double(o_.heartbeat_ms) * o_.liveness) {
+      log(kName, "warning", frame_ ? (long long)frame_->frame_id : -1, -1,
+          "worker at " + it->second.tile_endpoint + " is silent: removed");
+      if (frame_ && std::find(frame_->workers.begin(), frame_->workers.end(), it->first) !=
+                        frame_->workers.end())
+        lost_in_frame = true;
+      it = links_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  if (lost_in_frame) replan();
+}
+
+// The frame in flight starts again, before anything else queued.
+void CoordinatorCore::replan() {
+  Pending again = std::move(frame_->request);
+  ++again.attempts;
+  frame_.reset();
+  queue_.push_front(std::move(again));
+  ++counters_.replans;
+}
+
+CoordinatorCore::DatasetState* CoordinatorCore::dataset(const std::string& id, std::string& why) {
+  auto it = datasets_.find(id);
+  if (it != datasets_.end()) return &it->second;
+  auto d = open_dataset(o_.data_dir, id);
+  if (!d.ok()) {
+    why = d.message();
+    return nullptr;
+  }
+  DatasetState state;
+  state.data = std::move(*d);
+  return &datasets_.emplace(id, std::move(state)).first->second;
+}
+
+// The caches afresh for `workers` (§6.2): R x B copies, round-robin with fair extra copies.
+// R is what the memory budgets allow: each worker has brick_slots(budget, largest brick)
+// slots and transit_slots of the same, the smallest budget for all. Not even one copy of every
+// brick fitting is an error naming the shortfall.
+Result<Holdings> CoordinatorCore::placement(const DatasetState& d,
+                                            const std::vector<std::string>& workers) {
+  const BrickedVolume& volume = *d.data.volume;
+  const int n = int(workers.size()), bricks = int(volume.bricks().size());
+  double r = std::clamp(o_.replication, 1.0, double(n));
+  int64_t brick_bytes = 1, budget = 0;  // budget 0: none is set
+  for (const Brick& b : volume.bricks())
+    brick_bytes = std::max<int64_t>(brick_bytes, int64_t(volume.brick_bytes(b)));
+  for (const std::string& id : workers)
+    if (int64_t w = links_.at(id).memory_budget; w > 0) budget = budget > 0 ? std::min(budget, w) : w;
+  if (budget > 0) {
+    const int64_t slots = brick_slots(budget, brick_bytes);
+    if (slots * n < bricks)
+      return Status::error("the dataset's " + std::to_string(bricks) + " bricks of up to " +
+                           std::to_string(brick_bytes >> 10) + " KiB do not fit in " +
+                           std::to_string(n) + " workers' memory budgets (" +
+                           std::to_string(slots) + " slots each)");
+    const double fits = double(slots * n) / bricks;
+    if (fits < r) {
+      log(kName, "warning", -1, -1,
+          "memory budgets hold " + std::to_string(slots) + " bricks a worker: replication " +
+              std::to_string(fits) + " instead of " + std::to_string(r));
+      r = fits;
+    }
+  }
+  Holdings h = *initial_placement(bricks, n, r);
+  h.transit = budget > 0 ? int(transit_slots(budget, brick_bytes)) : 0;
+  return h;
+}
+
+// Sessions take turns: the next frame is the oldest request of the session served longest ago;
+// a frame planned again goes first. What it needs is resolved before it is planned.
+void CoordinatorCore::start_next(double now) {
+  auto next = queue_.begin();
+  if (next->attempts == 0)
+    for (auto it = queue_.begin(); it != queue_.end(); ++it)
+      if (served_[it->session] < served_[next->session]) next = it;
+  Pending p = std::move(*next);
+  queue_.erase(next);
+  served_[p.session] = ++turns_;
+  if (served_.size() > 4096) served_.clear();  // forget departed sessions now and then
+  const FrameRequest& req = p.request;
+  if (links_.empty()) {
+    reply_error(p.client, req.request_id, ErrorCode::unavailable, "no workers are connected");
+    return;
+  }
+  std::string why;
+  DatasetState* d = dataset(req.dataset, why);
+  if (!d) {
+    reply_error(p.client, req.request_id, ErrorCode::unknown_dataset, why);
+    return;
+  }
+  const TransferFunctionCache::Key key{req.transfer_function.id, req.transfer_function.version};
+  if (req.transfer_function.body && tfs_.put(key, *req.transfer_function.body))
+    for (auto& [id, link] : links_) link.tfs_sent.erase(key);  // workers get the new body
+  const TransferFunction* tf = tfs_.find(key);
+  if (!tf) {
+    reply_error(p.client, req.request_id, ErrorCode::unknown_transfer_function,
+                "transfer function '" + key.first + "' version " + std::to_string(key.second) +
+                    " not known: send its body");
+    return;
+  }
+  start_frame(std::move(p), *d, *tf, now);
+}
+
+// Plans the frame over the workers connected now and sends each its part.
+void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunction& tf,
+                                  double now) {
+  const FrameRequest& req = p.request;
+  const double t0 = now_ms();  // the planning's own time, whatever clock `now` is on
+  auto f = std::make_unique<InFlight>();
+  f->frame_id = uint64_t(++counters_.frames);
+  f->started_ms = now;
+  for (const auto& [id, w] : links_) f->workers.push_back(id);
+  // A changed set of workers starts the caches afresh: round-robin, extra copies for R > 1.
+  // Each worker is then told all it holds, and drops the rest.
+  const bool placed = d.placed_on != f->workers;
+  if (placed) {
+    auto h = placement(d, f->workers);
+    if (!h.ok()) {
+      reply_error(p.client, req.request_id, ErrorCode::unavailable, h.message());
+      return;
+    }
+    d.holdings = std::move(*h);
+    d.placed_on = f->workers;
+    d.history = {};
+  }
+  auto fp = d.data.renderer->footprints(req.camera, tf, req.settings);
+  if (!fp.ok()) {
+    reply_error(p.client, req.request_id, ErrorCode::invalid_request, fp.message());
+    return;
+  }
+  f->plan = plan_frame(*fp, req.settings.width, req.settings.height, d.history, d.holdings,
+                       o_.lb_threshold);
+  const Assignment& a = f->plan.assignment;
+  for (int b : f->plan.front_to_back)
+    if (a.worker[b] >= 0) f->cluster.footprints.push_back({b, a.worker[b], fp->rect[b]});
+  f->cluster.plan_ms = now_ms() - t0;
+  f->cluster.estimated_balance = a.estimated_balance;
+  f->cluster.bricks_moved = int(a.transfers.size());
+  const BrickedVolume& volume = *d.data.volume;
+  for (const Transfer& t : a.transfers)
+    f->cluster.brick_bytes += int64_t(volume.brick_bytes(volume.bricks()[t.brick]));
+  f->regions.resize(f->workers.size());
+  f->received.assign(f->workers.size(), false);
+  f->tf = tf;
+  f->request = std::move(p);
+  frame_ = std::move(f);
+  send_plans(d, placed);
+}
+
+void CoordinatorCore::send_plans(const DatasetState& d, bool placed) {
+  InFlight& f = *frame_;
+  const FrameRequest& req = f.request.request;
+  const TransferFunctionCache::Key key{req.transfer_function.id, req.transfer_function.version};
+  const int n = int(f.workers.size());
+  WorkerPlan common;
+  common.frame_id = f.frame_id;
+  common.dataset = req.dataset;
+  common.brick_edge = d.data.volume->edge();
+  common.camera = req.camera;
+  common.settings = req.settings;
+  common.transfer_function = {key.first, key.second, std::nullopt};
+  common.regions = f.plan.regions;
+  for (const std::string& id : f.workers) common.tile_endpoints.push_back(links_.at(id).tile_endpoint);
+  common.front_to_back = f.plan.front_to_back;
+  for (int w = 0; w < n; ++w) {
+    WorkerPlan plan = common;
+    plan.worker = w;
+    if (links_.at(f.workers[w]).tfs_sent.insert(key).second) plan.transfer_function.body = f.tf;
+    plan.projects = f.plan.projects[w];
+    if (placed)
+      for (int b = 0; b < d.holdings.bricks(); ++b)
+        if (d.holdings.held[w][b]) plan.holdings.push_back(b);
+    for (const Transfer& t : f.plan.assignment.transfers)
+      if (t.from == w || t.to == w) plan.transfers.push_back(t);
+    for (const Eviction& e : f.plan.assignment.evictions)
+      if (e.worker == w) plan.evictions.push_back(e.brick);
+    out_.to_workers.emplace_back(f.workers[w], std::move(plan));
+  }
+}
+
+void CoordinatorCore::on_region(const std::string& id, RegionResult r, double now) {
+  if (!frame_ || r.frame_id != frame_->frame_id) return;  // late, from a re-planned frame
+  InFlight& f = *frame_;
+  const int w = r.worker;
+  // Only the worker the plan gave a region answers for it, once.
+  if (w < 0 || w >= int(f.workers.size()) || f.workers[w] != id || f.received[w]) {
+    ++counters_.malformed;
+    return;
+  }
+  if (r.error && r.error->code == ErrorCode::unknown_transfer_function &&
+      f.request.attempts < kMaxAttempts) {
+    // The worker lost a body we sent (it restarted, or the plan was dropped): plan again with
+    // every body resent to it.
+    links_.at(id).tfs_sent.clear();
+    replan();
+    return;
+  }
+  if (r.error) {
+    fail_frame(ErrorCode::internal, "worker " + std::to_string(w) + ": " + r.error->message);
+    return;
+  }
+  const PixelRect& region = f.plan.regions[w];
+  if (r.rgba.size() != size_t(region.width()) * region.height() * 4) {
+    ++counters_.malformed;
+    fail_frame(ErrorCode::internal,
+               "worker " + std::to_string(w) + ": region image has " +
+                   std::to_string(r.rgba.size() / 4) + " pixels, its rectangle " +
+                   std::to_string(region.width() * region.height()));
+    return;
+  }
+  f.regions[w] = std::move(r.rgba);
+  f.received[w] = true;
+  std::vector<double>& cost = datasets_.at(f.request.request.dataset).history.cost;  // sized by the plan
+  for (size_t i = 0; i < r.bricks.size(); ++i)
+    if (int b = r.bricks[i]; b < int(cost.size()))
+      cost[b] = full_resolution_cost(r.brick_cost_ns[i], f.plan.level[b]);
+  f.stats.samples += r.stats.samples;
+  f.stats.samples_skipped += r.stats.samples_skipped;
+  f.stats.bricks_rendered += r.stats.bricks_rendered;
+  f.cluster.workers.push_back(r.worker_stats);
+  f.cluster.tile_bytes += r.worker_stats.tile_bytes;
+  if (std::all_of(f.received.begin(), f.received.end(), [](bool b) { return b; })) finish(now);
+}
+
+void CoordinatorCore::finish(double now) {
+  InFlight& f = *frame_;
+  const FrameRequest& req = f.request.request;
+  DatasetState& d = datasets_.at(req.dataset);
+  // Assembly and encoding. A composite frame at full density has nothing left to finish: its
+  // regions go straight from half precision into the 8-bit frame, which is kept from frame to
+  // frame (a fresh float frame costs more in page faults than the JPEG encoding).
+  const double t0 = now_ms();
+  const int W = req.settings.width, H = req.settings.height;
+  rgb_.width = W, rgb_.height = H;
+  rgb_.rgb.resize(size_t(W) * H * 3);
+  if (req.settings.mode == Mode::composite && req.settings.resolution_level == 0) {
+    for (size_t w = 0; w < f.regions.size(); ++w) halves_to_rgb8(f.regions[w], f.plan.regions[w], rgb_);
+  } else {
+    std::vector<ImageRGBA> images(f.regions.size());
+    for (size_t w = 0; w < f.regions.size(); ++w) {
+      images[w].resize(f.plan.regions[w].width(), f.plan.regions[w].height());
+      (void)decode_region(f.regions[w], req.settings.mode, images[w]);  // sizes checked on arrival
+    }
+    ImageRGBA image;
+    image.resize(W, H);
+    assemble(images, f.plan.regions, image);
+    d.data.renderer->finish(f.tf, req.settings, image);
+    rgb_ = to_rgb8(image, {0, 0, 0});
+  }
+  auto bytes = req.format == ImageFormat::png
+                   ? encode_png(rgb_)
+                   : encode_jpeg(rgb_, req.jpeg_quality > 0 ? req.jpeg_quality : o_.jpeg_quality);
+  f.cluster.encode_ms = now_ms() - t0;
+  if (!bytes.ok()) {
+    fail_frame(ErrorCode::internal, bytes.message());
+    return;
+  }
+  double mx = 0, sum = 0;
+  for (const WorkerStats& w : f.cluster.workers) {
+    mx = std::max(mx, w.project_ms), sum += w.project_ms;
+    f.stats.thread_busy_ms.push_back(w.project_ms);
+  }
+  f.cluster.measured_balance = mx > 0 ? sum / double(f.cluster.workers.size()) / mx : 1;
+  f.stats.ms = now - f.started_ms + (now_ms() - t0);
+  f.stats.threads = int(f.workers.size());
+  f.stats.load_balance = f.cluster.measured_balance;
+  FrameResult r;
+  r.request_id = req.request_id;
+  r.image.assign(reinterpret_cast<const char*>(bytes->data()), bytes->size());
+  r.format = req.format;
+  r.width = W;
+  r.height = H;
+  r.stats = std::move(f.stats);
+  r.cluster = std::move(f.cluster);
+  out_.to_clients.emplace_back(f.request.client, std::move(r));
+  frame_.reset();
+}
+
+void CoordinatorCore::fail_frame(ErrorCode code, const std::string& why) {
+  log(kName, "error", (long long)frame_->frame_id, -1, why);
+  reply_error(frame_->request.client, frame_->request.request.request_id, code, why);
+  frame_.reset();
+}
+
+}  // namespace ra

@@ -1,0 +1,187 @@
+// The cluster's protocol written down as plain structs: every message between client,
+// coordinator and workers (proto/rendasunder/v1/render.proto is their wire form, and codec.h the
+// one place that converts). The coordinator's and worker's cores take and return only these.
+//
+//   client -> coordinator   FrameRequest                 coordinator -> client   FrameResult
+//   worker -> coordinator   Registration, Heartbeat, RegionResult
+//   coordinator -> worker   Welcome, Heartbeat, WorkerPlan
+//   worker -> worker        TileBatch, BrickTransfer
+//
+// What a decoder returns is consistent in itself (sizes match their rectangles, indices are in
+// range of the message's own lists, cameras and settings are valid); what only the receiver
+// knows (the dataset's brick count, the plan a region answers) its core checks.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "camera.h"
+#include "frame.h"
+#include "renderer.h"
+#include "transfer_function.h"
+
+namespace ra {
+
+// Limits on what a message may carry.
+constexpr size_t kMaxFrameRequestBytes = 1 << 20;
+constexpr size_t kMaxMessageBytes = size_t(256) << 20;  // a 4K frame of half-float tiles fits
+constexpr size_t kMaxIdLength = 128;  // dataset, transfer function and session ids
+
+// How long a frame may take, at the coordinator and at each worker, before it is given up.
+constexpr double kFrameTimeoutMs = 30000;
+
+// render.proto's ErrorCode, number for number: one list for the cluster, the gateway and the
+// browser.
+enum class ErrorCode {
+  unspecified = 0,
+  invalid_request = 1,            // malformed, out of range or inconsistent
+  unknown_dataset = 2,
+  unknown_transfer_function = 3,  // resend the TransferFunctionRef with its body
+  overloaded = 4,                 // too many frames pending; retry later
+  unavailable = 5,                // no workers, or the dataset cannot be served now
+  internal = 6,
+  unauthorized = 7,
+  not_found = 8,
+  too_large = 9,
+  rate_limited = 10,
+  conflict = 11,
+};
+std::string error_code_name(ErrorCode code);  // "ERROR_CODE_INVALID_REQUEST", as render.proto has it
+
+struct Error {
+  ErrorCode code = ErrorCode::internal;
+  std::string message;
+};
+
+enum class ImageFormat { jpeg, png };
+
+// A transfer function by (id, version); the body comes with the first use of a version.
+struct TransferFunctionRef {
+  std::string id;
+  uint64_t version = 0;
+  std::optional<TransferFunction> body;
+};
+
+// What a client asks the coordinator for: one frame.
+struct FrameRequest {
+  uint64_t request_id = 0;
+  std::string dataset;
+  Camera camera;
+  RenderSettings settings;
+  TransferFunctionRef transfer_function;
+  ImageFormat format = ImageFormat::jpeg;
+  int jpeg_quality = 0;  // 1..100; 0: the coordinator's default
+  std::string session;
+};
+
+// One worker's part of a cluster frame.
+struct WorkerStats {
+  int worker = -1;
+  double project_ms = 0, composite_ms = 0, transfer_ms = 0;
+  int64_t tile_bytes = 0;  // tile-piece bytes it sent
+  int bricks = 0;          // bricks it projected
+};
+
+// A projected brick's screen rectangle and the worker that projected it.
+struct BrickFootprint {
+  int brick = -1, worker = -1;
+  PixelRect rect;
+};
+
+// The cluster's figures for a frame, beside the core's FrameStats.
+struct ClusterStats {
+  double plan_ms = 0, encode_ms = 0;
+  std::vector<WorkerStats> workers;
+  int64_t tile_bytes = 0, brick_bytes = 0;
+  int bricks_moved = 0;
+  double estimated_balance = 1, measured_balance = 1;
+  std::vector<BrickFootprint> footprints;  // front to back
+};
+
+// The coordinator's answer to a FrameRequest: the encoded frame, or an error.
+struct FrameResult {
+  uint64_t request_id = 0;
+  std::optional<Error> error;  // set instead of the image
+  std::string image;           // encoded in `format`
+  ImageFormat format = ImageFormat::jpeg;
+  int width = 0, height = 0;
+  FrameStats stats;
+  ClusterStats cluster;
+};
+
+// A worker introduces itself; the coordinator answers with a Welcome.
+struct Registration {
+  int threads = 1;
+  int64_t memory_budget_bytes = 0;  // for brick cache slots; 0: unlimited
+  std::string tile_endpoint;        // where peers reach it, e.g. tcp://10.0.0.7:5601
+  std::string host;                 // for logs
+};
+
+struct Welcome {
+  int worker = -1;  // its registration's number, for logs; plans carry the index per frame
+  int heartbeat_ms = 250;
+  int liveness = 4;  // intervals without any message before the peer is dead
+};
+
+// Any message counts as a heartbeat; this one is sent when nothing else is.
+struct Heartbeat {};
+
+// One worker's part of a frame plan (§6.2).
+struct WorkerPlan {
+  uint64_t frame_id = 0;  // the coordinator's, unique per frame; on every log line about it
+  int worker = 0;         // the recipient's index in regions, tile_endpoints and transfers
+  std::string dataset;
+  int brick_edge = 0;  // the bricking every process of the cluster uses
+  Camera camera;
+  RenderSettings settings;                 // threads: 0 (each process's own)
+  TransferFunctionRef transfer_function;   // with its body the first time this worker needs it
+  std::vector<PixelRect> regions;          // regions[w]: the part of the screen worker w composites
+  std::vector<std::string> tile_endpoints; // tile_endpoints[w]: where worker w takes tile batches
+  std::vector<int> front_to_back;  // bricks with a footprint, in visibility order (rank = index)
+  std::vector<int> projects;       // bricks this worker projects
+  std::vector<Transfer> transfers; // those this worker sends or receives, before projecting
+  std::vector<int> evictions;      // bricks it drops after its transfers
+  // Not empty when the caches start afresh (a new set of workers): every brick it holds now;
+  // it drops the rest.
+  std::vector<int> holdings;
+};
+
+// A worker's composited region and what its bricks cost, or why it could not do its part.
+struct RegionResult {
+  uint64_t frame_id = 0;
+  int worker = 0;
+  std::optional<Error> error;   // set instead of the image
+  PixelRect rect;               // the region
+  std::vector<uint16_t> rgba;   // half precision, 4 a pixel, row-major over rect (encode_region)
+  std::vector<int> bricks;      // bricks it projected ...
+  std::vector<double> brick_cost_ns;  // ... and what each cost (frame coherence)
+  FrameStats stats;             // its projection
+  WorkerStats worker_stats;
+};
+
+// Tile pieces from one worker for the region of the one it goes to; every worker sends each
+// other exactly one batch a frame, marked last.
+struct TileBatch {
+  uint64_t frame_id = 0;
+  int from_worker = 0;
+  std::vector<TilePiece> pieces;
+  bool last = true;
+};
+
+// A brick's voxels, moved to the worker the plan has project it.
+struct BrickTransfer {
+  uint64_t frame_id = 0;
+  std::string dataset;
+  int brick = 0;
+  int from_worker = 0;
+  std::string voxels;  // little-endian, X fastest, 1 or 2 bytes a voxel as the dataset's bits
+};
+
+using WorkerMessage = std::variant<Registration, Heartbeat, RegionResult>;
+using CoordinatorMessage = std::variant<Welcome, Heartbeat, WorkerPlan>;
+using PeerMessage = std::variant<TileBatch, BrickTransfer>;
+
+}  // namespace ra

@@ -1,0 +1,127 @@
+// A render worker's logic without its sockets: it takes events (a message from the coordinator,
+// one from a peer, the clock) and returns the messages to send. The ZeroMQ shell in worker.cpp
+// decodes what arrives, calls these, and sends what they return; the tests call them directly.
+//
+// A frame here, from its WorkerPlan to its RegionResult:
+//   plan         the dataset (opened at the plan's brick edge) and the transfer function (its
+//                body comes with the first plan that needs it) are resolved; bricks the plan
+//                moves are sent to the workers that project them, and awaited from those that
+//                hold them; evictions and a fresh placement drop what is no longer ours
+//   step         once the awaited bricks are here (or kAwaitMs has passed: they are read from
+//                the dataset file instead), the projection runs on its own thread with the
+//                brick reads it needs, so heartbeats go on; when it ends, every worker gets one
+//                TileBatch of the pieces in its region, marked last
+//   peer         pieces for this worker's region are kept; pieces and bricks that come before
+//                their plan wait for it (a bounded number of frames)
+//   step         once every worker's last batch is here the region is composited and sent
+// A plan that arrives while a projection runs waits for it to end (it may evict the bricks that
+// projection reads); a frame that has not ended after kFrameTimeoutMs fails.
+#pragma once
+
+#include <cstdint>
+#include <future>
+#include <map>
+#include <memory>
+#include <optional>
+#include <set>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "caches.h"
+#include "frame.h"
+#include "messages.h"
+
+namespace ra {
+
+struct WorkerCoreOptions {
+  std::string data_dir = "data";   // dataset folders with a meta.json each
+  std::string host = "127.0.0.1";  // for the coordinator's logs
+  int threads = 0;                 // 0: all
+  int64_t memory_budget_bytes = 0; // advertised; 0: unlimited
+  int heartbeat_ms = 250;
+  int liveness = 4;  // intervals of silence before the coordinator counts as gone
+};
+
+// What one event asks the shell to send, in order.
+struct WorkerOutbox {
+  std::vector<WorkerMessage> to_coordinator;
+  std::vector<std::pair<std::string, PeerMessage>> to_peers;  // (tile endpoint, message)
+};
+
+class WorkerCore {
+ public:
+  // How long bricks from other workers are awaited before they are read from the dataset file:
+  // a sender that has the brick sends it at once, one that has not (or died) sends nothing.
+  static constexpr double kAwaitMs = 300;
+  static constexpr size_t kEarlyFrames = 8;  // frames whose messages may come before their plan
+
+  // `tile_endpoint`: where this worker's peers reach it.
+  WorkerCore(WorkerCoreOptions options, std::string tile_endpoint);
+  ~WorkerCore();
+
+  // A new connection to the coordinator: the frame in flight is dropped, a Registration sent.
+  WorkerOutbox on_connect(double now);
+  // What decode_coordinator_message / decode_peer_message returned.
+  WorkerOutbox on_coordinator(Result<CoordinatorMessage> message, double now);
+  WorkerOutbox on_peer(Result<PeerMessage> message, double now);
+  // The frame's progress and a heartbeat when one is due; call often while projecting().
+  WorkerOutbox step(double now);
+
+  bool coordinator_silent(double now) const {
+    return now - heard_ms_ > double(o_.heartbeat_ms) * o_.liveness;
+  }
+  bool projecting() const { return frame_ && !frame_->projected; }
+  bool busy() const { return frame_ != nullptr || next_plan_.has_value(); }
+  int id() const { return id_; }  // the coordinator's number for it, for logs; -1 before a Welcome
+  int64_t malformed() const { return malformed_; }
+  const std::string& tile_endpoint() const { return endpoint_; }
+
+ private:
+  struct Frame {
+    WorkerPlan plan;
+    FramePlan layout;  // regions and ranks, as the compositing step wants them
+    RenderSettings settings;
+    TransferFunction tf;
+    Dataset* dataset = nullptr;
+    std::set<int> awaiting;                  // bricks to project that another worker is sending
+    std::vector<std::pair<int, int>> loads;  // (level, brick) to read from the dataset's files
+    // The projection writes into `tiles`, so they are declared first: the future's destructor
+    // waits for the projection before the tiles are freed.
+    std::vector<BrickTile> tiles;
+    std::future<Result<FrameStats>> projection;
+    bool launched = false, projected = false;
+    FrameStats stats;
+    std::vector<TilePiece> pieces;  // for this worker's region
+    std::set<int> lasts;            // workers whose last batch came
+    double started_ms = 0, projected_ms = 0, transfer_ms = 0;
+    int64_t tile_bytes = 0;
+  };
+
+  void start_frame(WorkerPlan plan, double now);
+  void prepare_bricks(Frame& f);
+  void launch_if_ready(double now);
+  void send_tiles(double now);
+  void send_region();
+  void take(const TileBatch& b);
+  void receive_brick(BrickTransfer& b);
+  void send_brick(const Frame& f, const Transfer& t);
+  void fail(const WorkerPlan& plan, const std::string& why,
+            ErrorCode code = ErrorCode::internal);
+  Dataset* dataset(const std::string& id, int edge, std::string& why);
+  WorkerOutbox take_outbox(double now);
+
+  WorkerCoreOptions o_;
+  std::string endpoint_;
+  std::map<std::string, Dataset> datasets_;
+  TransferFunctionCache tfs_;
+  std::map<uint64_t, std::vector<PeerMessage>> early_;
+  std::unique_ptr<Frame> frame_;
+  std::optional<WorkerPlan> next_plan_;  // came while a projection ran
+  int id_ = -1;
+  double heard_ms_ = 0, heartbeat_sent_ms_ = -1e300;
+  int64_t malformed_ = 0;
+  WorkerOutbox out_;
+};
+
+}  // namespace ra
