@@ -113,7 +113,8 @@ void CoordinatorCore::replan() {
 CoordinatorCore::DatasetState* CoordinatorCore::dataset(const std::string& id, std::string& why) {
   auto it = datasets_.find(id);
   if (it != datasets_.end()) return &it->second;
-  auto d = open_dataset(o_.data_dir, id);
+  auto d = open_dataset(o_.data_dir, id,
+                        o_.brick_edge > 0 ? std::optional<int>(o_.brick_edge) : std::nullopt);
   if (!d.ok()) {
     why = d.message();
     return nullptr;

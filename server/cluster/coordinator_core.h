@@ -34,6 +34,7 @@ namespace ra {
 
 struct CoordinatorCoreOptions {
   std::string data_dir = "data";
+  int brick_edge = 0;  // 0: auto_brick_edge, from this machine's L2
   double replication = 1;
   double lb_threshold = 0.8;
   int jpeg_quality = 90;

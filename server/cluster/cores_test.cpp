@@ -1,0 +1,362 @@
+// The coordinator's and workers' real logic, without sockets: a CoordinatorCore and N
+// WorkerCores in one process, every message between them encoded and decoded by the codec as the
+// ZeroMQ shells do, on a virtual clock. Frames must equal the single-process render, also when a
+// worker is lost mid-frame, a worker forgets its transfer functions, bricks sent between workers
+// never arrive, or a forged region comes from the wrong worker.
+#include <gtest/gtest.h>
+
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <random>
+#include <thread>
+
+#include "codec.h"
+#include "coordinator_core.h"
+#include "worker_core.h"
+
+namespace ra {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A synthetic dataset written as DIR/vol/{vol.raw,meta.json}, as the processes read it.
+struct DataDir {
+  fs::path dir;
+  Volume volume;
+
+  explicit DataDir(const std::string& spec) {
+    dir = fs::temp_directory_path() / ("ra_cores_test_" + std::to_string(::getpid()));
+    fs::create_directories(dir / "vol");
+    volume = std::move(*make_synthetic(spec));
+    std::ofstream(dir / "vol" / "vol.raw", std::ios::binary)
+        .write(reinterpret_cast<const char*>(volume.bytes.data()), std::streamsize(volume.bytes.size()));
+    const Dims& d = volume.dims;
+    std::ofstream(dir / "vol" / "meta.json")
+        << "{\"name\": \"vol\", \"raw_file\": \"vol.raw\", \"dtype\": \"uint8\", \"dims\": [" << d[0]
+        << ", " << d[1] << ", " << d[2] << "], \"spacing_mm\": [1, 1, 1]}";
+  }
+  ~DataDir() { fs::remove_all(dir); }
+};
+
+TransferFunction tf() {
+  auto t = transfer_function_preset("viridis", 255);
+  t->opacity = {{0, 0}, {30, 0}, {160, 0.2f}, {255, 0.6f}};
+  return *t;
+}
+
+// The cluster on one thread. Workers are "w0".."wN-1" to the coordinator and tcp://wI to each
+// other; a message is delivered after everything sent before it.
+struct Cluster {
+  CoordinatorCore coordinator;
+  std::vector<std::unique_ptr<WorkerCore>> workers;
+  std::vector<bool> alive;  // a dead worker receives nothing and sends nothing
+  std::function<bool(const PeerMessage&)> drop_peer = [](const PeerMessage&) { return false; };
+  std::deque<std::function<void()>> mail;
+  std::vector<FrameResult> results;
+  double now = 0;
+
+  // Bricks of 16 voxels, not the auto edge: the tests need many bricks on every machine.
+  Cluster(const DataDir& data, int n, CoordinatorCoreOptions o = {})
+      : coordinator((o.data_dir = data.dir.string(), o.brick_edge = 16, o)) {
+    for (int w = 0; w < n; ++w) {
+      WorkerCoreOptions wo;
+      wo.data_dir = data.dir.string();
+      wo.threads = 1;
+      workers.push_back(std::make_unique<WorkerCore>(wo, endpoint(w)));
+      alive.push_back(true);
+      from_worker(w, workers[w]->on_connect(now));
+    }
+    deliver();
+  }
+
+  static std::string endpoint(int w) { return "tcp://w" + std::to_string(w); }
+  static std::string routing_id(int w) { return "w" + std::to_string(w); }
+
+  void from_coordinator(CoordinatorOutbox out) {
+    for (auto& [id, m] : out.to_workers) {
+      const int w = std::stoi(id.substr(1));
+      mail.push_back([this, w, bytes = encode(m)] {
+        if (alive[w]) from_worker(w, workers[w]->on_coordinator(decode_coordinator_message(bytes), now));
+      });
+    }
+    for (auto& [client, r] : out.to_clients)
+      mail.push_back([this, bytes = encode(r)] { results.push_back(*decode_frame_result(bytes)); });
+  }
+
+  void from_worker(int w, WorkerOutbox out) {
+    if (!alive[w]) return;
+    for (const WorkerMessage& m : out.to_coordinator)
+      mail.push_back([this, w, bytes = encode(m)] {
+        from_coordinator(coordinator.on_worker(routing_id(w), decode_worker_message(bytes), now));
+      });
+    for (const auto& [to, m] : out.to_peers) {
+      if (drop_peer(m)) continue;
+      const int peer = std::stoi(to.substr(7));
+      mail.push_back([this, peer, bytes = encode(m)] {
+        if (alive[peer]) from_worker(peer, workers[peer]->on_peer(decode_peer_message(bytes), now));
+      });
+    }
+  }
+
+  void deliver() {
+    while (!mail.empty()) {
+      auto next = std::move(mail.front());
+      mail.pop_front();
+      next();
+    }
+  }
+
+  void request(uint64_t id, const Camera& c, const RenderSettings& s, bool body = true,
+               const std::string& session = "s") {
+    FrameRequest r;
+    r.request_id = id;
+    r.dataset = "vol";
+    r.camera = c;
+    r.settings = s;
+    r.transfer_function = {"tf", 1, body ? std::optional(tf()) : std::nullopt};
+    r.format = ImageFormat::png;
+    r.session = session;
+    from_coordinator(coordinator.on_request("client", decode_frame_request(encode(r)), now));
+  }
+
+  // Runs the clock (5 virtual ms a round) until `count` results have come, or `limit_ms` passed.
+  void run(size_t count, double limit_ms = 60000) {
+    const double end = now + limit_ms;
+    while (results.size() < count && now < end) {
+      from_coordinator(coordinator.tick(now));
+      deliver();
+      bool projecting = false;
+      for (int w = 0; w < int(workers.size()); ++w)
+        if (alive[w]) {
+          from_worker(w, workers[w]->step(now));
+          projecting = projecting || workers[w]->projecting();
+        }
+      deliver();
+      if (projecting) std::this_thread::sleep_for(std::chrono::microseconds(200));
+      now += 5;
+    }
+  }
+
+  const FrameResult& result(uint64_t id) const {
+    for (const FrameResult& r : results)
+      if (r.request_id == id) return r;
+    RA_CHECK(false);
+  }
+
+  Image8 frame(uint64_t id, const Camera& c, const RenderSettings& s) {
+    request(id, c, s);
+    run(results.size() + 1);
+    RA_CHECK(!results.empty());
+    const FrameResult& r = results.back();
+    RA_CHECK(!r.error);
+    return *decode_png(std::vector<uint8_t>(r.image.begin(), r.image.end()));
+  }
+};
+
+Image8 single_process(const Volume& v, const Camera& c, const RenderSettings& s) {
+  BrickedVolume b(v, 16);
+  Renderer r(b);
+  ImageRGBA img;
+  RA_CHECK(r.render(c, tf(), s, img).ok());
+  return to_rgb8(img, {0, 0, 0});
+}
+
+RenderSettings small() {
+  RenderSettings s;
+  s.width = 96;
+  s.height = 72;
+  s.threads = 1;
+  return s;
+}
+
+std::vector<Camera> cameras(const Volume& v, int n, unsigned seed = 5) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(0, 1);
+  std::vector<Camera> out;
+  for (int i = 0; i < n; ++i)
+    out.push_back(orbit_camera(volume_box(v.dims, v.spacing), 360 * u(rng), 170 * u(rng) - 85,
+                               0.6f + 1.5f * u(rng)));
+  return out;
+}
+
+TEST(ClusterCores, FramesEqualTheSingleProcessRender) {
+  DataDir data("blobs:64");
+  for (int n : {1, 2, 3, 7}) {
+    Cluster cluster(data, n);
+    uint64_t id = 0;
+    for (const Camera& c : cameras(data.volume, 4)) {
+      Image8 got = cluster.frame(++id, c, small());
+      ASSERT_LE(max_channel_difference(single_process(data.volume, c, small()), got), 1)
+          << n << " workers";
+      EXPECT_EQ(int(cluster.results.back().cluster.workers.size()), n);
+    }
+    EXPECT_EQ(cluster.coordinator.counters().malformed, 0);
+  }
+}
+
+// A worker that dies after its plan came: the coordinator hears nothing from it for `liveness`
+// intervals, removes it and plans the frame again over the others.
+TEST(ClusterCores, AWorkerLostMidFrameIsPlannedAround) {
+  DataDir data("blobs:64");
+  Cluster cluster(data, 3);
+  const Camera c = cameras(data.volume, 1)[0];
+  cluster.request(1, c, small());
+  cluster.alive[1] = false;  // it has its plan, and answers nothing from now on
+  cluster.run(1);
+  ASSERT_EQ(cluster.results.size(), 1u);
+  ASSERT_FALSE(cluster.results[0].error) << cluster.results[0].error->message;
+  EXPECT_EQ(cluster.coordinator.workers(), 2);
+  EXPECT_EQ(cluster.coordinator.counters().replans, 1);
+  EXPECT_EQ(cluster.results[0].cluster.workers.size(), 2u);
+  const auto& bytes = cluster.results[0].image;
+  Image8 got = *decode_png(std::vector<uint8_t>(bytes.begin(), bytes.end()));
+  EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()), got), 1);
+  // The next frame needs no re-plan.
+  cluster.frame(2, c, small());
+  EXPECT_EQ(cluster.coordinator.counters().replans, 1);
+}
+
+// A worker that forgot the transfer functions it was sent (its cache is new) answers
+// UNKNOWN_TRANSFER_FUNCTION; the coordinator plans again with the body resent to it.
+TEST(ClusterCores, AForgottenTransferFunctionIsResent) {
+  DataDir data("blobs:64");
+  Cluster cluster(data, 2);
+  const auto cams = cameras(data.volume, 2);
+  cluster.frame(1, cams[0], small());
+  WorkerCoreOptions wo;
+  wo.data_dir = data.dir.string();
+  wo.threads = 1;
+  cluster.workers[1] = std::make_unique<WorkerCore>(wo, Cluster::endpoint(1));  // no Register
+  cluster.request(2, cams[1], small(), /*body=*/false);
+  cluster.run(2);
+  ASSERT_EQ(cluster.results.size(), 2u);
+  ASSERT_FALSE(cluster.results[1].error) << cluster.results[1].error->message;
+  EXPECT_EQ(cluster.coordinator.counters().replans, 1);
+  const auto& bytes = cluster.results[1].image;
+  EXPECT_LE(max_channel_difference(single_process(data.volume, cams[1], small()),
+                                   *decode_png(std::vector<uint8_t>(bytes.begin(), bytes.end()))),
+            1);
+}
+
+// Bricks the plan moves between workers never arrive: the receivers read them from the dataset
+// file after WorkerCore::kAwaitMs, and the pictures stay right.
+TEST(ClusterCores, BricksThatNeverArriveAreReadFromTheFile) {
+  DataDir data("blobs:64");
+  CoordinatorCoreOptions o;
+  o.lb_threshold = 0.95;  // the planner moves bricks at almost any imbalance
+  Cluster cluster(data, 3, o);
+  int dropped = 0;
+  cluster.drop_peer = [&](const PeerMessage& m) {
+    dropped += std::holds_alternative<BrickTransfer>(m);
+    return std::holds_alternative<BrickTransfer>(m);
+  };
+  int moved = 0;
+  uint64_t id = 0;
+  for (const Camera& c : cameras(data.volume, 8, 9)) {
+    Image8 got = cluster.frame(++id, c, small());
+    moved += cluster.results.back().cluster.bricks_moved;
+    ASSERT_LE(max_channel_difference(single_process(data.volume, c, small()), got), 1);
+  }
+  EXPECT_GT(moved, 0);
+  EXPECT_GT(dropped, 0);  // some of the moved bricks had been read, so they were sent
+}
+
+// Only the worker a plan gave a region answers for it: a region claiming another's index is
+// dropped and counted, and the frame completes from the real ones.
+TEST(ClusterCores, ARegionFromTheWrongWorkerIsRefused) {
+  DataDir data("blobs:64");
+  Cluster cluster(data, 2);
+  const Camera c = cameras(data.volume, 1)[0];
+  cluster.request(1, c, small());
+  cluster.from_coordinator(cluster.coordinator.tick(cluster.now));  // the plans go out
+  RegionResult forged;
+  forged.frame_id = 1;
+  forged.worker = 1;
+  forged.rect = {0, 0, 1, 1};
+  forged.rgba.assign(4, 0);
+  cluster.from_coordinator(cluster.coordinator.on_worker(
+      Cluster::routing_id(0), decode_worker_message(encode(WorkerMessage{forged})), cluster.now));
+  cluster.run(1);
+  ASSERT_EQ(cluster.results.size(), 1u);
+  ASSERT_FALSE(cluster.results[0].error);
+  EXPECT_EQ(cluster.coordinator.counters().malformed, 1);
+  const auto& bytes = cluster.results[0].image;
+  EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()),
+                                   *decode_png(std::vector<uint8_t>(bytes.begin(), bytes.end()))),
+            1);
+}
+
+// A frame whose workers stay alive but never finish fails after kFrameTimeoutMs.
+TEST(ClusterCores, AFrameThatNeverEndsTimesOut) {
+  DataDir data("blobs:64");
+  Cluster cluster(data, 2);
+  cluster.drop_peer = [](const PeerMessage& m) { return std::holds_alternative<TileBatch>(m); };
+  cluster.request(1, cameras(data.volume, 1)[0], small());
+  cluster.run(1, 2 * kFrameTimeoutMs);
+  ASSERT_EQ(cluster.results.size(), 1u);
+  ASSERT_TRUE(cluster.results[0].error);
+  EXPECT_EQ(cluster.results[0].error->code, ErrorCode::internal);
+  EXPECT_GE(cluster.now, kFrameTimeoutMs);
+}
+
+// Requests beyond a session's bound are told to retry; malformed ones get INVALID_REQUEST; an
+// unknown dataset or transfer function is named.
+TEST(ClusterCores, RequestsTheCoordinatorRefuses) {
+  DataDir data("blobs:32");
+  CoordinatorCoreOptions o;
+  o.max_pending_per_session = 2;
+  Cluster cluster(data, 1, o);
+  const Camera c = cameras(data.volume, 1)[0];
+  for (uint64_t id = 1; id <= 3; ++id) cluster.request(id, c, small());
+  cluster.deliver();
+  ASSERT_EQ(cluster.results.size(), 1u);
+  EXPECT_EQ(cluster.results[0].request_id, 3u);
+  EXPECT_EQ(cluster.results[0].error->code, ErrorCode::overloaded);
+  cluster.run(3);
+  EXPECT_FALSE(cluster.results[1].error);
+  EXPECT_FALSE(cluster.results[2].error);
+
+  cluster.from_coordinator(cluster.coordinator.on_request("client", decode_frame_request("junk"), 0));
+  cluster.deliver();
+  EXPECT_EQ(cluster.results.back().error->code, ErrorCode::invalid_request);
+
+  FrameRequest r;
+  r.request_id = 9;
+  r.dataset = "nothing";
+  r.camera = c;
+  r.transfer_function = {"tf", 1, tf()};
+  cluster.from_coordinator(cluster.coordinator.on_request("client", r, cluster.now));
+  cluster.run(5);
+  EXPECT_EQ(cluster.results.back().error->code, ErrorCode::unknown_dataset);
+  EXPECT_NE(cluster.results.back().error->message.find("unknown dataset 'nothing'"), std::string::npos);
+
+  cluster.request(10, c, small(), /*body=*/false);  // (tf, 1) is known by now
+  r.dataset = "vol";
+  r.request_id = 11;
+  r.transfer_function = {"never-sent", 1, std::nullopt};
+  cluster.from_coordinator(cluster.coordinator.on_request("client", r, cluster.now));
+  cluster.run(7);
+  EXPECT_FALSE(cluster.result(10).error);
+  EXPECT_EQ(cluster.result(11).error->code, ErrorCode::unknown_transfer_function);
+}
+
+// Sessions take turns: with one session's requests queued first, another's still comes second.
+TEST(ClusterCores, SessionsTakeTurns) {
+  DataDir data("blobs:32");
+  Cluster cluster(data, 1);
+  const Camera c = cameras(data.volume, 1)[0];
+  cluster.request(1, c, small(), true, "a");
+  cluster.request(2, c, small(), true, "a");
+  cluster.request(3, c, small(), true, "a");
+  cluster.request(4, c, small(), true, "b");
+  cluster.run(4);
+  ASSERT_EQ(cluster.results.size(), 4u);
+  std::vector<uint64_t> order;
+  for (const FrameResult& r : cluster.results) order.push_back(r.request_id);
+  EXPECT_EQ(order, (std::vector<uint64_t>{1, 4, 2, 3}));
+}
+
+}  // namespace
+}  // namespace ra
