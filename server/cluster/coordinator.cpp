@@ -65,6 +65,10 @@ class Coordinator {
           send(core_.on_worker(id, decode_worker_message(view(payload)), now_ms()));
       send(core_.tick(now_ms()));
     }
+    const CoordinatorCounters& c = core_.counters();
+    log(kName, "info", -1, -1,
+        std::to_string(c.frames) + " frames planned, " + std::to_string(c.replans) +
+            " planned again, " + std::to_string(c.malformed) + " malformed messages refused");
     return 0;
   }
 

@@ -92,7 +92,6 @@ void ZapHandler::run(zmq::socket_t socket) {
     const bool ok = request[5].to_string() == "CURVE" && request.size() >= 7 &&
                     request[6].to_string() == public_key_;
     if (!ok) {
-      ++refused_;
       log("rendasunder", "warning", -1, -1,
           "refused a connection from " + request[3].to_string() + ": not the cluster's key");
     }

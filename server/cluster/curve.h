@@ -64,14 +64,11 @@ class ZapHandler {
   ZapHandler(const ZapHandler&) = delete;
   ZapHandler& operator=(const ZapHandler&) = delete;
 
-  long long refused() const { return refused_; }
-
  private:
   void run(zmq::socket_t socket);
 
   std::string public_key_;  // 32 bytes, decoded
   std::atomic<bool> stop_{false};
-  std::atomic<long long> refused_{0};
   std::thread thread_;
 };
 

@@ -64,6 +64,8 @@ class Worker {
         connect();
       }
     }
+    log(kName, "info", -1, core_->id(),
+        std::to_string(core_->malformed()) + " malformed messages refused");
     return 0;
   }
 
