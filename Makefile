@@ -4,7 +4,7 @@ ASAN_BUILD ?= build-asan
 DATA ?= data
 PY := .venv/bin/python
 
-.PHONY: setup build run test bench golden format clean
+.PHONY: setup build run test bench golden clean
 
 setup:
 	@bash scripts/setup.sh

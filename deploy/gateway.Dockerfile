@@ -34,8 +34,8 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --create-home --home-dir /var/lib/rendasunder rendasunder
 WORKDIR /app
-COPY requirements-gateway.txt ./
-RUN pip install --no-cache-dir -r requirements-gateway.txt
+COPY requirements-gateway.lock ./
+RUN pip install --no-cache-dir -r requirements-gateway.lock
 COPY server/gateway server/gateway
 COPY server/ingest server/ingest
 COPY flightpaths flightpaths

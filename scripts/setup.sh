@@ -52,15 +52,17 @@ fi
 
 # --- Python venv -------------------------------------------------------------
 VENV="$ROOT/.venv"
-REQ="$ROOT/requirements.txt"
+# The exact versions of requirements.lock (scripts/lock.sh writes it from requirements.txt), as
+# `npm ci` installs package-lock.json: a fresh machine next month builds the same thing.
+REQ="$ROOT/requirements.lock"
 STAMP="$VENV/.requirements.sha256"
 if [[ ! -x "$VENV/bin/python" ]]; then
   log "creating $VENV"
   python3 -m venv "$VENV"
 fi
-req_hash="$(cat "$REQ" "$ROOT/requirements-gateway.txt" | sha256sum | cut -d' ' -f1)"
+req_hash="$(sha256sum "$REQ" | cut -d' ' -f1)"
 if [[ ! -f "$STAMP" || "$(cat "$STAMP")" != "$req_hash" ]]; then
-  log "installing Python packages from requirements.txt"
+  log "installing Python packages from requirements.lock"
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$REQ"
   echo "$req_hash" >"$STAMP"
 fi

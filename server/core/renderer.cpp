@@ -459,11 +459,10 @@ void Renderer::sort_front_to_back(const Frame& f, std::vector<int>& order) const
 // Reads a brick's voxels into L2 before its rays march: one load a cache line, in address order.
 // The hardware streams such a sweep at full bandwidth, and the march then finds every voxel in
 // L2 whichever way its rays run. Rays left to fetch for themselves wait at each new line, the
-// longer the more lines a packet's gathers span: a view along a diagonal took up to 1.8 times
-// as long per sample as one along an axis. Prefetch hints instead of loads retire at once, the
-// march starts before the voxels arrive, and the diagonal stayed 1.3 times as slow (fourth look
-// in bench/RESULTS.md). The picture does not change. A brick larger than L2 (not the auto edge)
-// is left to its rays.
+// longer the more lines a packet's gathers span, so views along diagonals suffer most. Loads,
+// not prefetch hints: a hint retires at once and the march starts before the voxels arrive
+// (bench/RESULTS.md has the measurements). The picture does not change. A brick larger than L2
+// (not the auto edge) is left to its rays.
 static void fetch_brick(const BrickedVolume& v, int b) {
   const Brick& brick = v.bricks()[b];
   const size_t n = v.brick_bytes(brick);
