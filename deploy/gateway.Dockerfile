@@ -1,6 +1,6 @@
 # The gateway (FastAPI under uvicorn) with the built browser client. Build from the repository
 # root:   docker build -f deploy/gateway.Dockerfile -t rendasunder/gateway .
-# It carries rendasunder-render too: the gateway asks it for the core's transfer-function presets.
+# It carries rendasunder-render too: the gateway asks it for the core's presets, limits and defaults.
 
 # Generated protobuf Python and the CLI.
 FROM debian:12 AS native

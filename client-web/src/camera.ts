@@ -36,17 +36,6 @@ export function volumeBox(dims: number[], spacing: number[]): Box {
 export const centre = (b: Box): V3 => scale(add(b.lo, b.hi), 0.5);
 export const halfDiagonal = (b: Box): number => 0.5 * length(sub(b.hi, b.lo));
 
-// The core's orbit_camera: azimuth about +Y from +Z, elevation towards +Y, distance in half
-// diagonals of the box.
-export function orbitCamera(box: Box, azimuthDeg: number, elevationDeg: number, distance: number,
-                            fov = 30): Cam {
-  const az = (azimuthDeg * Math.PI) / 180, el = (elevationDeg * Math.PI) / 180;
-  const dir: V3 = [Math.sin(az) * Math.cos(el), Math.sin(el), Math.cos(az) * Math.cos(el)];
-  const up: V3 = [-Math.sin(az) * Math.sin(el), Math.cos(el), -Math.cos(az) * Math.sin(el)];
-  const c = centre(box);
-  return { eye: add(c, scale(dir, distance * halfDiagonal(box))), center: c, up, fov };
-}
-
 // The camera's own frame: right, up (orthogonal to the view) and forward, unit length.
 export function frame(c: Cam): { right: V3; up: V3; forward: V3 } {
   const forward = normalize(sub(c.center, c.eye));

@@ -1,5 +1,5 @@
 // The live session's WebSocket: binary protobuf both ways, reconnecting by itself (backoff up to
-// 2 s) and telling the page its state; on every (re)connect the page says hello again.
+// 2 s) once opened, and telling the page its state; on every (re)connect the page says hello again.
 import { ClientBody, decodeServer, encodeClient } from "./codec";
 import type { ServerMessage } from "./gen/rendasunder/v1/session_pb";
 import { token } from "./api";
@@ -15,15 +15,13 @@ export class Connection {
     private readonly onOpen: () => void,
     private readonly onMessage: (m: ServerMessage) => void,
     private readonly onState: (s: State) => void,
-  ) {
-    this.open();
-  }
+  ) {}
 
   send(body: ClientBody): void {
     if (this.ws?.readyState === WebSocket.OPEN) this.ws.send(encodeClient(body));
   }
 
-  private open(): void {
+  open(): void {
     const url = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws` +
       (token ? `?token=${encodeURIComponent(token)}` : "");
     const ws = new WebSocket(url);

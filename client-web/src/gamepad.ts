@@ -1,26 +1,29 @@
-// The Gamepad API mapped to six degrees of freedom (the thesis' trade-show joystick and foot
-// pedals). The mapping is data, shown to the user in the help overlay, for the "standard" layout:
+// The Gamepad API mapped to the motion actions of actions.ts (the thesis' trade-show joystick and
+// foot pedals). The mapping is data, shown to the user in the help overlay, for the "standard"
+// layout:
 //   left stick          strafe (x right, y up)
 //   right stick         yaw and pitch
 //   right/left trigger  forward/back (pedals on a flight stick arrive as these axes or buttons)
 //   right/left shoulder roll clockwise/anticlockwise
+import { MOTIONS, MotionAction } from "./actions";
 import { Motion, still } from "./camera";
 
 export interface Mapping {
   label: string;
-  motion: keyof Motion;
-  source: { axis: number; sign: 1 | -1 } | { button: number; sign: 1 | -1 };
+  action: MotionAction;
+  // An axis with the sign that drives the action (sticks: up is -1), or a button.
+  source: { axis: number; sign: 1 | -1 } | { button: number };
 }
 
 export const STANDARD_MAPPING: Mapping[] = [
-  { label: "left stick →", motion: "strafeX", source: { axis: 0, sign: 1 } },
-  { label: "left stick ↑", motion: "strafeY", source: { axis: 1, sign: -1 } },
-  { label: "right stick →", motion: "yaw", source: { axis: 2, sign: 1 } },
-  { label: "right stick ↑", motion: "pitch", source: { axis: 3, sign: -1 } },
-  { label: "right trigger (R2)", motion: "forward", source: { button: 7, sign: 1 } },
-  { label: "left trigger (L2)", motion: "forward", source: { button: 6, sign: -1 } },
-  { label: "right shoulder (R1)", motion: "roll", source: { button: 5, sign: 1 } },
-  { label: "left shoulder (L1)", motion: "roll", source: { button: 4, sign: -1 } },
+  { label: "left stick →", action: "right", source: { axis: 0, sign: 1 } },
+  { label: "left stick ↑", action: "up", source: { axis: 1, sign: -1 } },
+  { label: "right stick →", action: "turn-right", source: { axis: 2, sign: 1 } },
+  { label: "right stick ↑", action: "nose-up", source: { axis: 3, sign: -1 } },
+  { label: "right trigger (R2)", action: "forward", source: { button: 7 } },
+  { label: "left trigger (L2)", action: "back", source: { button: 6 } },
+  { label: "right shoulder (R1)", action: "roll-clockwise", source: { button: 5 } },
+  { label: "left shoulder (L1)", action: "roll-anticlockwise", source: { button: 4 } },
 ];
 
 // Values inside the dead zone are 0; outside it they are rescaled so motion starts from 0.
@@ -39,12 +42,13 @@ export function motionFromPad(pad: PadState, zone = 0.15, mapping = STANDARD_MAP
   const m = still();
   for (const k of mapping) {
     let v = 0;
-    if ("axis" in k.source) v = deadZone(pad.axes[k.source.axis] ?? 0, zone);
+    if ("axis" in k.source) v = k.source.sign * deadZone(pad.axes[k.source.axis] ?? 0, zone);
     else {
       const b = pad.buttons[k.source.button];
       v = b ? deadZone(b.value || (b.pressed ? 1 : 0), zone) : 0;
     }
-    m[k.motion] = Math.max(-1, Math.min(1, m[k.motion] + k.source.sign * v));
+    const { axis, sign } = MOTIONS[k.action];
+    m[axis] = Math.max(-1, Math.min(1, m[axis] + sign * v));
   }
   return m;
 }

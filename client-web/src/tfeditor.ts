@@ -20,7 +20,10 @@ export class TfEditor {
   private dragging = -1;
   onChange = () => {};
 
-  constructor(private readonly canvas: HTMLCanvasElement) {
+  constructor(private readonly canvas: HTMLCanvasElement) {}
+
+  wire(): void {
+    const canvas = this.canvas;
     canvas.addEventListener("mousedown", (e) => this.down(e));
     window.addEventListener("mousemove", (e) => this.move(e));
     window.addEventListener("mouseup", () => (this.dragging = -1));

@@ -5,14 +5,13 @@ import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { Box, Cam, centre, length, sub, V3 } from "./camera";
 
-export const MAX_PIXEL_RATIO = 2;
+const MAX_PIXEL_RATIO = 2;
 
 export class Viewer {
   readonly renderer: THREE.WebGLRenderer;
-  readonly camera = new THREE.PerspectiveCamera(30, 1, 0.1, 1e6); // what the user steers
+  private readonly camera = new THREE.PerspectiveCamera(30, 1, 0.1, 1e6); // what the user steers
   controls: OrbitControls;
-  // Orbit-control events, for the page: the user started, moved or stopped moving the camera.
-  onStart = () => {};
+  // Orbit-control events, for the page: the user moved or stopped moving the camera.
   onChange = () => {};
   onEnd = () => {};
   private readonly frameScene = new THREE.Scene();
@@ -50,7 +49,6 @@ export class Viewer {
     const c = new OrbitControls(this.camera, this.renderer.domElement);
     c.enableDamping = false;
     c.zoomSpeed = 1.5;
-    c.addEventListener("start", () => this.onStart());
     c.addEventListener("change", () => this.onChange());
     c.addEventListener("end", () => this.onEnd());
     return c;

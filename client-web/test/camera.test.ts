@@ -1,5 +1,6 @@
 import { describe, expect, it } from "vitest";
-import { centre, fly, frame, halfDiagonal, length, orbitCamera, still, sub, valid, volumeBox } from "../src/camera";
+import { centre, fly, frame, halfDiagonal, length, still, sub, valid, volumeBox } from "../src/camera";
+import { orbitCamera } from "./orbit";
 
 const box = volumeBox([256, 256, 108], [0.9570312, 0.9570312, 1.5]);
 
@@ -9,7 +10,7 @@ describe("camera", () => {
     expect(box.hi[2]).toBeCloseTo(107 * 1.5, 4);
   });
 
-  it("orbits at the given distance in half diagonals, looking at the centre", () => {
+  it("orbits (the tests' cameras) at the given distance in half diagonals, looking at the centre", () => {
     const c = orbitCamera(box, 30, 20, 3);
     expect(length(sub(c.eye, c.center))).toBeCloseTo(3 * halfDiagonal(box), 4);
     expect(c.center).toEqual(centre(box));

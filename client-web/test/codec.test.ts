@@ -1,9 +1,10 @@
-import { create, toBinary } from "@bufbuild/protobuf";
+import { create, fromBinary, toBinary } from "@bufbuild/protobuf";
 import { describe, expect, it } from "vitest";
-import { orbitCamera, volumeBox } from "../src/camera";
+import { volumeBox } from "../src/camera";
 import { cameraFromProto, cameraToProto, decodeServer, encodeClient, tfToProto } from "../src/codec";
+import { ErrorCode } from "../src/gen/rendasunder/v1/render_pb";
 import { ClientMessageSchema, ServerMessageSchema } from "../src/gen/rendasunder/v1/session_pb";
-import { fromBinary } from "@bufbuild/protobuf";
+import { orbitCamera } from "./orbit";
 
 describe("protobuf codec", () => {
   it("round-trips a camera update as the gateway reads it", () => {
@@ -26,7 +27,7 @@ describe("protobuf codec", () => {
     expect(m.body.case).toBe("frame");
     if (m.body.case === "frame") expect(m.body.value.width).toBe(800);
     const err = decodeServer(toBinary(ServerMessageSchema, create(ServerMessageSchema, {
-      body: { case: "error", value: { code: 2, message: "unknown dataset 'x'" } },
+      body: { case: "error", value: { code: ErrorCode.UNKNOWN_DATASET, message: "unknown dataset 'x'" } },
     })));
     expect(err.body.case === "error" && err.body.value.message).toBe("unknown dataset 'x'");
   });

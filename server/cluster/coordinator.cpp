@@ -14,23 +14,10 @@ namespace {
 
 constexpr const char* kName = "rendasunder-coordinator";
 
-CoordinatorCoreOptions core_options(const CoordinatorOptions& o) {
-  CoordinatorCoreOptions c;
-  c.data_dir = o.data_dir;
-  c.replication = o.replication;
-  c.lb_threshold = o.lb_threshold;
-  c.jpeg_quality = o.jpeg_quality;
-  c.heartbeat_ms = o.heartbeat_ms;
-  c.liveness = o.liveness;
-  c.max_pending = o.max_pending;
-  c.max_pending_per_session = o.max_pending_per_session;
-  return c;
-}
-
 class Coordinator {
  public:
   Coordinator(const CoordinatorOptions& o, const CurveKeys* keys, const std::atomic<bool>& stop)
-      : o_(o), stop_(stop), core_(core_options(o)), clients_(ctx_, zmq::socket_type::router),
+      : o_(o), stop_(stop), core_(o), clients_(ctx_, zmq::socket_type::router),
         workers_(ctx_, zmq::socket_type::router) {
     if (keys) {
       zap_ = std::make_unique<ZapHandler>(ctx_, *keys);

@@ -6,20 +6,15 @@
 #include <atomic>
 #include <string>
 
+#include "coordinator_core.h"
+
 namespace ra {
 
-struct CoordinatorOptions {
+// What the core needs (coordinator_core.h), and the sockets.
+struct CoordinatorOptions : CoordinatorCoreOptions {
   std::string bind = "127.0.0.1";  // loopback unless told otherwise
   int port = 7000;                 // clients; workers connect to port + 1
-  std::string data_dir = "data";
-  double replication = 1;
-  double lb_threshold = 0.8;
-  int jpeg_quality = 90;
-  int heartbeat_ms = 250;
-  int liveness = 4;        // intervals without a message before a worker is dead
-  int max_pending = 64;    // queued frame requests beyond which clients are told to retry
-  int max_pending_per_session = 4;
-  std::string curve_key;   // cluster key file: CURVE on both sockets; empty: plain TCP
+  std::string curve_key;           // cluster key file: CURVE on both sockets; empty: plain TCP
 };
 
 int run_coordinator(const CoordinatorOptions& options, const std::atomic<bool>& stop);

@@ -16,17 +16,6 @@ namespace {
 
 constexpr const char* kName = "rendasunder-worker";
 
-WorkerCoreOptions core_options(const WorkerOptions& o) {
-  WorkerCoreOptions c;
-  c.data_dir = o.data_dir;
-  c.host = o.host;
-  c.threads = o.threads;
-  c.memory_budget_bytes = o.memory_budget_bytes;
-  c.heartbeat_ms = o.heartbeat_ms;
-  c.liveness = o.liveness;
-  return c;
-}
-
 class Worker {
  public:
   Worker(const WorkerOptions& o, const CurveKeys* keys, const std::atomic<bool>& stop)
@@ -38,7 +27,7 @@ class Worker {
     peers_in_.set(zmq::sockopt::rcvhwm, 0);
     peers_in_.set(zmq::sockopt::maxmsgsize, int64_t(kMaxMessageBytes));  // no huge allocations
     peers_in_.bind("tcp://" + o.host + ":" + (o.tile_port > 0 ? std::to_string(o.tile_port) : "*"));
-    core_ = std::make_unique<WorkerCore>(core_options(o),
+    core_ = std::make_unique<WorkerCore>(o,
                                          peers_in_.get(zmq::sockopt::last_endpoint));
   }
 

@@ -4,21 +4,17 @@
 #pragma once
 
 #include <atomic>
-#include <cstdint>
 #include <string>
+
+#include "worker_core.h"
 
 namespace ra {
 
-struct WorkerOptions {
+// What the core needs (worker_core.h), and the sockets.
+struct WorkerOptions : WorkerCoreOptions {
   std::string coordinator = "tcp://127.0.0.1:7001";  // the coordinator's worker port
-  std::string data_dir = "data";                     // dataset folders with a meta.json each
-  std::string host = "127.0.0.1";                    // the address peers reach this worker at
-  int tile_port = 0;                                 // its tile endpoint's port; 0: any free one
-  int threads = 0;                                   // 0: all
-  int64_t memory_budget_bytes = 0;                   // advertised; 0: unlimited
-  std::string curve_key;                             // cluster key file: CURVE; empty: plain TCP
-  int heartbeat_ms = 250;
-  int liveness = 4;  // intervals of silence before the coordinator counts as gone
+  int tile_port = 0;      // its tile endpoint's port, on `host`; 0: any free one
+  std::string curve_key;  // cluster key file: CURVE; empty: plain TCP
 };
 
 // Runs until `stop` is set; returns a process exit status.

@@ -36,7 +36,7 @@ namespace ra {
 
 struct WorkerCoreOptions {
   std::string data_dir = "data";   // dataset folders with a meta.json each
-  std::string host = "127.0.0.1";  // for the coordinator's logs
+  std::string host = "127.0.0.1";  // the address peers reach it at, and the coordinator's logs
   int threads = 0;                 // 0: all
   int64_t memory_budget_bytes = 0; // advertised; 0: unlimited
   int heartbeat_ms = 250;

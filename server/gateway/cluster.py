@@ -11,12 +11,12 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from dataclasses import dataclass
 
 import zmq
 import zmq.asyncio
 from zmq.utils.monitor import parse_monitor_message
 
+from .domain import Frame, TransferFunction
 from .errors import ApiError
 from .protocol import render
 
@@ -37,24 +37,6 @@ def load_curve_key(path: str) -> tuple[bytes, bytes]:
     return keys["public"], keys["secret"]
 
 
-@dataclass
-class TransferFunction:
-    """A transfer function with a name: `id` and `version` identify `body` everywhere."""
-    id: str
-    version: int
-    body: render.TransferFunction
-
-
-@dataclass
-class Frame:
-    image: bytes
-    format: int
-    width: int
-    height: int
-    stats: render.FrameStats
-    render_ms: float  # request sent to result received
-
-
 class Cluster:
     def __init__(self, endpoint: str, timeout_s: float = 10.0, curve_key: str = ""):
         self.endpoint = endpoint
@@ -67,7 +49,6 @@ class Cluster:
         self._sent_tfs: set[tuple[str, int]] = set()
         self._next_id = 0
         self._tasks: list[asyncio.Task] = []
-        self._connected = asyncio.Event()
 
     async def start(self) -> None:
         s = self._ctx.socket(zmq.DEALER)
@@ -98,13 +79,6 @@ class Cluster:
             self._monitor.close(0)
             self._socket.close(0)
         self._ctx.destroy(linger=0)
-
-    async def wait_connected(self, timeout_s: float) -> bool:
-        try:
-            await asyncio.wait_for(self._connected.wait(), timeout_s)
-            return True
-        except asyncio.TimeoutError:
-            return False
 
     async def render(self, dataset: str, camera: render.Camera, settings: render.RenderSettings,
                      tf: TransferFunction, *, png: bool = False, quality: int = 0,
@@ -177,11 +151,9 @@ class Cluster:
             event = parse_monitor_message(await monitor.recv_multipart())
             if event["event"] == zmq.EVENT_CONNECTED:
                 self.connected = True
-                self._connected.set()
                 log.info("connected to the render cluster at %s", self.endpoint)
             elif event["event"] == zmq.EVENT_DISCONNECTED:
                 self.connected = False
-                self._connected.clear()
                 self._sent_tfs.clear()  # a new coordinator knows none of them
                 log.warning("lost the render cluster at %s", self.endpoint)
                 # Whatever was in flight will not come back: fail it now, not at its timeout.

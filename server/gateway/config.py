@@ -38,6 +38,11 @@ class Config:
     # latency (bench/gateway.py measures both): 1 unless the link to the cluster is slow.
     in_flight_per_session: int = 1
 
+    @property
+    def render_binary(self) -> Path:
+        """rendasunder-render, which says the core's presets, limits and defaults."""
+        return self.build_dir / "bin" / "rendasunder-render"
+
     @classmethod
     def from_env(cls) -> "Config":
         c = cls()

@@ -8,6 +8,9 @@ ingestion in progress) are never datasets. Two layouts (server/ingest/FORMAT.md)
   most ~16 M voxels spread over the whole volume.
 - the brick store (`"format": "rendasunder-store/1"`, written by rendasunder-ingest): no raw file;
   the histogram and value_max come from meta.json.
+
+Each dataset also has a first view, by the one rule for it (`Dataset.is_ct`): a CT is shown with
+the bone preset and z up, anything else in grayscale with y up.
 """
 from __future__ import annotations
 
@@ -20,6 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import cameras
+from .core_defaults import Orbit
+from .domain import Camera
 from .errors import ApiError, invalid
 from .protocol import render
 
@@ -51,6 +57,24 @@ class Dataset:
     def value_max(self) -> int:
         return (1 << self.bits) - 1 if self.stored_value_max is None else self.stored_value_max
 
+    @property
+    def is_ct(self) -> bool:
+        """A dataset whose id contains "ct" is a CT: scanned head to foot along z, so z is up."""
+        return "ct" in self.id.lower()
+
+    @property
+    def default_preset(self) -> str:
+        return "bone" if self.is_ct else "grayscale"
+
+    def default_camera(self, orbit: Orbit) -> Camera:
+        """The core's orbit camera with y up; for a CT the same view with the y and z of the eye's
+        offset from the centre exchanged, and z up."""
+        c = cameras.orbit(self.box(), orbit.azimuth, orbit.elevation, orbit.distance)
+        if not self.is_ct:
+            return c.model_copy(update={"up": (0.0, 1.0, 0.0)})
+        (ex, ey, ez), (mx, my, mz) = c.eye, c.center
+        return c.model_copy(update={"eye": (ex, my + ez - mz, mz + ey - my), "up": (0.0, 0.0, 1.0)})
+
     def box(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions of the first and last voxel centres (the core's VolumeBox)."""
         hi = (np.array(self.dims, float) - 1) * np.array(self.spacing, float)
@@ -71,12 +95,15 @@ class Dataset:
         return {"id": self.id, "dims": list(self.dims), "spacing": list(self.spacing),
                 "bits": self.bits, "bytes": self.bytes, "modality": self.modality}
 
-    def details(self) -> dict:
+    def details(self, orbit: Orbit) -> dict:
+        """What GET /api/v1/datasets says of it; `orbit` is the core's first view."""
         lo, hi = self.box()
         return {**self.summary(), "value_max": self.value_max,
                 "box": {"lo": lo.tolist(), "hi": hi.tolist()},
                 "histogram": {"bins": HISTOGRAM_BINS, "range": [0, self.value_max + 1],
-                              "counts": self.histogram()}}
+                              "counts": self.histogram()},
+                "default_preset": self.default_preset,
+                "default_camera": self.default_camera(orbit).model_dump(include={"eye", "center", "up", "fov"})}
 
 
 def read_dataset(folder: Path) -> Dataset:

@@ -18,12 +18,10 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
-
-from pydantic import BaseModel, Field
 
 from .datasets import check_id
 from .errors import ApiError, invalid, not_found
+from .models import IngestionBody
 from .protocol import render
 from .service import Service
 from .store import conflict
@@ -33,20 +31,6 @@ log = logging.getLogger("rendasunder.gateway")
 SERVER_DIR = Path(__file__).resolve().parents[1]  # where the ingest package lives
 MAX_RUNNING = 2  # conversions at once: each takes a core and a few slabs of memory
 ERROR_PREFIX = "rendasunder-ingest: error: "
-
-
-class IngestionBody(BaseModel):
-    name: str = Field(description="the new dataset's id")
-    inputs: list[str] = Field(min_length=1, max_length=100_000,
-                              description="paths relative to the data directory")
-    bits: Literal[8, 16] = 8
-    window: list[float] | None = Field(None, min_length=2, max_length=2, description="[lo, hi]")
-    dims: list[int] | None = Field(None, min_length=3, max_length=3, description="raw input")
-    dtype: Literal["uint8", "int8", "uint16", "int16", "uint32", "int32", "float32",
-                   "float64"] | None = None
-    endian: Literal["little", "big"] = "little"
-    spacing: list[float] | None = Field(None, min_length=3, max_length=3)
-    header_bytes: int = Field(0, ge=0)
 
 
 @dataclass

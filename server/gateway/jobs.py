@@ -17,8 +17,9 @@ import time
 import zipfile
 from pathlib import Path
 
-from . import cameras, flightpaths
+from . import cameras
 from .errors import ApiError, invalid
+from .models import JobBody, JobSettings
 from .protocol import render
 from .service import Service
 
@@ -27,14 +28,8 @@ log = logging.getLogger("rendasunder.gateway")
 MAX_FRAMES = 100_000
 
 
-def clip_of(settings: dict):
-    """settings["clip"] = {"normal": [x, y, z], "offset": d}, as in a snapshot request."""
-    c = settings.get("clip")
-    if c is None:
-        return None
-    if not isinstance(c, dict):
-        raise invalid("clip must be {\"normal\": [x, y, z], \"offset\": number}")
-    return c.get("normal"), c.get("offset", 0)
+def render_settings(s: Service, width: int, height: int, st: JobSettings) -> render.RenderSettings:
+    return s.settings(width, height, step=st.step, shading=st.shading, mode=st.mode, clip=st.clip)
 
 
 def ffmpeg() -> str:
@@ -65,34 +60,25 @@ class Jobs:
             except (asyncio.CancelledError, Exception):
                 pass
 
-    def create(self, body: dict) -> dict:
-        if not isinstance(body, dict):
-            raise invalid("a render job is a JSON object {path, dataset, width, height, fps, tf}")
+    def create(self, body: JobBody) -> dict:
         s = self.service
-        ds = s.datasets.get(body.get("dataset", s.default_dataset().id))
-        path_id = body.get("path")
-        if not isinstance(path_id, str):
-            raise invalid("a render job needs \"path\": a flight path id")
-        keyframes = flightpaths.resolve(s, path_id, ds)
-        duration = cameras.FlightPath(keyframes).duration
-        width, height = s.check_size(body.get("width", 800), body.get("height", 600))
-        fps = body.get("fps", 30)
-        if not isinstance(fps, (int, float)) or not math.isfinite(fps) or not 1 <= fps <= 120:
+        ds = s.datasets.get(body.dataset if body.dataset is not None else s.default_dataset().id)
+        duration = cameras.FlightPath(s.flightpaths.resolve(body.path, ds)).duration
+        width, height = s.size(body.width, body.height)
+        fps = body.fps
+        if not math.isfinite(fps) or not 1 <= fps <= 120:
             raise invalid("fps must be between 1 and 120")
         if width % 2 or height % 2:
             raise invalid("width and height must be even (H.264 with 4:2:0 chroma)")
-        tf = body.get("tf", "bone" if "ct" in ds.id.lower() else "grayscale")
+        tf = ds.default_preset if body.tf is None else body.tf
         s.transfer_function(tf, ds)  # validates
-        settings = body.get("settings", {})
-        if not isinstance(settings, dict):
-            raise invalid("settings must be an object")
-        s.settings(width, height, step=settings.get("step"), shading=settings.get("shading", False),
-                   mode=settings.get("mode", "composite"), clip=clip_of(settings))
+        render_settings(s, width, height, body.settings)  # validates
         total = int(math.floor(duration * fps + 1e-9)) + 1
         if total > MAX_FRAMES:
             raise invalid(f"{total} frames is more than the limit of {MAX_FRAMES}")
-        spec = {"path": path_id, "dataset": ds.id, "width": width, "height": height, "fps": fps,
-                "tf": tf, "settings": settings, "duration": duration}
+        spec = {"path": body.path, "dataset": ds.id, "width": width, "height": height, "fps": fps,
+                "tf": tf, "settings": body.settings.model_dump(mode="json", exclude_unset=True),
+                "duration": duration}
         job = s.store.create_job(spec, total)
         self._wake.set()
         return self.describe(job)
@@ -135,12 +121,10 @@ class Jobs:
         s.store.update_job(jid, status="running")
         try:
             ds = s.datasets.get(job["dataset"])
-            path = cameras.FlightPath(flightpaths.resolve(s, job["path"], ds))
+            path = cameras.FlightPath(s.flightpaths.resolve(job["path"], ds))
             tf = s.transfer_function(job["tf"], ds)
-            st = job["settings"]
-            settings = s.settings(job["width"], job["height"], step=st.get("step"),
-                                  shading=st.get("shading", False), mode=st.get("mode", "composite"),
-                                  clip=clip_of(st))
+            settings = render_settings(s, job["width"], job["height"],
+                                       JobSettings.model_validate(job["settings"]))
             done = job["done"]
             while done < job["total"]:
                 if jid in self._cancelled:

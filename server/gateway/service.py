@@ -1,6 +1,7 @@
 """What the REST routes, the WebSocket sessions and the offline jobs share: the configuration,
-the datasets, the presets, the cluster connection, the store and the metrics, plus the
-validation of render parameters that every door applies the same way."""
+the core's limits and defaults, the datasets, the presets, the cluster connection, the store,
+the flight paths and the metrics, plus the validation of render parameters that every door
+applies the same way."""
 from __future__ import annotations
 
 import asyncio
@@ -9,10 +10,13 @@ import math
 import time
 
 from . import cameras
-from .cluster import Cluster, Frame, TransferFunction
+from .cluster import Cluster
 from .config import Config
+from .core_defaults import CoreDefaults
 from .datasets import Catalogue, Dataset
+from .domain import Camera, Clip, Frame, TransferFunction
 from .errors import ApiError, invalid
+from .flightpaths import FlightPaths
 from .metrics import Metrics
 from .protocol import render
 from .store import Store
@@ -23,30 +27,27 @@ log = logging.getLogger("rendasunder.gateway")
 MODES = {"composite": render.MODE_COMPOSITE, "mip": render.MODE_MIP}
 
 
-def check_clip(clip) -> tuple[list[float], float]:
-    """A clip plane ([nx, ny, nz], offset): keeps the points p with dot(n, p) <= offset."""
-    try:
-        normal, offset = [float(v) for v in clip[0]], float(clip[1])
-    except (TypeError, ValueError, IndexError):
-        raise invalid("clip must be {\"normal\": [x, y, z], \"offset\": number}")
-    if len(normal) != 3 or not all(math.isfinite(v) for v in [*normal, offset]):
+def check_clip(clip: Clip) -> Clip:
+    if not all(math.isfinite(v) for v in [*clip.normal, clip.offset]):
         raise invalid("clip plane normal and offset must be finite numbers")
-    return normal, offset
+    return clip
 
 
 class Service:
-    def __init__(self, config: Config):
+    def __init__(self, config: Config, cluster: Cluster | None = None):
+        """`cluster`: the coordinator connection, made from the configuration when not given."""
         self.config = config
+        self.core = CoreDefaults.ask(config.render_binary)
+        self.presets = Presets(config.render_binary)
         self.datasets = Catalogue(config.data_dir)
-        self.presets = Presets(config.build_dir / "bin" / "rendasunder-render")
-        self.cluster = Cluster(config.coordinator, config.frame_timeout_s, config.curve_key)
+        self.cluster = cluster or Cluster(config.coordinator, config.frame_timeout_s, config.curve_key)
         self.store = Store(config.database)
+        self.flightpaths = FlightPaths(self.store, config.flightpath_dir)
         self.metrics = Metrics()
-        self.builtin_paths = cameras.builtin_paths(config.flightpath_dir)
         self.ready = False           # the default dataset has rendered through the cluster
         self.ready_reason = "starting"
         self.sessions: set = set()   # live Session objects
-        self.rung_costs: dict[tuple, list[float]] = {}  # dynamic resolution, learnt (session.py)
+        self.rung_costs: dict[tuple, list[float]] = {}  # learnt per kind of frame (session/planner.py)
         self.last_live_frame = 0.0   # time.time() of the last live frame, for the jobs' share
         self._probe: asyncio.Task | None = None
 
@@ -65,7 +66,9 @@ class Service:
         while True:
             try:
                 ds = self.default_dataset()
-                await self.render(ds, cameras.orbit(ds.box(), 30, 20, 3), self.settings(64, 48),
+                o = self.core.orbit
+                await self.render(ds, cameras.orbit(ds.box(), o.azimuth, o.elevation, o.distance),
+                                  self.settings(64, 48),
                                   self.preset("grayscale", ds), kind="probe", timeout_s=30)
                 if not self.ready:
                     log.info("ready: dataset '%s' renders through the cluster", ds.id)
@@ -90,6 +93,11 @@ class Service:
 
     # -- validation shared by every door --------------------------------------------------------
 
+    def size(self, width: int | None, height: int | None) -> tuple[int, int]:
+        """An image size, the core's default where not given."""
+        return self.check_size(self.core.width if width is None else width,
+                               self.core.height if height is None else height)
+
     def check_size(self, width, height) -> tuple[int, int]:
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in (width, height)):
             raise invalid("width and height must be integers")
@@ -108,8 +116,8 @@ class Service:
         return quality
 
     def settings(self, width: int, height: int, *, step: float | None = None, shading=False,
-                 mode: str = "composite", level: int = 0, ert: float | None = None,
-                 clip: tuple | None = None, multiresolution=False) -> render.RenderSettings:
+                 mode: str = "composite", level: int = 0, clip: Clip | None = None,
+                 multiresolution=False) -> render.RenderSettings:
         width, height = self.check_size(width, height)
         s = render.RenderSettings(width=width, height=height, shading=bool(shading),
                                   resolution_level=level, multiresolution=bool(multiresolution))
@@ -117,17 +125,14 @@ class Service:
             raise invalid(f"mode must be one of {', '.join(MODES)}, not '{str(mode)[:32]}'")
         s.mode = MODES[mode]
         if step is not None:
-            if not isinstance(step, (int, float)) or not math.isfinite(step) or not 0.01 <= step <= 100:
-                raise invalid("step must be between 0.01 and 100 voxels")
+            lo, hi = self.core.step
+            if not isinstance(step, (int, float)) or not math.isfinite(step) or not lo <= step <= hi:
+                raise invalid(f"step must be between {lo:g} and {hi:g} voxels")
             s.step = float(step)
-        if ert is not None:
-            if not isinstance(ert, (int, float)) or not math.isfinite(ert) or not 0 < ert <= 1:
-                raise invalid("ert (early termination opacity) must be in (0, 1]")
-            s.ert = float(ert)
         if clip is not None:
-            normal, offset = check_clip(clip)
-            s.clip.normal.x, s.clip.normal.y, s.clip.normal.z = normal
-            s.clip.offset = offset
+            check_clip(clip)
+            s.clip.normal.x, s.clip.normal.y, s.clip.normal.z = clip.normal
+            s.clip.offset = clip.offset
         return s
 
     def preset(self, name: str, ds: Dataset) -> TransferFunction:
@@ -140,9 +145,9 @@ class Service:
             return self.preset("grayscale", ds)
         if isinstance(tf, str):
             return self.preset(tf, ds)
-        return named(validate_json(tf))
+        return named(validate_json(tf, self.core.transfer_function_points))
 
-    async def render(self, ds: Dataset, camera: dict, settings: render.RenderSettings,
+    async def render(self, ds: Dataset, camera: Camera, settings: render.RenderSettings,
                      tf: TransferFunction, *, png=False, quality=0, session="", kind="snapshot",
                      timeout_s=None) -> Frame:
         t0 = time.perf_counter()

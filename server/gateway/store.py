@@ -12,6 +12,7 @@ import time
 import uuid
 from pathlib import Path
 
+from .domain import Keyframe
 from .errors import ApiError, invalid, not_found
 from .protocol import render
 
@@ -64,11 +65,11 @@ class Store:
 
     # -- flight paths ----------------------------------------------------------------------------
 
-    def create_path(self, name: str, keyframes: list[dict], dataset: str | None) -> dict:
+    def create_path(self, name: str, keyframes: list[Keyframe], dataset: str | None) -> dict:
         now = time.time()
         pid = uuid.uuid4().hex
         self._rows("INSERT INTO flight_paths VALUES (?, ?, ?, ?, ?, ?)", pid, check_name(name),
-                   dataset, json.dumps(keyframes), now, now)
+                   dataset, json.dumps([k.model_dump() for k in keyframes]), now, now)
         return self.get_path(pid)
 
     def list_paths(self) -> list[dict]:

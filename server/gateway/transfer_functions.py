@@ -12,23 +12,22 @@ import math
 import subprocess
 from pathlib import Path
 
-from .cluster import TransferFunction
+from .domain import TransferFunction
 from .errors import ApiError, invalid
 from .protocol import render
 
-MAX_POINTS = 4096  # kMaxTransferFunctionPoints
 
-
-def validate_json(doc) -> dict:
-    """The core's validate(TransferFunction) on the JSON form; raises an ApiError."""
+def validate_json(doc, max_points: int) -> dict:
+    """The core's validate(TransferFunction) on the JSON form, with the core's limit of points
+    per curve (CoreDefaults.transfer_function_points); raises an ApiError."""
     if not isinstance(doc, dict):
         raise invalid("transfer function must be a JSON object with \"opacity\" and \"color\"")
     def rows(key, n, what):
         value = doc.get(key)
         if not isinstance(value, list) or not value:
             raise invalid(f"transfer function needs \"{key}\": [{what}, ...]")
-        if len(value) > MAX_POINTS:
-            raise invalid(f"transfer function has more than {MAX_POINTS} {key} points")
+        if len(value) > max_points:
+            raise invalid(f"transfer function has more than {max_points} {key} points")
         out = []
         for row in value:
             if (not isinstance(row, list) or len(row) != n or

@@ -21,6 +21,8 @@ from rendasunder.v1 import render_pb2 as rpb  # noqa: E402
 from rendasunder.v1 import session_pb2 as spb  # noqa: E402
 
 
+CT_CENTRE = (122.02, 122.02, 80.25)  # of the bundled CT head, in world units
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -135,3 +137,47 @@ def camera(eye, center, up, fov=30.0) -> rpb.Camera:
         p = getattr(c, name)
         p.x, p.y, p.z = v
     return c
+
+
+# Bad REST input and the coded error each gets: (method, url, body, status, code). The datasets
+# are the bundled CT head's "ct", or one of that name (gateway_inprocess.py).
+CAM = {"eye": [300, 420, 200], "center": list(CT_CENTRE), "up": [0, 0, 1]}
+BAD_REST = [
+    ("get", "/api/v1/datasets/nope", None, 404, "unknown_dataset"),
+    ("get", "/api/v1/datasets/nope/snapshot", None, 404, "unknown_dataset"),
+    ("get", "/api/v1/datasets/..%2F..%2Fetc/snapshot", None, 404, "not_found"),
+    ("get", "/api/v1/datasets/.hidden/snapshot", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?width=100000", None, 413, "too_large"),
+    ("get", "/api/v1/datasets/ct/snapshot?width=0", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?width=abc", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?azimuth=nan", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?distance=inf", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?quality=101", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?format=gif", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?tf=plaid", None, 404, "not_found"),
+    ("get", "/api/v1/datasets/ct/snapshot?mode=xray", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?step=0", None, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "eye": [1, "x", 2]}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "eye": list(CT_CENTRE)}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "up": [0, 0, 0]}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "fov": 190}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "width": 5000, "height": 5000}, 413, "too_large"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": [[0, 2]], "color": [[0, 1, 1, 1]]}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": [[9, 0], [1, 0]], "color": [[0, 1, 1, 1]]}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": "x"}}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", {"nothing": 1}, 400, "invalid_request"),
+    ("post", "/api/v1/datasets/ct/snapshot", "not json", 400, "invalid_request"),
+    ("get", "/api/v1/presets/plaid", None, 404, "not_found"),
+    ("get", "/api/v1/flightpaths/nope", None, 404, "not_found"),
+    ("get", "/api/v1/flightpaths/..%2F..", None, 404, "not_found"),
+    ("patch", "/api/v1/flightpaths/axisorbit", {"name": "mine"}, 409, "conflict"),
+    ("delete", "/api/v1/flightpaths/typicalview", None, 409, "conflict"),
+    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": []}, 400, "invalid_request"),
+    ("post", "/api/v1/flightpaths", {"name": "", "keyframes": [{"t": 0, "camera": CAM}]}, 400, "invalid_request"),
+    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": [{"t": 1, "camera": CAM}, {"t": 0, "camera": CAM}]}, 400, "invalid_request"),
+    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": [{"t": 0, "camera": {**CAM, "eye": [float("nan")] * 3}}]}, 400, "invalid_request"),
+    ("post", "/api/v1/jobs", {"path": "nope"}, 404, "not_found"),
+    ("post", "/api/v1/jobs", {"path": "axisorbit", "width": 801}, 400, "invalid_request"),
+    ("get", "/api/v1/jobs/nope", None, 404, "not_found"),
+    ("get", "/api/v1/no-such-route", None, 404, "not_found"),
+]

@@ -17,10 +17,9 @@ import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed
 
-from gateway_harness import Gateway, Live, camera, cluster_and_gateway, free_port, rpb, spb
+from gateway_harness import (BAD_REST, CT_CENTRE, Gateway, Live, camera, cluster_and_gateway,
+                             free_port, rpb, spb)
 from test_cluster import BIN, ENV, Cluster, SplitCluster, ct_head
-
-CT_CENTRE = (122.02, 122.02, 80.25)
 
 
 @pytest.fixture(scope="module")
@@ -150,48 +149,6 @@ def test_a_clip_plane_cuts_as_the_cli_does(stack, tmp_path):
     assert bad.status_code == 400 and bad.json()["error"]["code"] == "invalid_request"
 
 
-CAM = {"eye": [300, 420, 200], "center": list(CT_CENTRE), "up": [0, 0, 1]}
-BAD_REST = [
-    ("get", "/api/v1/datasets/nope", None, 404, "unknown_dataset"),
-    ("get", "/api/v1/datasets/nope/snapshot", None, 404, "unknown_dataset"),
-    ("get", "/api/v1/datasets/..%2F..%2Fetc/snapshot", None, 404, "not_found"),
-    ("get", "/api/v1/datasets/.hidden/snapshot", None, 400, "invalid_request"),
-    ("get", "/api/v1/datasets/ct/snapshot?width=100000", None, 413, "too_large"),
-    ("get", "/api/v1/datasets/ct/snapshot?width=0", None, 400, "invalid_request"),
-    ("get", "/api/v1/datasets/ct/snapshot?width=abc", None, 400, "invalid_request"),
-    ("get", "/api/v1/datasets/ct/snapshot?azimuth=nan", None, 400, "invalid_request"),
-    ("get", "/api/v1/datasets/ct/snapshot?distance=inf", None, 400, "invalid_request"),
-    ("get", "/api/v1/datasets/ct/snapshot?quality=101", None, 400, "invalid_request"),
-    ("get", "/api/v1/datasets/ct/snapshot?format=gif", None, 400, "invalid_request"),
-    ("get", "/api/v1/datasets/ct/snapshot?tf=plaid", None, 404, "not_found"),
-    ("get", "/api/v1/datasets/ct/snapshot?mode=xray", None, 400, "invalid_request"),
-    ("get", "/api/v1/datasets/ct/snapshot?step=0", None, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "eye": [1, "x", 2]}}, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "eye": list(CT_CENTRE)}}, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "up": [0, 0, 0]}}, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "fov": 190}}, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "width": 5000, "height": 5000}, 413, "too_large"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": [[0, 2]], "color": [[0, 1, 1, 1]]}}, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": [[9, 0], [1, 0]], "color": [[0, 1, 1, 1]]}}, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"camera": CAM, "tf": {"opacity": "x"}}, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", {"nothing": 1}, 400, "invalid_request"),
-    ("post", "/api/v1/datasets/ct/snapshot", "not json", 400, "invalid_request"),
-    ("get", "/api/v1/presets/plaid", None, 404, "not_found"),
-    ("get", "/api/v1/flightpaths/nope", None, 404, "not_found"),
-    ("get", "/api/v1/flightpaths/..%2F..", None, 404, "not_found"),
-    ("patch", "/api/v1/flightpaths/axisorbit", {"name": "mine"}, 409, "conflict"),
-    ("delete", "/api/v1/flightpaths/typicalview", None, 409, "conflict"),
-    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": []}, 400, "invalid_request"),
-    ("post", "/api/v1/flightpaths", {"name": "", "keyframes": [{"t": 0, "camera": CAM}]}, 400, "invalid_request"),
-    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": [{"t": 1, "camera": CAM}, {"t": 0, "camera": CAM}]}, 400, "invalid_request"),
-    ("post", "/api/v1/flightpaths", {"name": "x", "keyframes": [{"t": 0, "camera": {**CAM, "eye": [float("nan")] * 3}}]}, 400, "invalid_request"),
-    ("post", "/api/v1/jobs", {"path": "nope"}, 404, "not_found"),
-    ("post", "/api/v1/jobs", {"path": "axisorbit", "width": 801}, 400, "invalid_request"),
-    ("get", "/api/v1/jobs/nope", None, 404, "not_found"),
-    ("get", "/api/v1/no-such-route", None, 404, "not_found"),
-]
-
-
 @pytest.mark.parametrize("method,url,body,status,code", BAD_REST, ids=[f"{m} {u} {i}" for i, (m, u, *_ ) in enumerate(BAD_REST)])
 def test_bad_rest_input_gets_a_coded_error(gw, method, url, body, status, code):
     kw = {}
@@ -235,6 +192,18 @@ def test_a_session_gets_frames_that_follow_the_camera(gw):
         assert second.camera.eye.z == pytest.approx(300)
         live.send(ping=spb.Ping(client_time_ms=5))
         assert live.until("pong").client_time_ms == 5
+    finally:
+        live.close()
+
+
+def test_a_session_without_a_camera_starts_at_the_first_view_of_the_listing(gw):
+    ct = gw.get("/api/v1/datasets/ct").json()
+    assert ct["default_preset"] == "bone" and ct["default_camera"]["up"] == [0, 0, 1]
+    live = Live(gw.ws_url)
+    try:
+        c = live.hello(width=64, height=48).camera
+        assert [c.eye.x, c.eye.y, c.eye.z] == pytest.approx(ct["default_camera"]["eye"])
+        assert [c.center.x, c.center.y, c.center.z] == pytest.approx(list(CT_CENTRE), abs=0.01)
     finally:
         live.close()
 

@@ -1,0 +1,65 @@
+"""Snapshots: one PNG or JPEG of a dataset, from an orbit (GET) or a full camera (POST)."""
+from __future__ import annotations
+
+import math
+
+from fastapi import APIRouter
+from fastapi.responses import Response
+
+from .. import cameras
+from ..deps import ServiceDep
+from ..domain import Camera, Clip
+from ..errors import invalid
+from ..models import SnapshotBody, TransferFunctionField
+from ..service import Service
+
+router = APIRouter(prefix="/datasets", tags=["snapshots"])
+
+IMAGE_TYPES = {"png": "image/png", "jpeg": "image/jpeg"}
+IMAGE_RESPONSES = {200: {"content": {t: {} for t in IMAGE_TYPES.values()}}}
+
+
+async def snapshot(service: Service, dataset_id: str, camera: Camera, tf: TransferFunctionField,
+                   width: int | None, height: int | None, fmt: str, quality: int,
+                   step: float | None = None, shading: bool = False, mode: str = "composite",
+                   clip: Clip | None = None) -> Response:
+    ds = service.datasets.get(dataset_id)
+    camera = cameras.validate(camera)
+    if fmt not in IMAGE_TYPES:
+        raise invalid(f"format must be png or jpeg, not '{str(fmt)[:16]}'")
+    service.check_quality(quality)
+    width, height = service.size(width, height)
+    settings = service.settings(width, height, step=step, shading=shading, mode=mode, clip=clip)
+    frame = await service.render(ds, camera, settings, service.transfer_function(tf, ds),
+                                 png=fmt == "png", quality=quality, session="rest")
+    return Response(frame.image, media_type=IMAGE_TYPES[fmt],
+                    headers={"X-Render-Ms": f"{frame.stats.ms:.2f}"})
+
+
+@router.get("/{dataset_id}/snapshot", response_class=Response, responses=IMAGE_RESPONSES)
+async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | None = None,
+                       elevation: float | None = None, distance: float | None = None,
+                       fov: float = 30, width: int | None = None, height: int | None = None,
+                       format: str = "png", quality: int = 90, tf: str = "grayscale",
+                       shading: bool = False, mode: str = "composite", step: float | None = None):
+    """An orbit view: azimuth about +Y from +Z, elevation towards +Y, distance in half
+    diagonals of the volume (the CLI's --orbit); the core's first view and image size where
+    not given."""
+    o = service.core.orbit
+    azimuth = o.azimuth if azimuth is None else azimuth
+    elevation = o.elevation if elevation is None else elevation
+    distance = o.distance if distance is None else distance
+    if not all(math.isfinite(v) for v in (azimuth, elevation, distance, fov)):
+        raise invalid("azimuth, elevation, distance and fov must be finite numbers")
+    if not distance > 0:
+        raise invalid("distance must be positive")
+    ds = service.datasets.get(dataset_id)
+    return await snapshot(service, ds.id, cameras.orbit(ds.box(), azimuth, elevation, distance, fov),
+                          tf, width, height, format, quality, step, shading, mode)
+
+
+@router.post("/{dataset_id}/snapshot", response_class=Response, responses=IMAGE_RESPONSES)
+async def snapshot_post(dataset_id: str, body: SnapshotBody, service: ServiceDep):
+    """A full camera (world units, the CLI's --eye/--center/--up/--fov) and transfer function."""
+    return await snapshot(service, dataset_id, body.camera, body.tf, body.width, body.height,
+                          body.format, body.quality, body.step, body.shading, body.mode, body.clip)

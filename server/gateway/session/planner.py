@@ -1,0 +1,113 @@
+"""What a live session asks the cluster for next. While the user moves, every frame comes from the
+ladder's best rung for the frame budget (ladder.py); once still, the session refines in steps to
+a full-resolution, high-quality frame; during frame-exact playback, every frame is that final
+frame. A scene version is asked for once per rung, so a stale camera is never queued."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from .. import cameras
+from ..domain import Camera, Frame
+from ..protocol import session as spb
+from ..service import Service
+from .ladder import RUNGS, Ladder, unknown_costs
+from .playback import Playback
+from .scene import Scene
+
+MOVING_QUALITY = 60
+REFINING_QUALITY = 75  # the steps of a still scene before its final frame
+
+
+@dataclass(frozen=True)
+class FrameOrder:
+    """A frame asked of the cluster: the scene at one version, at one rung of the ladder."""
+    version: int
+    rung: int
+    quality: int      # 0: PNG
+    final: bool       # the full-resolution, high-quality frame of a still scene
+    camera: Camera
+    camera_sequence: int
+    client_time_ms: float
+    playback: spb.PlaybackState | None
+    costs: list[float]  # the learnt costs of this kind of frame, which its time adds to
+
+    def message(self, frame: Frame, sequence: int) -> spb.Frame:
+        """The Frame message for the client, from what the cluster rendered."""
+        scale, level = RUNGS[self.rung]
+        out = spb.Frame(sequence=sequence, image=frame.image, format=frame.format,
+                        width=frame.width, height=frame.height, resolution_level=level,
+                        scale=scale, quality=self.quality, refined=self.final,
+                        camera=cameras.to_proto(self.camera), camera_sequence=self.camera_sequence,
+                        client_time_ms=self.client_time_ms, render_ms=frame.render_ms)
+        out.stats.CopyFrom(frame.stats)
+        if self.playback is not None:
+            out.playback.CopyFrom(self.playback)
+        return out
+
+
+class Planner:
+    def __init__(self, service: Service, scene: Scene):
+        self.service, self.scene = service, scene
+        self.ladder = Ladder(service.core.ray_share)
+        self.requested = (-1, -1)    # (version, rung) last asked for
+        self.refine: list[int] = []  # rungs still to render for a still scene, final last
+        self.finalised = -1          # version whose final frame was asked for
+        self.rung = 0                # the last moving frame's
+        self.unavailable = False     # the cluster is down: nothing is asked until a retry
+
+    def costs(self) -> list[float]:
+        """Learnt render time per rung, shared by every session that renders the same kind of
+        frame (a new session starts from what the others learnt)."""
+        return self.service.rung_costs.setdefault(self.scene.kind(), unknown_costs())
+
+    def choose_rung(self) -> int:
+        # The cluster renders one frame at a time for all sessions in turn: to hold its frame
+        # rate, each moving session's frame must fit its share of the frame interval.
+        budget = 1000 / self.scene.target_fps / max(1, self.service.moving_sessions())
+        return self.ladder.choose(self.costs(), budget, time.perf_counter())
+
+    def next(self, in_flight: int, playback: Playback | None) -> FrameOrder | None:
+        scene = self.scene
+        if scene.camera is None or scene.tf is None or self.unavailable:
+            return None
+        if playback and playback.frame_exact and playback.playing:
+            if in_flight or self.requested[0] == scene.version:
+                return None
+            return self._order(0, scene.final_quality, True, playback)
+        if scene.moving:
+            if self.requested[0] == scene.version:
+                return None
+            self.rung = self.choose_rung()
+            self.refine = []
+            return self._order(self.rung, MOVING_QUALITY, False, playback)
+        # Still: refine in steps once nothing else is out, ending with the final frame.
+        if self.finalised == scene.version or in_flight:
+            return None
+        if self.requested[0] != scene.version or not self.refine:
+            start = self.rung if self.requested[0] == scene.version else 0
+            self.refine = ([start // 2] if start >= 2 else []) + [0]
+        rung = self.refine.pop(0)
+        final = not self.refine
+        if final:
+            self.finalised = scene.version
+        return self._order(rung, scene.final_quality if final else REFINING_QUALITY, final, playback)
+
+    def _order(self, rung: int, quality: int, final: bool, playback: Playback | None) -> FrameOrder:
+        s = self.scene
+        self.requested = (s.version, rung)
+        return FrameOrder(s.version, rung, quality, final, s.camera, s.camera_sequence,
+                          s.client_time_ms, playback.state() if playback else None, self.costs())
+
+    @staticmethod
+    def learn(order: FrameOrder, ms: float) -> None:
+        Ladder.learn(order.costs, order.rung, ms)
+
+    def pause(self) -> None:
+        """The cluster is unavailable: nothing is asked until resume(), then the scene again."""
+        self.unavailable = True
+        self.requested = (-1, -1)
+        self.finalised = -1
+
+    def resume(self) -> None:
+        self.unavailable = False

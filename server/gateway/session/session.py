@@ -1,0 +1,299 @@
+"""A live session: one browser tab on the WebSocket at /ws.
+
+Three loops run together: receiving client messages, a 60 Hz tick (joystick flying, flight-path
+playback, noticing that the user stopped moving), and rendering. Rendering is latest-wins: the
+session keeps one current scene (scene.py) and asks the cluster for it whenever fewer than
+`in_flight_per_session` frames are out (planner.py), so a stale camera is never queued and a slow
+client simply gets fewer frames.
+"""
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+
+import anyio
+from google.protobuf.message import DecodeError
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from .. import cameras
+from ..errors import ApiError, invalid
+from ..protocol import render, session as spb
+from ..service import Service
+from .flood import FloodGuard
+from .ladder import RUNGS
+from .planner import FrameOrder, Planner
+from .playback import Playback, control
+from .scene import Scene
+
+log = logging.getLogger("rendasunder.gateway")
+
+TICK_S = 1 / 60
+UNAVAILABLE = (render.ERROR_CODE_UNAVAILABLE, render.ERROR_CODE_OVERLOADED)
+
+
+class Session:
+    def __init__(self, service: Service, ws: WebSocket):
+        self.service, self.ws, self.config = service, ws, service.config
+        self.id = uuid.uuid4().hex[:12]
+        self.wake = anyio.Event()
+        self.scene = Scene(service, self.id, on_change=lambda: self.wake.set())
+        self.planner = Planner(service, self.scene)
+        self.flood = FloodGuard(self.config.flood_messages_per_s, time.monotonic())
+        self.stick: cameras.Stick | None = None
+        self.playback: Playback | None = None
+        self.in_flight = 0
+        self.sent_version = -1
+        self.frame_sequence = 0
+        self.sent_times: list[float] = []  # time.monotonic() of the frames sent in the last 2 s
+        self._send_lock = anyio.Lock()
+        self._closing = False
+
+    @property
+    def moving(self) -> bool:
+        return self.scene.moving
+
+    # -- the loops ----------------------------------------------------------------------------
+
+    async def run(self) -> None:
+        self.service.sessions.add(self)
+        self.service.metrics.sessions.inc()
+        try:
+            async with anyio.create_task_group() as tg:
+                self._tg = tg
+                tg.start_soon(self._render_loop)
+                tg.start_soon(self._tick_loop)
+                await self._receive_loop()
+                tg.cancel_scope.cancel()
+        finally:
+            self.service.sessions.discard(self)
+            self.service.metrics.sessions.dec()
+            try:
+                self.service.metrics.session_fps.remove(self.id)
+            except KeyError:
+                pass
+
+    async def _receive_loop(self) -> None:
+        while not self._closing:
+            try:
+                message = await self.ws.receive()
+            except (WebSocketDisconnect, RuntimeError):
+                return
+            if message["type"] == "websocket.disconnect":
+                return
+            within_limit = self.flood.count(time.monotonic())
+            if self.flood.closing:
+                await self._close_flooded()
+                return
+            data = message.get("bytes")
+            if data is None:
+                if within_limit:
+                    await self.error(invalid("messages must be binary protobuf ClientMessages"))
+                continue
+            if len(data) > self.config.max_message_bytes:
+                await self.error(ApiError(render.ERROR_CODE_TOO_LARGE,
+                                          f"message of {len(data)} bytes exceeds the limit of "
+                                          f"{self.config.max_message_bytes}"))
+                continue
+            m = spb.ClientMessage()
+            try:
+                m.ParseFromString(data)
+            except DecodeError:
+                if within_limit:
+                    await self.error(invalid("malformed ClientMessage (not a valid protobuf)"))
+                continue
+            if not within_limit and m.WhichOneof("body") != "camera":
+                continue  # beyond the limit only cameras count, and they coalesce (latest wins)
+            try:
+                await self.handle(m)
+            except ApiError as e:
+                await self.error(e)
+            except Exception:  # a bug: logged, answered, and the session goes on
+                log.exception("session %s: internal error on a %s message", self.id, m.WhichOneof("body"))
+                await self.error(ApiError(render.ERROR_CODE_INTERNAL, "internal error (logged)"))
+
+    async def _close_flooded(self) -> None:
+        reason = self.flood.reason()
+        await self.error(ApiError(render.ERROR_CODE_RATE_LIMITED, reason))
+        self._closing = True
+        try:
+            await self.ws.close(code=1008, reason=reason)
+        except Exception:
+            pass
+
+    async def _tick_loop(self) -> None:
+        scene = self.scene
+        last = time.perf_counter()
+        while True:
+            await anyio.sleep(TICK_S)
+            now = time.perf_counter()
+            dt, last = now - last, now
+            if scene.camera is None:
+                continue
+            if self.stick and not self.stick.idle:
+                lo, hi = scene.dataset.box()
+                speed = 0.1 * float(((hi - lo) ** 2).sum() ** 0.5)
+                scene.set_camera(cameras.fly(scene.camera, self.stick, dt, speed), moving=True)
+            pb = self.playback
+            if pb and pb.playing and not pb.frame_exact:
+                pb.advance_clock()
+                scene.set_camera(pb.path.at(pb.time), moving=pb.playing)
+                if not pb.playing:
+                    await self.send(spb.ServerMessage(playback=pb.state()))
+            if scene.moving and now - scene.last_move > self.still_after():
+                scene.moving = False
+                self.wake.set()
+
+    def still_after(self) -> float:
+        """The pause that counts as having stopped: the configured one, or two frame intervals
+        when frames come slower than that (a busy cluster), so that a user still moving is not
+        given full-resolution frames between two updates."""
+        interval = 2.0 / len(self.sent_times) if self.sent_times else 0.0
+        return max(self.config.still_after_s, 2 * interval)
+
+    async def _render_loop(self) -> None:
+        while True:
+            await self.wake.wait()
+            self.wake = anyio.Event()
+            while self.in_flight < self.config.in_flight_per_session:
+                order = self.planner.next(self.in_flight, self.playback)
+                if order is None:
+                    break
+                self.in_flight += 1
+                self._tg.start_soon(self._render, order)
+
+    # -- rendering ----------------------------------------------------------------------------
+
+    async def _render(self, order: FrameOrder) -> None:
+        try:
+            await self._render_order(order)
+        except Exception:  # a bug: logged, answered, and the session goes on
+            log.exception("session %s: internal error rendering a frame", self.id)
+            await self.error(ApiError(render.ERROR_CODE_INTERNAL, "internal error (logged)"))
+        finally:
+            self.in_flight -= 1
+            self.wake.set()
+
+    async def _render_order(self, order: FrameOrder) -> None:
+        t0 = time.perf_counter()
+        scale, level = RUNGS[order.rung]
+        scene = self.scene
+        w, h = max(1, round(scene.width * scale)), max(1, round(scene.height * scale))
+        try:
+            # Frames in motion sample far bricks from coarser levels where the dataset has them
+            # (a brick store); the refined frame at rest is exact.
+            settings = scene.render_settings(w, h, level, multiresolution=not order.final)
+            frame = await self.service.render(scene.dataset, order.camera, settings, scene.tf,
+                                              png=order.quality == 0, quality=order.quality,
+                                              session=self.id, kind="live")
+        except ApiError as e:
+            if e.code in UNAVAILABLE:
+                if not self.planner.unavailable:
+                    await self.error(e)
+                self.planner.pause()
+                self._tg.start_soon(self._retry_later)
+            else:
+                await self.error(e)
+            return
+        t1 = time.perf_counter()
+        self.planner.resume()
+        # The cluster's own time on the frame, not the round trip: queueing behind other frames
+        # is not a cost of the rung.
+        self.planner.learn(order, frame.stats.ms or frame.render_ms)
+        if order.version < self.sent_version:
+            return  # a newer picture is already on screen
+        self.sent_version = order.version
+        self.frame_sequence += 1
+        out = order.message(frame, self.frame_sequence)
+        out.gateway_ms = (t1 - t0) * 1e3 - frame.render_ms + (time.perf_counter() - t1) * 1e3
+        await self.send(spb.ServerMessage(frame=out))
+        self.service.metrics.overhead.observe(out.gateway_ms / 1e3)
+        self.service.last_live_frame = time.time()
+        now = time.monotonic()
+        self.sent_times = [t for t in self.sent_times if now - t < 2] + [now]
+        self.service.metrics.session_fps.labels(self.id).set(len(self.sent_times) / 2)
+        pb = self.playback
+        if (pb and pb.frame_exact and pb.playing and order.playback is not None and
+                order.playback.frame_exact and order.playback.time_s == pb.time):
+            pb.advance_frame()
+            scene.set_camera(pb.path.at(pb.time), moving=False)
+
+    async def _retry_later(self) -> None:
+        await anyio.sleep(0.5)
+        self.planner.resume()
+        self.wake.set()
+
+    # -- client messages ----------------------------------------------------------------------
+
+    async def handle(self, m: spb.ClientMessage) -> None:
+        kind = m.WhichOneof("body")
+        if kind is None:
+            raise invalid("empty ClientMessage")
+        if kind == "ping":
+            await self.send(spb.ServerMessage(pong=spb.Pong(client_time_ms=m.ping.client_time_ms,
+                                                            server_time_ms=time.time() * 1e3)))
+            return
+        if kind == "hello":
+            await self.hello(m.hello)
+            return
+        if self.scene.dataset is None:
+            raise invalid(f"send hello first (got {kind})")
+        if kind == "camera":
+            camera = cameras.validate(cameras.from_proto(m.camera.camera))
+            if self.playback and self.playback.playing:
+                self.playback.pause()
+                await self.send(spb.ServerMessage(playback=self.playback.state()))
+            self.scene.set_camera(camera, m.camera.moving, m.camera.sequence, m.camera.client_time_ms)
+        elif kind == "joystick":
+            self.stick = cameras.Stick.from_proto(m.joystick)
+        elif kind == "viewport":
+            self.scene.set_viewport(m.viewport.width, m.viewport.height)
+        elif kind == "transfer_function":
+            self.scene.set_transfer_function(m.transfer_function)
+        elif kind == "settings":
+            self.scene.apply(m.settings)
+        elif kind == "flight_path":
+            await self.flight_path(m.flight_path)
+
+    async def hello(self, h: spb.Hello) -> None:
+        ds = self.service.datasets.get(h.dataset)
+        width, height = self.service.check_size(h.width, h.height)
+        camera = (cameras.validate(cameras.from_proto(h.camera)) if h.HasField("camera")
+                  else ds.default_camera(self.service.core.orbit))
+        self.scene.start(ds, width, height)
+        info = spb.SessionInfo(session=self.id, presets=self.service.presets.names,
+                               max_width=self.config.max_width, max_height=self.config.max_height,
+                               target_fps=self.scene.target_fps, camera=cameras.to_proto(camera))
+        info.dataset.id, info.dataset.bits, info.dataset.bytes = ds.id, ds.bits, ds.bytes
+        info.dataset.dims.extend(ds.dims)
+        info.dataset.spacing.extend(ds.spacing)
+        await self.send(spb.ServerMessage(session_info=info))
+        self.scene.set_camera(camera, moving=False)
+
+    async def flight_path(self, c: spb.FlightPathControl) -> None:
+        def path(pid: str) -> cameras.FlightPath:
+            return cameras.FlightPath(self.service.flightpaths.resolve(pid, self.scene.dataset))
+
+        pb = control(self.playback, c, path)
+        stop = c.action == spb.FlightPathControl.ACTION_STOP
+        self.playback = None if stop else pb
+        await self.send(spb.ServerMessage(playback=pb.state()))
+        if stop:
+            self.scene.set_camera(self.scene.camera, moving=False)
+        else:
+            self.scene.set_camera(pb.path.at(pb.time), moving=pb.playing and not pb.frame_exact)
+
+    # -- sending ------------------------------------------------------------------------------
+
+    async def send(self, m: spb.ServerMessage) -> None:
+        data = m.SerializeToString()
+        async with self._send_lock:
+            try:
+                await self.ws.send_bytes(data)
+            except Exception:
+                self._closing = True
+
+    async def error(self, e: ApiError) -> None:
+        self.service.metrics.errors.labels(render.ErrorCode.Name(e.code)).inc()
+        await self.send(spb.ServerMessage(error=e.proto()))
+

@@ -1,0 +1,173 @@
+"""A live session's logic without sockets: the resolution ladder's choice, the flood guard, what
+the planner asks for next, and flight-path controls; and the core's defaults as the gateway
+reads them."""
+from __future__ import annotations
+
+import math
+import sys
+from types import SimpleNamespace
+
+import pytest
+
+from gateway_harness import BUILD, ROOT
+
+sys.path.insert(0, str(ROOT / "server"))
+from gateway.cameras import make  # noqa: E402
+from gateway.core_defaults import CoreDefaults  # noqa: E402
+from gateway.errors import ApiError  # noqa: E402
+from gateway.protocol import session as spb  # noqa: E402
+from gateway.session.flood import FloodGuard  # noqa: E402
+from gateway.session.ladder import RUNGS, Ladder, unknown_costs  # noqa: E402
+from gateway.session.planner import MOVING_QUALITY, REFINING_QUALITY, Planner  # noqa: E402
+from gateway.session.playback import control  # noqa: E402
+from gateway.session.scene import Scene  # noqa: E402
+
+RAY_SHARE = (1.0, 0.671875, 0.35546875, 0.109375)
+CHEAPEST = len(RUNGS) - 1
+
+
+def test_the_core_defaults_come_from_the_render_binary():
+    core = CoreDefaults.ask(BUILD / "bin" / "rendasunder-render")
+    assert core.step == (0.01, 100) and core.transfer_function_points == 4096
+    assert (core.width, core.height) == (800, 600)
+    assert (core.orbit.azimuth, core.orbit.elevation, core.orbit.distance) == (30, 20, 3)
+    assert core.ray_share == pytest.approx(RAY_SHARE)
+    assert len(core.ray_share) == 1 + max(level for _, level in RUNGS)
+
+
+# -- the ladder ---------------------------------------------------------------------------------
+
+def test_with_nothing_learnt_the_ladder_starts_at_the_cheapest_rung():
+    assert Ladder(RAY_SHARE).choose(unknown_costs(), budget_ms=50, now=0) == CHEAPEST
+
+
+def test_the_ladder_takes_the_best_rung_that_fits_the_budget():
+    costs = [80.0, 60.0, 40.0, 20.0, 12.0, 6.0, 2.0]
+    ladder = Ladder(RAY_SHARE)
+    assert ladder.choose(costs, budget_ms=100, now=0) == 0
+    assert ladder.choose(costs, budget_ms=45, now=0) == 2
+    assert ladder.choose(costs, budget_ms=12, now=0) == 4
+    assert ladder.choose(costs, budget_ms=1, now=0) == CHEAPEST  # nothing fits: the cheapest
+
+
+def test_unlearnt_rungs_are_predicted_from_the_rays_they_cast():
+    ladder = Ladder(RAY_SHARE)
+    work = [s * s * RAY_SHARE[level] for s, level in RUNGS]
+    costs = unknown_costs()
+    costs[0], costs[CHEAPEST] = 100.0, 10.0
+    # Between two learnt rungs: linear in the rays.
+    w = work[3]
+    assert ladder.predicted_ms(costs, 3) == pytest.approx(10 + 90 * (w - work[-1]) / (work[0] - work[-1]))
+    # Beyond them: half the nearest's cost fixed, half in proportion to the rays.
+    only = unknown_costs()
+    only[CHEAPEST] = 10.0
+    assert ladder.predicted_ms(only, 0) == pytest.approx(10 * (0.5 + 0.5 * work[0] / work[-1]))
+    assert ladder.predicted_ms(only, CHEAPEST) == 10
+
+
+def test_the_ladder_tries_a_guessed_better_rung_once_a_second():
+    costs = unknown_costs()
+    costs[CHEAPEST] = 10.0  # rung 5 casts 4 times the rays: guessed at 10 * (0.5 + 0.5 * 4) = 25
+    ladder = Ladder(RAY_SHARE)
+    assert ladder.choose(costs, budget_ms=20, now=100.0) == CHEAPEST - 1  # within twice the budget
+    assert ladder.choose(costs, budget_ms=20, now=100.5) == CHEAPEST
+    assert ladder.choose(costs, budget_ms=20, now=101.2) == CHEAPEST - 1
+    assert ladder.choose(costs, budget_ms=12, now=200.0) == CHEAPEST  # 25 > 2 * 12: not tried
+
+
+def test_a_rung_cost_is_learnt_as_a_moving_average():
+    costs = unknown_costs()
+    Ladder.learn(costs, 2, 40.0)
+    assert costs[2] == 40
+    Ladder.learn(costs, 2, 80.0)
+    assert costs[2] == pytest.approx(0.7 * 40 + 0.3 * 80)
+
+
+# -- the flood guard ----------------------------------------------------------------------------
+
+def test_beyond_the_limit_the_rest_of_the_second_is_refused():
+    guard = FloodGuard(limit=3, now=0.0)
+    assert [guard.count(0.1 * i) for i in range(5)] == [True, True, True, False, False]
+    assert guard.count(1.0) and guard.flooded_seconds == 1 and not guard.closing
+    assert guard.count(2.5) and guard.flooded_seconds == 0  # a calm second forgives
+
+
+def test_three_flooded_seconds_in_a_row_close_the_session():
+    guard = FloodGuard(limit=2, now=0.0)
+    for second in range(3):
+        for i in range(5):
+            guard.count(second + 0.1 * i)
+    assert not guard.closing
+    assert not guard.count(3.0) and guard.closing
+    assert guard.reason() == "message flood: over 2 messages a second for 3 s"
+
+
+# -- the planner --------------------------------------------------------------------------------
+
+def planner(moving_sessions=1):
+    costs: dict = {}
+    service = SimpleNamespace(core=SimpleNamespace(ray_share=RAY_SHARE), rung_costs=costs,
+                              config=SimpleNamespace(target_fps=20.0),
+                              moving_sessions=lambda: moving_sessions)
+    scene = Scene(service, "s", on_change=lambda: None)
+    scene.dataset, scene.width, scene.height = SimpleNamespace(id="ct"), 320, 240
+    scene.tf = object()
+    scene.set_camera(make((0, 0, 10), (0, 0, 0), (0, 1, 0)), moving=False)
+    return Planner(service, scene), scene
+
+
+def test_a_still_scene_gets_one_final_frame():
+    p, scene = planner()
+    order = p.next(in_flight=0, playback=None)
+    assert (order.rung, order.final, order.quality) == (0, True, 90)
+    assert order.version == scene.version and order.camera == scene.camera
+    assert p.next(in_flight=0, playback=None) is None  # asked for once
+    scene.lossless = True
+    scene.changed()
+    assert p.next(in_flight=0, playback=None).quality == 0  # PNG
+
+
+def test_moving_frames_come_from_the_ladder_then_refine_in_steps():
+    p, scene = planner()
+    scene.set_camera(make((0, 0, 12), (0, 0, 0), (0, 1, 0)), moving=True)
+    first = p.next(in_flight=0, playback=None)
+    assert (first.rung, first.final, first.quality) == (CHEAPEST, False, MOVING_QUALITY)
+    assert p.next(in_flight=1, playback=None) is None  # this version is already asked for
+    p.learn(first, 5.0)
+    assert p.service.rung_costs[scene.kind()][CHEAPEST] == 5
+    scene.moving = False
+    assert p.next(in_flight=1, playback=None) is None  # refining waits for what is out
+    step = p.next(in_flight=0, playback=None)
+    assert (step.rung, step.final, step.quality) == (CHEAPEST // 2, False, REFINING_QUALITY)
+    final = p.next(in_flight=0, playback=None)
+    assert (final.rung, final.final, final.quality) == (0, True, 90)
+    assert p.next(in_flight=0, playback=None) is None
+
+
+def test_the_frame_budget_is_shared_by_the_moving_sessions():
+    for sessions, rung in ((1, 0), (4, 3)):
+        p, scene = planner(moving_sessions=sessions)
+        p.service.rung_costs[scene.kind()] = [40.0, 30.0, 20.0, 12.0, 8.0, 5.0, 2.0]
+        scene.set_camera(make((0, 0, 12), (0, 0, 0), (0, 1, 0)), moving=True)
+        assert p.next(in_flight=0, playback=None).rung == rung  # 50 ms, or 12.5 ms each
+
+
+def test_nothing_is_asked_while_the_cluster_is_unavailable():
+    p, scene = planner()
+    assert p.next(in_flight=0, playback=None).final
+    p.pause()
+    assert p.next(in_flight=0, playback=None) is None
+    p.resume()
+    assert p.next(in_flight=0, playback=None).final  # the same scene again
+
+
+# -- flight-path controls -----------------------------------------------------------------------
+
+def test_flight_path_controls_are_checked():
+    A = spb.FlightPathControl
+    for c, message in ((A(action=A.ACTION_PAUSE), "no flight path is playing"),
+                       (A(action=A.ACTION_PLAY, path="p", time_s=math.inf), "finite"),
+                       (A(action=A.ACTION_PLAY, path="p", fps=1000), "fps"),
+                       (A(action=A.ACTION_PLAY, path="p", speed=1000), "speed")):
+        with pytest.raises(ApiError, match=message):
+            control(None, c, path=lambda pid: pytest.fail("no path is needed"))
