@@ -418,5 +418,176 @@ TEST(CodecDecode, OversizedMessage) {
   expect_refused(big, "limit");
 }
 
+// --- Messages between the coordinator and the workers --------------------------------------
+
+WorkerPlan test_plan() {
+  WorkerPlan p;
+  p.frame_id = 77;
+  p.worker = 1;
+  p.dataset = "ct";
+  p.brick_edge = 32;
+  p.camera = test_camera();
+  p.settings.width = 64;
+  p.settings.height = 48;
+  p.transfer_function = {"bone", 3, test_tf()};
+  p.regions = {{0, 0, 64, 24}, {0, 24, 64, 48}};
+  p.tile_endpoints = {"tcp://10.0.0.1:5000", "tcp://10.0.0.2:5000"};
+  p.front_to_back = {4, 2, 9};
+  p.projects = {2, 9};
+  p.transfers = {{9, 0, 1}};
+  p.evictions = {5};
+  p.holdings = {2, 9, 11};
+  return p;
+}
+
+// A plan edited on the wire, decoded again.
+Result<CoordinatorMessage> plan_with(const std::function<void(pb::FramePlan&)>& edit) {
+  pb::CoordinatorMessage msg;
+  msg.ParseFromString(encode(CoordinatorMessage{test_plan()}));
+  edit(*msg.mutable_frame_plan());
+  return decode_coordinator_message(msg.SerializeAsString());
+}
+
+void expect_error(const Status& st, const std::string& needle) {
+  ASSERT_FALSE(st.ok()) << "accepted; wanted an error about " << needle;
+  EXPECT_NE(st.message().find(needle), std::string::npos) << st.message();
+}
+
+TEST(CodecMessages, PlanRoundTrip) {
+  auto m = decode_coordinator_message(encode(CoordinatorMessage{test_plan()}));
+  ASSERT_TRUE(m.ok()) << m.message();
+  const WorkerPlan& p = std::get<WorkerPlan>(*m);
+  const WorkerPlan want = test_plan();
+  EXPECT_EQ(p.frame_id, 77u);
+  EXPECT_EQ(p.worker, 1);
+  EXPECT_EQ(p.dataset, "ct");
+  EXPECT_EQ(p.brick_edge, 32);
+  EXPECT_EQ(p.camera.eye.y, want.camera.eye.y);
+  EXPECT_EQ(p.settings.height, 48);
+  ASSERT_TRUE(p.transfer_function.body);
+  EXPECT_EQ(transfer_function_to_json(*p.transfer_function.body), transfer_function_to_json(test_tf()));
+  ASSERT_EQ(p.regions.size(), 2u);
+  EXPECT_EQ(p.regions[1].y0, 24);
+  EXPECT_EQ(p.tile_endpoints, want.tile_endpoints);
+  EXPECT_EQ(p.front_to_back, want.front_to_back);
+  EXPECT_EQ(p.projects, want.projects);
+  ASSERT_EQ(p.transfers.size(), 1u);
+  EXPECT_EQ(p.transfers[0].brick, 9);
+  EXPECT_EQ(p.transfers[0].to, 1);
+  EXPECT_EQ(p.evictions, want.evictions);
+  EXPECT_EQ(p.holdings, want.holdings);
+}
+
+TEST(CodecMessages, PlansThatContradictThemselvesAreRefused) {
+  expect_error(plan_with([](pb::FramePlan& p) { p.set_worker(2); }).status(), "worker 2 of 2");
+  expect_error(plan_with([](pb::FramePlan& p) { p.add_regions(); }).status(), "3 regions and 2 tile endpoints");
+  expect_error(plan_with([](pb::FramePlan& p) { p.mutable_regions(0)->set_y0(INT32_MIN); }).status(),
+               "outside the image");
+  expect_error(plan_with([](pb::FramePlan& p) { p.mutable_regions(1)->set_y1(49); }).status(),
+               "outside the image");
+  expect_error(plan_with([](pb::FramePlan& p) { p.mutable_transfers(0)->set_to_worker(5); }).status(),
+               "transfer of brick 9");
+  expect_error(plan_with([](pb::FramePlan& p) { p.set_projects(0, -1); }).status(), "brick -1");
+  expect_error(plan_with([](pb::FramePlan& p) { p.set_brick_edge(0); }).status(), "brick edge");
+  expect_error(plan_with([](pb::FramePlan& p) { p.set_dataset("../x"); }).status(), "dataset id");
+  expect_error(plan_with([](pb::FramePlan& p) { p.mutable_camera()->mutable_eye()->set_x(NAN); }).status(),
+               "coordinator message: frame plan");
+  expect_error(decode_coordinator_message("\x22\x03\x0a").status(), "malformed");
+  expect_error(decode_coordinator_message("").status(), "no known body");
+}
+
+TEST(CodecMessages, RegionRoundTripAndRefusals) {
+  RegionResult r;
+  r.frame_id = 5;
+  r.worker = 1;
+  r.rect = {0, 24, 3, 26};
+  r.rgba.assign(3 * 2 * 4, 0x3c00);
+  r.bricks = {2, 9};
+  r.brick_cost_ns = {1500, 20};
+  r.stats.samples = 1234;
+  r.worker_stats.project_ms = 4.5;
+  auto back = decode_worker_message(encode(WorkerMessage{r}));
+  ASSERT_TRUE(back.ok()) << back.message();
+  const auto& got = std::get<RegionResult>(*back);
+  EXPECT_EQ(got.rgba, r.rgba);
+  EXPECT_EQ(got.bricks, r.bricks);
+  EXPECT_EQ(got.brick_cost_ns, r.brick_cost_ns);
+  EXPECT_EQ(got.stats.samples, 1234);
+  EXPECT_EQ(got.worker_stats.project_ms, 4.5);
+
+  RegionResult failed{7, 0, Error{ErrorCode::unknown_transfer_function, "never sent"}};
+  auto e = decode_worker_message(encode(WorkerMessage{failed}));
+  ASSERT_TRUE(e.ok());
+  ASSERT_TRUE(std::get<RegionResult>(*e).error);
+  EXPECT_EQ(std::get<RegionResult>(*e).error->code, ErrorCode::unknown_transfer_function);
+
+  RegionResult short_ = r;
+  short_.rgba.pop_back();
+  expect_error(decode_worker_message(encode(WorkerMessage{short_})).status(), "pixels");
+  RegionResult huge = r;
+  huge.rect = {INT32_MIN, INT32_MIN, INT32_MAX, INT32_MAX};  // no overflow into a small size
+  expect_error(decode_worker_message(encode(WorkerMessage{huge})).status(), "pixels");
+  RegionResult costs = r;
+  costs.brick_cost_ns.pop_back();
+  expect_error(decode_worker_message(encode(WorkerMessage{costs})).status(), "2 bricks and 1 costs");
+  costs.brick_cost_ns = {1, NAN};
+  expect_error(decode_worker_message(encode(WorkerMessage{costs})).status(), "finite");
+}
+
+TEST(CodecMessages, TileBatchesAndBrickTransfers) {
+  TileBatch b{9, 2, {}, true};
+  b.pieces.push_back({4, {1, 2, 3, 3}, std::vector<uint16_t>(2 * 1 * 4, 7)});
+  auto back = decode_peer_message(encode(PeerMessage{b}));
+  ASSERT_TRUE(back.ok()) << back.message();
+  const auto& got = std::get<TileBatch>(*back);
+  EXPECT_EQ(got.frame_id, 9u);
+  EXPECT_EQ(got.from_worker, 2);
+  EXPECT_TRUE(got.last);
+  ASSERT_EQ(got.pieces.size(), 1u);
+  EXPECT_EQ(got.pieces[0].rgba, b.pieces[0].rgba);
+
+  TileBatch forged = b;
+  forged.pieces[0].rect = {0, INT32_MIN, 1, INT32_MIN + 1};  // one pixel, far away: the
+  forged.pieces[0].rgba.assign(4, 0);                        // receiver's region check
+  EXPECT_TRUE(decode_peer_message(encode(PeerMessage{forged})).ok());
+  forged.pieces[0].rect = {0, INT32_MIN, 1, INT32_MAX};  // 2^32 rows do not fit in 8 bytes
+  expect_error(decode_peer_message(encode(PeerMessage{forged})).status(), "pixels");
+  forged.pieces[0].rect = {3, 0, 1, 1};  // inverted
+  expect_error(decode_peer_message(encode(PeerMessage{forged})).status(), "pixels");
+  forged.pieces[0] = {-3, {0, 0, 1, 1}, std::vector<uint16_t>(4, 0)};
+  expect_error(decode_peer_message(encode(PeerMessage{forged})).status(), "brick -3");
+
+  BrickTransfer t{9, "ct", 12, 0, std::string(27, '\x05')};
+  auto bt = decode_peer_message(encode(PeerMessage{t}));
+  ASSERT_TRUE(bt.ok());
+  EXPECT_EQ(std::get<BrickTransfer>(*bt).voxels, t.voxels);
+  t.dataset = "/etc";
+  expect_error(decode_peer_message(encode(PeerMessage{t})).status(), "dataset id");
+}
+
+TEST(CodecMessages, FrameResultsAndRegistrations) {
+  FrameResult r;
+  r.request_id = 3;
+  r.image = "\x89PNG";
+  r.format = ImageFormat::png;
+  r.width = 4;
+  r.height = 2;
+  r.cluster.bricks_moved = 6;
+  auto back = decode_frame_result(encode(r));
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(back->image, r.image);
+  EXPECT_EQ(back->format, ImageFormat::png);
+  EXPECT_EQ(back->cluster.bricks_moved, 6);
+  FrameResult e{4, Error{ErrorCode::overloaded, "retry"}};
+  back = decode_frame_result(encode(e));
+  ASSERT_TRUE(back.ok() && back->error);
+  EXPECT_EQ(error_code_name(back->error->code), "ERROR_CODE_OVERLOADED");
+
+  auto reg = decode_worker_message(encode(WorkerMessage{Registration{2, -5, "tcp://h:1", "h"}}));
+  ASSERT_TRUE(reg.ok());
+  EXPECT_EQ(std::get<Registration>(*reg).memory_budget_bytes, 0);  // a negative budget: none
+  EXPECT_EQ(std::get<Registration>(*reg).tile_endpoint, "tcp://h:1");
+}
+
 }  // namespace
 }  // namespace ra

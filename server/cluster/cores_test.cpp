@@ -358,5 +358,28 @@ TEST(ClusterCores, SessionsTakeTurns) {
   EXPECT_EQ(order, (std::vector<uint64_t>{1, 4, 2, 3}));
 }
 
+// A tile piece that lies outside the receiver's region (a forged y0 near INT_MIN) is dropped and
+// counted; the frame is still right.
+TEST(ClusterCores, APieceOutsideTheRegionIsDropped) {
+  DataDir data("blobs:64");
+  Cluster cluster(data, 2);
+  const Camera c = cameras(data.volume, 1)[0];
+  cluster.request(1, c, small());
+  cluster.from_coordinator(cluster.coordinator.tick(cluster.now));
+  cluster.deliver();  // the plans are there
+  TileBatch forged{1, 1, {}, false};
+  forged.pieces.push_back({0, {0, INT32_MIN, 1, INT32_MIN + 1}, std::vector<uint16_t>(4, 0x3c00)});
+  cluster.from_worker(0, cluster.workers[0]->on_peer(
+                             decode_peer_message(encode(PeerMessage{forged})), cluster.now));
+  cluster.run(1);
+  ASSERT_EQ(cluster.results.size(), 1u);
+  ASSERT_FALSE(cluster.results[0].error);
+  EXPECT_EQ(cluster.workers[0]->malformed(), 1);
+  const auto& bytes = cluster.results[0].image;
+  EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()),
+                                   *decode_png(std::vector<uint8_t>(bytes.begin(), bytes.end()))),
+            1);
+}
+
 }  // namespace
 }  // namespace ra

@@ -220,15 +220,15 @@ void WorkerCore::receive_brick(BrickTransfer& b) {
   f.awaiting.erase(b.brick);
 }
 
-void WorkerCore::take(const TileBatch& b) {
+void WorkerCore::take(TileBatch& b) {
   Frame& f = *frame_;
   const PixelRect& region = f.layout.regions[f.plan.worker];
-  for (const TilePiece& piece : b.pieces) {
+  for (TilePiece& piece : b.pieces) {
     if (piece.brick >= int(f.layout.rank.size()) || !inside(piece.rect, region)) {
       ++malformed_;
       continue;
     }
-    f.pieces.push_back(piece);
+    f.pieces.push_back(std::move(piece));
   }
   if (b.last && b.from_worker >= 0 && b.from_worker < int(f.plan.regions.size()))
     f.lasts.insert(b.from_worker);

@@ -103,7 +103,7 @@ class WorkerCore {
   void launch_if_ready(double now);
   void send_tiles(double now);
   void send_region();
-  void take(const TileBatch& b);
+  void take(TileBatch& b);  // moves the pieces it keeps
   void receive_brick(BrickTransfer& b);
   void send_brick(const Frame& f, const Transfer& t);
   void fail(const WorkerPlan& plan, const std::string& why,
