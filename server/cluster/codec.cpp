@@ -338,10 +338,12 @@ Status parse(std::string_view bytes, Message& msg) {
 }
 
 // A rectangle's pixel count in 64 bits; -1 if it is inverted. Coordinates are int32 on the wire,
-// so neither the sides nor their product overflow here.
+// so a side is below 2^32; sides are capped at 2^31 so the product cannot overflow (a message
+// of kMaxMessageBytes holds far fewer pixels than a capped side).
 int64_t pixels(const PixelRect& r) {
+  constexpr int64_t kCap = int64_t(1) << 31;
   const int64_t w = int64_t(r.x1) - r.x0, h = int64_t(r.y1) - r.y0;
-  return w < 0 || h < 0 ? -1 : w * h;
+  return w < 0 || h < 0 ? -1 : std::min(w, kCap) * std::min(h, kCap);
 }
 
 bool inside(const PixelRect& r, int width, int height) {
@@ -350,7 +352,7 @@ bool inside(const PixelRect& r, int width, int height) {
 
 // Half-precision pixels (4 halves each) from a bytes field that must hold exactly `count`.
 Status read_halves(const std::string& bytes, int64_t count, std::vector<uint16_t>& out) {
-  if (count < 0 || int64_t(bytes.size()) != count * 8)
+  if (count < 0 || bytes.size() % 8 != 0 || int64_t(bytes.size() / 8) != count)
     return Status::error(std::to_string(bytes.size()) + " bytes of pixels for a rectangle of " +
                          std::to_string(std::max<int64_t>(count, 0)) + " pixels");
   out.resize(bytes.size() / 2);
