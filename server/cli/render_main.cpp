@@ -418,7 +418,7 @@ int render_through_cluster(const Options& o) {
     }
     if (o.out.empty()) continue;
     std::string path = frame_path(o.out, int(i + 1));
-    std::vector<uint8_t> bytes(result->image.begin(), result->image.end());
+    const std::vector<uint8_t>& bytes = result->image;
     ra::Status st;
     if (ends_with(path, ".ppm")) {
       auto image = ra::decode_png(bytes);

@@ -25,6 +25,17 @@ Status check_id(const std::string& id, const char* what, bool required) {
   return {};
 }
 
+// Bytes from a socket into `msg`, refused beyond `limit`.
+template <class Message>
+Status parse(std::string_view bytes, Message& msg, size_t limit = kMaxMessageBytes) {
+  if (bytes.size() > limit)
+    return Status::error(std::to_string(bytes.size()) + " bytes is more than the limit of " +
+                         std::to_string(limit));
+  if (!msg.ParseFromArray(bytes.data(), int(bytes.size())))
+    return Status::error("malformed protobuf (" + std::to_string(bytes.size()) + " bytes)");
+  return {};
+}
+
 // What a frame request and a worker's plan both carry: a valid camera, settings (threads 0: each
 // process's own) and a transfer function reference.
 template <class Message>
@@ -279,12 +290,8 @@ std::string encode(const FrameRequest& r) {
 
 Result<FrameRequest> decode_frame_request(std::string_view bytes) {
   auto fail = [](const std::string& what) { return Status::error("frame request: " + what); };
-  if (bytes.size() > kMaxFrameRequestBytes)
-    return fail(std::to_string(bytes.size()) + " bytes is more than the limit of " +
-                std::to_string(kMaxFrameRequestBytes));
   pb::FrameRequest msg;
-  if (!msg.ParseFromArray(bytes.data(), int(bytes.size())))
-    return fail("malformed protobuf (" + std::to_string(bytes.size()) + " bytes)");
+  if (Status st = parse(bytes, msg, kMaxFrameRequestBytes); !st.ok()) return fail(st.message());
 
   FrameRequest r;
   r.request_id = msg.request_id();
@@ -327,16 +334,6 @@ Result<Error> get_error(const pb::Error& e) {
   return Error{ErrorCode(int(e.code())), e.message()};
 }
 
-template <class Message>
-Status parse(std::string_view bytes, Message& msg) {
-  if (bytes.size() > kMaxMessageBytes)
-    return Status::error(std::to_string(bytes.size()) + " bytes is more than the limit of " +
-                         std::to_string(kMaxMessageBytes));
-  if (!msg.ParseFromArray(bytes.data(), int(bytes.size())))
-    return Status::error("malformed protobuf (" + std::to_string(bytes.size()) + " bytes)");
-  return {};
-}
-
 // A rectangle's pixel count in 64 bits; -1 if it is inverted. Coordinates are int32 on the wire,
 // so a side is below 2^32; sides are capped at 2^31 so the product cannot overflow (a message
 // of kMaxMessageBytes holds far fewer pixels than a capped side).
@@ -344,10 +341,6 @@ int64_t pixels(const PixelRect& r) {
   constexpr int64_t kCap = int64_t(1) << 31;
   const int64_t w = int64_t(r.x1) - r.x0, h = int64_t(r.y1) - r.y0;
   return w < 0 || h < 0 ? -1 : std::min(w, kCap) * std::min(h, kCap);
-}
-
-bool inside(const PixelRect& r, int width, int height) {
-  return pixels(r) >= 0 && r.x0 >= 0 && r.y0 >= 0 && r.x1 <= width && r.y1 <= height;
 }
 
 // Half-precision pixels (4 halves each) from a bytes field that must hold exactly `count`.
@@ -374,7 +367,7 @@ std::string encode(const FrameResult& r) {
   if (r.error) {
     put_error(*r.error, msg.mutable_error());
   } else {
-    msg.set_image(r.image);
+    msg.set_image(r.image.data(), r.image.size());
     msg.set_format(r.format == ImageFormat::png ? pb::IMAGE_FORMAT_PNG : pb::IMAGE_FORMAT_JPEG);
     msg.set_width(r.width);
     msg.set_height(r.height);
@@ -396,7 +389,7 @@ Result<FrameResult> decode_frame_result(std::string_view bytes) {
     r.error = *e;
     return r;
   }
-  r.image = std::move(*msg.mutable_image());
+  r.image.assign(msg.image().begin(), msg.image().end());
   r.format = msg.format() == pb::IMAGE_FORMAT_PNG ? ImageFormat::png : ImageFormat::jpeg;
   r.width = msg.width();
   r.height = msg.height();
@@ -449,7 +442,8 @@ Result<WorkerPlan> get_plan(const pb::FramePlan& msg) {
     return Status::error("worker " + std::to_string(p.worker) + " of " + std::to_string(n));
   for (const auto& r : msg.regions()) {
     p.regions.push_back(from_proto(r));
-    if (!inside(p.regions.back(), p.settings.width, p.settings.height))
+    if (pixels(p.regions.back()) < 0 ||
+        !contains({0, 0, p.settings.width, p.settings.height}, p.regions.back()))
       return Status::error("a region lies outside the image");
   }
   p.tile_endpoints.assign(msg.tile_endpoints().begin(), msg.tile_endpoints().end());

@@ -515,7 +515,9 @@ TEST(CodecMessages, RegionRoundTripAndRefusals) {
   EXPECT_EQ(got.stats.samples, 1234);
   EXPECT_EQ(got.worker_stats.project_ms, 4.5);
 
-  RegionResult failed{7, 0, Error{ErrorCode::unknown_transfer_function, "never sent"}};
+  RegionResult failed;
+  failed.frame_id = 7;
+  failed.error = Error{ErrorCode::unknown_transfer_function, "never sent"};
   auto e = decode_worker_message(encode(WorkerMessage{failed}));
   ASSERT_TRUE(e.ok());
   ASSERT_TRUE(std::get<RegionResult>(*e).error);
@@ -568,7 +570,7 @@ TEST(CodecMessages, TileBatchesAndBrickTransfers) {
 TEST(CodecMessages, FrameResultsAndRegistrations) {
   FrameResult r;
   r.request_id = 3;
-  r.image = "\x89PNG";
+  r.image = {0x89, 'P', 'N', 'G'};
   r.format = ImageFormat::png;
   r.width = 4;
   r.height = 2;
@@ -578,7 +580,9 @@ TEST(CodecMessages, FrameResultsAndRegistrations) {
   EXPECT_EQ(back->image, r.image);
   EXPECT_EQ(back->format, ImageFormat::png);
   EXPECT_EQ(back->cluster.bricks_moved, 6);
-  FrameResult e{4, Error{ErrorCode::overloaded, "retry"}};
+  FrameResult e;
+  e.request_id = 4;
+  e.error = Error{ErrorCode::overloaded, "retry"};
   back = decode_frame_result(encode(e));
   ASSERT_TRUE(back.ok() && back->error);
   EXPECT_EQ(error_code_name(back->error->code), "ERROR_CODE_OVERLOADED");

@@ -358,7 +358,7 @@ void CoordinatorCore::finish(double now) {
   f.stats.load_balance = f.cluster.measured_balance;
   FrameResult r;
   r.request_id = req.request_id;
-  r.image.assign(reinterpret_cast<const char*>(bytes->data()), bytes->size());
+  r.image = std::move(*bytes);
   r.format = req.format;
   r.width = W;
   r.height = H;

@@ -70,8 +70,6 @@ class CoordinatorCore {
   CoordinatorOutbox tick(double now);
 
   int workers() const { return int(links_.size()); }
-  bool busy() const { return frame_ != nullptr; }
-  size_t queued() const { return queue_.size(); }
   const CoordinatorCounters& counters() const { return counters_; }
 
   static constexpr int kMaxAttempts = 3;  // plans of one request after a worker lost its body

@@ -46,6 +46,8 @@ TransferFunction tf() {
   return *t;
 }
 
+Image8 picture(const FrameResult& r) { return *decode_png(r.image); }
+
 // The cluster on one thread. Workers are "w0".."wN-1" to the coordinator and tcp://wI to each
 // other; a message is delivered after everything sent before it.
 struct Cluster {
@@ -151,7 +153,7 @@ struct Cluster {
     RA_CHECK(!results.empty());
     const FrameResult& r = results.back();
     RA_CHECK(!r.error);
-    return *decode_png(std::vector<uint8_t>(r.image.begin(), r.image.end()));
+    return picture(r);
   }
 };
 
@@ -210,8 +212,8 @@ TEST(ClusterCores, AWorkerLostMidFrameIsPlannedAround) {
   EXPECT_EQ(cluster.coordinator.workers(), 2);
   EXPECT_EQ(cluster.coordinator.counters().replans, 1);
   EXPECT_EQ(cluster.results[0].cluster.workers.size(), 2u);
-  const auto& bytes = cluster.results[0].image;
-  Image8 got = *decode_png(std::vector<uint8_t>(bytes.begin(), bytes.end()));
+  const FrameResult& result = cluster.results[0];
+  Image8 got = picture(result);
   EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()), got), 1);
   // The next frame needs no re-plan.
   cluster.frame(2, c, small());
@@ -234,9 +236,9 @@ TEST(ClusterCores, AForgottenTransferFunctionIsResent) {
   ASSERT_EQ(cluster.results.size(), 2u);
   ASSERT_FALSE(cluster.results[1].error) << cluster.results[1].error->message;
   EXPECT_EQ(cluster.coordinator.counters().replans, 1);
-  const auto& bytes = cluster.results[1].image;
+  const FrameResult& result = cluster.results[1];
   EXPECT_LE(max_channel_difference(single_process(data.volume, cams[1], small()),
-                                   *decode_png(std::vector<uint8_t>(bytes.begin(), bytes.end()))),
+                                   picture(result)),
             1);
 }
 
@@ -282,9 +284,9 @@ TEST(ClusterCores, ARegionFromTheWrongWorkerIsRefused) {
   ASSERT_EQ(cluster.results.size(), 1u);
   ASSERT_FALSE(cluster.results[0].error);
   EXPECT_EQ(cluster.coordinator.counters().malformed, 1);
-  const auto& bytes = cluster.results[0].image;
+  const FrameResult& result = cluster.results[0];
   EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()),
-                                   *decode_png(std::vector<uint8_t>(bytes.begin(), bytes.end()))),
+                                   picture(result)),
             1);
 }
 
@@ -375,9 +377,9 @@ TEST(ClusterCores, APieceOutsideTheRegionIsDropped) {
   ASSERT_EQ(cluster.results.size(), 1u);
   ASSERT_FALSE(cluster.results[0].error);
   EXPECT_EQ(cluster.workers[0]->malformed(), 1);
-  const auto& bytes = cluster.results[0].image;
+  const FrameResult& result = cluster.results[0];
   EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()),
-                                   *decode_png(std::vector<uint8_t>(bytes.begin(), bytes.end()))),
+                                   picture(result)),
             1);
 }
 

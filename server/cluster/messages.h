@@ -105,7 +105,7 @@ struct ClusterStats {
 struct FrameResult {
   uint64_t request_id = 0;
   std::optional<Error> error;  // set instead of the image
-  std::string image;           // encoded in `format`
+  std::vector<uint8_t> image;  // encoded in `format`
   ImageFormat format = ImageFormat::jpeg;
   int width = 0, height = 0;
   FrameStats stats;

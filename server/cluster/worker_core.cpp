@@ -14,10 +14,6 @@ bool ready(const std::future<Result<FrameStats>>& f) {
   return f.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
 }
 
-bool inside(const PixelRect& r, const PixelRect& region) {
-  return r.x0 >= region.x0 && r.y0 >= region.y0 && r.x1 <= region.x1 && r.y1 <= region.y1;
-}
-
 }  // namespace
 
 WorkerCore::WorkerCore(WorkerCoreOptions options, std::string tile_endpoint)
@@ -224,7 +220,7 @@ void WorkerCore::take(TileBatch& b) {
   Frame& f = *frame_;
   const PixelRect& region = f.layout.regions[f.plan.worker];
   for (TilePiece& piece : b.pieces) {
-    if (piece.brick >= int(f.layout.rank.size()) || !inside(piece.rect, region)) {
+    if (piece.brick >= int(f.layout.rank.size()) || !contains(region, piece.rect)) {
       ++malformed_;
       continue;
     }

@@ -72,10 +72,8 @@ class WorkerCore {
     return now - heard_ms_ > double(o_.heartbeat_ms) * o_.liveness;
   }
   bool projecting() const { return frame_ && !frame_->projected; }
-  bool busy() const { return frame_ != nullptr || next_plan_.has_value(); }
   int id() const { return id_; }  // the coordinator's number for it, for logs; -1 before a Welcome
   int64_t malformed() const { return malformed_; }
-  const std::string& tile_endpoint() const { return endpoint_; }
 
  private:
   struct Frame {
