@@ -22,6 +22,8 @@ WorkerCore::~WorkerCore() = default;
 
 WorkerOutbox WorkerCore::take_outbox(double now) {
   // Any message counts as a heartbeat; one is added when nothing went for an interval.
+  if (out_.to_coordinator.empty() && now - heartbeat_sent_ms_ >= o_.heartbeat_ms)
+    out_.to_coordinator.push_back(Heartbeat{});
   if (!out_.to_coordinator.empty()) heartbeat_sent_ms_ = now;
   return std::exchange(out_, {});
 }
@@ -76,10 +78,8 @@ WorkerOutbox WorkerCore::step(double now) {
   if (next_plan_) {
     // A re-plan replaces the frame in flight once its projection has ended: that projection
     // reads bricks the new plan may evict.
-    if (frame_ && frame_->launched && !frame_->projected && !ready(frame_->projection)) {
-      if (now - heartbeat_sent_ms_ >= o_.heartbeat_ms) out_.to_coordinator.push_back(Heartbeat{});
+    if (frame_ && frame_->launched && !frame_->projected && !ready(frame_->projection))
       return take_outbox(now);
-    }
     frame_.reset();
     WorkerPlan plan = std::move(*next_plan_);
     next_plan_.reset();
@@ -92,8 +92,6 @@ WorkerOutbox WorkerCore::step(double now) {
     send_region();
   else if (frame_ && now - frame_->started_ms > kFrameTimeoutMs)
     fail(frame_->plan, "gave up waiting for tile pieces from the other workers");
-  if (out_.to_coordinator.empty() && now - heartbeat_sent_ms_ >= o_.heartbeat_ms)
-    out_.to_coordinator.push_back(Heartbeat{});
   return take_outbox(now);
 }
 

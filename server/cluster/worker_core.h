@@ -65,7 +65,8 @@ class WorkerCore {
   // What decode_coordinator_message / decode_peer_message returned.
   WorkerOutbox on_coordinator(Result<CoordinatorMessage> message, double now);
   WorkerOutbox on_peer(Result<PeerMessage> message, double now);
-  // The frame's progress and a heartbeat when one is due; call often while projecting().
+  // The frame's progress; call often while projecting(). Every event's outbox carries a
+  // heartbeat when one is due.
   WorkerOutbox step(double now);
 
   bool coordinator_silent(double now) const {
