@@ -165,6 +165,12 @@ Image8 single_process(const Volume& v, const Camera& c, const RenderSettings& s)
   return to_rgb8(img, {0, 0, 0});
 }
 
+// The frame came back, and it is the single-process render of its camera (to one level of 255).
+void expect_right(const FrameResult& r, const Volume& v, const Camera& c, const RenderSettings& s) {
+  ASSERT_FALSE(r.error) << r.error->message;
+  EXPECT_LE(max_channel_difference(single_process(v, c, s), picture(r)), 1);
+}
+
 RenderSettings small() {
   RenderSettings s;
   s.width = 96;
@@ -212,9 +218,7 @@ TEST(ClusterCores, AWorkerLostMidFrameIsPlannedAround) {
   EXPECT_EQ(cluster.coordinator.workers(), 2);
   EXPECT_EQ(cluster.coordinator.counters().replans, 1);
   EXPECT_EQ(cluster.results[0].cluster.workers.size(), 2u);
-  const FrameResult& result = cluster.results[0];
-  Image8 got = picture(result);
-  EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()), got), 1);
+  expect_right(cluster.results[0], data.volume, c, small());
   // The next frame needs no re-plan.
   cluster.frame(2, c, small());
   EXPECT_EQ(cluster.coordinator.counters().replans, 1);
@@ -236,10 +240,7 @@ TEST(ClusterCores, AForgottenTransferFunctionIsResent) {
   ASSERT_EQ(cluster.results.size(), 2u);
   ASSERT_FALSE(cluster.results[1].error) << cluster.results[1].error->message;
   EXPECT_EQ(cluster.coordinator.counters().replans, 1);
-  const FrameResult& result = cluster.results[1];
-  EXPECT_LE(max_channel_difference(single_process(data.volume, cams[1], small()),
-                                   picture(result)),
-            1);
+  expect_right(cluster.results[1], data.volume, cams[1], small());
 }
 
 // Bricks the plan moves between workers never arrive: the receivers read them from the dataset
@@ -284,10 +285,7 @@ TEST(ClusterCores, ARegionFromTheWrongWorkerIsRefused) {
   ASSERT_EQ(cluster.results.size(), 1u);
   ASSERT_FALSE(cluster.results[0].error);
   EXPECT_EQ(cluster.coordinator.counters().malformed, 1);
-  const FrameResult& result = cluster.results[0];
-  EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()),
-                                   picture(result)),
-            1);
+  expect_right(cluster.results[0], data.volume, c, small());
 }
 
 // A frame whose workers stay alive but never finish fails after kFrameTimeoutMs.
@@ -377,10 +375,7 @@ TEST(ClusterCores, APieceOutsideTheRegionIsDropped) {
   ASSERT_EQ(cluster.results.size(), 1u);
   ASSERT_FALSE(cluster.results[0].error);
   EXPECT_EQ(cluster.workers[0]->malformed(), 1);
-  const FrameResult& result = cluster.results[0];
-  EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()),
-                                   picture(result)),
-            1);
+  expect_right(cluster.results[0], data.volume, c, small());
 }
 
 }  // namespace

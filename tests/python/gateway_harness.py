@@ -3,6 +3,7 @@ its sessions: shared by the gateway tests and the gateway benchmark."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -142,6 +143,15 @@ def camera(eye, center, up, fov=30.0) -> rpb.Camera:
 # Bad REST input and the coded error each gets: (method, url, body, status, code). The datasets
 # are the bundled CT head's "ct", or one of that name (gateway_inprocess.py).
 CAM = {"eye": [300, 420, 200], "center": list(CT_CENTRE), "up": [0, 0, 1]}
+def body_kwargs(body) -> dict:
+    """A BAD_REST body as request keywords: raw text as it is, anything else as JSON (NaN kept)."""
+    if isinstance(body, str):
+        return {"content": body, "headers": {"content-type": "application/json"}}
+    if body is not None:
+        return {"content": json.dumps(body, allow_nan=True), "headers": {"content-type": "application/json"}}
+    return {}
+
+
 BAD_REST = [
     ("get", "/api/v1/datasets/nope", None, 404, "unknown_dataset"),
     ("get", "/api/v1/datasets/nope/snapshot", None, 404, "unknown_dataset"),

@@ -17,8 +17,8 @@ import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed
 
-from gateway_harness import (BAD_REST, CT_CENTRE, Gateway, Live, camera, cluster_and_gateway,
-                             free_port, rpb, spb)
+from gateway_harness import (BAD_REST, CT_CENTRE, Gateway, Live, body_kwargs, camera,
+                             cluster_and_gateway, free_port, rpb, spb)
 from test_cluster import BIN, ENV, Cluster, SplitCluster, ct_head
 
 
@@ -151,11 +151,7 @@ def test_a_clip_plane_cuts_as_the_cli_does(stack, tmp_path):
 
 @pytest.mark.parametrize("method,url,body,status,code", BAD_REST, ids=[f"{m} {u} {i}" for i, (m, u, *_ ) in enumerate(BAD_REST)])
 def test_bad_rest_input_gets_a_coded_error(gw, method, url, body, status, code):
-    kw = {}
-    if isinstance(body, str):
-        kw = {"content": body, "headers": {"content-type": "application/json"}}
-    elif body is not None:
-        kw = {"content": json.dumps(body, allow_nan=True), "headers": {"content-type": "application/json"}}
+    kw = body_kwargs(body)
     r = httpx.request(method.upper(), gw.url + url, timeout=30, **kw)
     assert r.status_code == status, r.text
     err = r.json()["error"]

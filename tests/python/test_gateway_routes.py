@@ -10,7 +10,7 @@ import sqlite3
 import numpy as np
 import pytest
 
-from gateway_harness import BAD_REST, spb
+from gateway_harness import BAD_REST, body_kwargs, spb
 from gateway_inprocess import DATASETS, gateway
 
 
@@ -28,11 +28,7 @@ def client(app):
 @pytest.mark.parametrize("method,url,body,status,code", BAD_REST,
                          ids=[f"{m} {u} {i}" for i, (m, u, *_) in enumerate(BAD_REST)])
 def test_bad_rest_input_gets_a_coded_error(client, method, url, body, status, code):
-    kw = {}
-    if isinstance(body, str):
-        kw = {"content": body, "headers": {"content-type": "application/json"}}
-    elif body is not None:
-        kw = {"content": json.dumps(body, allow_nan=True), "headers": {"content-type": "application/json"}}
+    kw = body_kwargs(body)
     r = client.request(method.upper(), url, **kw)
     assert r.status_code == status, r.text
     err = r.json()["error"]
