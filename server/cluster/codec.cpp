@@ -25,6 +25,27 @@ Status check_id(const std::string& id, const char* what, bool required) {
   return {};
 }
 
+// A peer's address as the workers connect to it: tcp://HOST:PORT, HOST a name or an IPv4
+// address ([A-Za-z0-9.-]) or an IPv6 one in brackets, PORT 1..65535. Anything else would make
+// every worker's connect fail, or reach where it should not.
+Status check_endpoint(const std::string& e) {
+  auto bad = [&] {
+    return Status::error("tile endpoint '" + e.substr(0, 64) + "' is not tcp://HOST:PORT");
+  };
+  if (e.size() > 255 || e.rfind("tcp://", 0) != 0) return bad();
+  const size_t colon = e.rfind(':');
+  if (colon <= 6) return bad();
+  const std::string host = e.substr(6, colon - 6), port = e.substr(colon + 1);
+  const bool v6 = host.size() > 2 && host.front() == '[' && host.back() == ']';
+  const char* allowed = v6 ? "0123456789abcdefABCDEF:.[]"
+                            : "0123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ.-";
+  if (host.empty() || host.find_first_not_of(allowed) != std::string::npos) return bad();
+  if (port.empty() || port.size() > 5 || port.find_first_not_of("0123456789") != std::string::npos)
+    return bad();
+  if (const int n = std::stoi(port); n < 1 || n > 65535) return bad();
+  return {};
+}
+
 // Bytes from a socket into `msg`, refused beyond `limit`.
 template <class Message>
 Status parse(std::string_view bytes, Message& msg, size_t limit = kMaxMessageBytes) {
@@ -446,6 +467,8 @@ Result<WorkerPlan> get_plan(const pb::FramePlan& msg) {
         !contains({0, 0, p.settings.width, p.settings.height}, p.regions.back()))
       return Status::error("a region lies outside the image");
   }
+  for (const std::string& e : msg.tile_endpoints())
+    if (Status st = check_endpoint(e); !st.ok()) return st;
   p.tile_endpoints.assign(msg.tile_endpoints().begin(), msg.tile_endpoints().end());
   for (const auto* list : {&msg.front_to_back(), &msg.projects(), &msg.evictions(), &msg.holdings()})
     if (Status st = check_bricks(*list, "the plan"); !st.ok()) return st;
@@ -529,6 +552,8 @@ Result<WorkerMessage> decode_worker_message(std::string_view bytes) {
   switch (msg.body_case()) {
     case pb::WorkerMessage::kRegistration: {
       const auto& x = msg.registration();
+      if (Status st = check_endpoint(x.tile_endpoint()); !st.ok())
+        return fail("registration: " + st.message());
       return WorkerMessage{Registration{x.threads(), std::max<int64_t>(0, x.memory_budget_bytes()),
                                         x.tile_endpoint(), x.host()}};
     }

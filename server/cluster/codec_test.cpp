@@ -593,5 +593,19 @@ TEST(CodecMessages, FrameResultsAndRegistrations) {
   EXPECT_EQ(std::get<Registration>(*reg).tile_endpoint, "tcp://h:1");
 }
 
+// A tile endpoint goes into every worker's connect: only tcp://HOST:PORT is accepted.
+TEST(CodecMessages, TileEndpointsAreTcpHostPort) {
+  auto reg = [](const std::string& e) {
+    return decode_worker_message(encode(WorkerMessage{Registration{1, 0, e, "h"}})).status();
+  };
+  for (const char* good : {"tcp://10.0.0.7:5601", "tcp://worker-3.cluster.local:1", "tcp://[::1]:65535"})
+    EXPECT_TRUE(reg(good).ok()) << good;
+  for (const char* bad : {"", "tcp://", "tcp://h", "tcp://h:", "tcp://h:0", "tcp://h:65536",
+                          "tcp://*:5", "ipc:///tmp/x", "inproc://x", "tcp://a b:5", "tcp://h:5x"})
+    expect_error(reg(bad), "is not tcp://HOST:PORT");
+  expect_error(plan_with([](pb::FramePlan& p) { p.set_tile_endpoints(0, "tcp://"); }).status(),
+               "is not tcp://HOST:PORT");
+}
+
 }  // namespace
 }  // namespace ra

@@ -10,6 +10,12 @@ namespace {
 
 constexpr const char* kName = "rendasunder-coordinator";
 
+int64_t largest_brick_bytes(const BrickedVolume& volume) {
+  int64_t bytes = 1;
+  for (const Brick& b : volume.bricks()) bytes = std::max<int64_t>(bytes, int64_t(volume.brick_bytes(b)));
+  return bytes;
+}
+
 }  // namespace
 
 CoordinatorCore::CoordinatorCore(CoordinatorCoreOptions options) : o_(std::move(options)) {}
@@ -64,7 +70,7 @@ CoordinatorOutbox CoordinatorCore::on_worker(const std::string& worker,
 
 void CoordinatorCore::on_registration(const std::string& id, const Registration& r, double now) {
   WorkerLink& w = links_[id];
-  w = WorkerLink{r.tile_endpoint, r.threads, r.memory_budget_bytes, now, {}};
+  w = WorkerLink{r.tile_endpoint, r.threads, r.memory_budget_bytes, now, {}, false};
   out_.to_workers.emplace_back(
       id, Welcome{int(registrations_++), o_.heartbeat_ms, o_.liveness});
   log(kName, "info", -1, -1, "worker joined, tiles at " + w.tile_endpoint + "; " +
@@ -124,6 +130,25 @@ CoordinatorCore::DatasetState* CoordinatorCore::dataset(const std::string& id, s
   return &datasets_.emplace(id, std::move(state)).first->second;
 }
 
+// The workers that can take part in a frame of `d`: those whose memory budget (if any) holds
+// at least one of its bricks. A worker announcing less (a misconfigured or rogue one) is left
+// out, rather than making every placement fail.
+std::vector<std::string> CoordinatorCore::usable_workers(const DatasetState& d) {
+  const int64_t brick_bytes = largest_brick_bytes(*d.data.volume);
+  std::vector<std::string> out;
+  for (auto& [id, w] : links_) {
+    if (w.memory_budget == 0 || brick_slots(w.memory_budget, brick_bytes) >= 1) {
+      out.push_back(id);
+    } else if (!w.told_too_small) {
+      w.told_too_small = true;
+      log(kName, "warning", -1, -1,
+          "worker at " + w.tile_endpoint + ": its memory budget of " +
+              std::to_string(w.memory_budget) + " bytes holds no brick; left out of frames");
+    }
+  }
+  return out;
+}
+
 // The caches afresh for `workers` (§6.2): R x B copies, round-robin with fair extra copies.
 // R is what the memory budgets allow: each worker has brick_slots(budget, largest brick)
 // slots and transit_slots of the same, the smallest budget for all. Not even one copy of every
@@ -133,9 +158,8 @@ Result<Holdings> CoordinatorCore::placement(const DatasetState& d,
   const BrickedVolume& volume = *d.data.volume;
   const int n = int(workers.size()), bricks = int(volume.bricks().size());
   double r = std::clamp(o_.replication, 1.0, double(n));
-  int64_t brick_bytes = 1, budget = 0;  // budget 0: none is set
-  for (const Brick& b : volume.bricks())
-    brick_bytes = std::max<int64_t>(brick_bytes, int64_t(volume.brick_bytes(b)));
+  const int64_t brick_bytes = largest_brick_bytes(volume);
+  int64_t budget = 0;  // 0: none is set
   for (const std::string& id : workers)
     if (int64_t w = links_.at(id).memory_budget; w > 0) budget = budget > 0 ? std::min(budget, w) : w;
   if (budget > 0) {
@@ -199,9 +223,14 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
   const FrameRequest& req = p.request;
   const double t0 = now_ms();  // the planning's own time, whatever clock `now` is on
   auto f = std::make_unique<InFlight>();
-  f->frame_id = uint64_t(++counters_.frames);
   f->started_ms = now;
-  for (const auto& [id, w] : links_) f->workers.push_back(id);
+  f->workers = usable_workers(d);
+  if (f->workers.empty()) {
+    reply_error(p.client, req.request_id, ErrorCode::unavailable,
+                "no connected worker's memory budget holds a brick of dataset '" + req.dataset + "'");
+    return;
+  }
+  f->frame_id = uint64_t(++counters_.frames);
   // A changed set of workers starts the caches afresh: round-robin, extra copies for R > 1.
   // Each worker is then told all it holds, and drops the rest.
   const bool placed = d.placed_on != f->workers;

@@ -81,6 +81,7 @@ class CoordinatorCore {
     int64_t memory_budget = 0;  // bytes for brick cache slots; 0: unlimited
     double heard_ms = 0;
     std::set<TransferFunctionCache::Key> tfs_sent;  // bodies it has been sent (it caches them)
+    bool told_too_small = false;  // its budget holds no brick: logged once
   };
   struct DatasetState {
     Dataset data;  // geometry and value ranges; no voxels resident here
@@ -113,6 +114,7 @@ class CoordinatorCore {
   void replan();
   void start_next(double now);
   void start_frame(Pending p, DatasetState& d, const TransferFunction& tf, double now);
+  std::vector<std::string> usable_workers(const DatasetState& d);
   Result<Holdings> placement(const DatasetState& d, const std::vector<std::string>& workers);
   void send_plans(const DatasetState& d, bool placed);
   DatasetState* dataset(const std::string& id, std::string& why);

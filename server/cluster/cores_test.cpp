@@ -49,7 +49,7 @@ TransferFunction tf() {
 Image8 picture(const FrameResult& r) { return *decode_png(r.image); }
 
 // The cluster on one thread. Workers are "w0".."wN-1" to the coordinator and tcp://wI to each
-// other; a message is delivered after everything sent before it.
+// other (tcp://wI:5000); a message is delivered after everything sent before it.
 struct Cluster {
   CoordinatorCore coordinator;
   std::vector<std::unique_ptr<WorkerCore>> workers;
@@ -73,7 +73,7 @@ struct Cluster {
     deliver();
   }
 
-  static std::string endpoint(int w) { return "tcp://w" + std::to_string(w); }
+  static std::string endpoint(int w) { return "tcp://w" + std::to_string(w) + ":5000"; }
   static std::string routing_id(int w) { return "w" + std::to_string(w); }
 
   void from_coordinator(CoordinatorOutbox out) {

@@ -72,20 +72,28 @@ class Worker {
     for (const WorkerMessage& m : out.to_coordinator)
       (void)coordinator_->send(message(encode(m)), zmq::send_flags::dontwait);
     for (const auto& [endpoint, m] : out.to_peers)
-      (void)peer(endpoint).send(message(encode(m)), zmq::send_flags::dontwait);
+      if (zmq::socket_t* s = peer(endpoint))
+        (void)s->send(message(encode(m)), zmq::send_flags::dontwait);
   }
 
-  zmq::socket_t& peer(const std::string& endpoint) {
+  // The socket to a peer's tile endpoint; null (logged) if it cannot be connected: one bad
+  // endpoint costs its messages, not the worker.
+  zmq::socket_t* peer(const std::string& endpoint) {
     auto it = peers_.find(endpoint);
     if (it == peers_.end()) {
       auto s = std::make_unique<zmq::socket_t>(ctx_, zmq::socket_type::push);
       if (keys_) curve_client(*s, *keys_);
       s->set(zmq::sockopt::linger, 0);
       s->set(zmq::sockopt::sndhwm, 0);
-      s->connect(endpoint);
+      try {
+        s->connect(endpoint);
+      } catch (const zmq::error_t& e) {
+        log(kName, "error", -1, core_->id(), "cannot reach a peer at " + endpoint + ": " + e.what());
+        return nullptr;
+      }
       it = peers_.emplace(endpoint, std::move(s)).first;
     }
-    return *it->second;
+    return it->second.get();
   }
 
   const WorkerOptions& o_;

@@ -31,6 +31,7 @@ WorkerOutbox WorkerCore::take_outbox(double now) {
 WorkerOutbox WorkerCore::on_connect(double now) {
   frame_.reset();  // waits for a projection in flight
   next_plan_.reset();
+  last_plan_ = 0;  // a new coordinator numbers its frames from 1
   heard_ms_ = now;
   Registration r;
   r.threads = o_.threads > 0 ? o_.threads : int(std::thread::hardware_concurrency());
@@ -66,11 +67,13 @@ WorkerOutbox WorkerCore::on_peer(Result<PeerMessage> message, double now) {
   if (frame_ && frame == frame_->plan.frame_id) {
     if (auto* b = std::get_if<TileBatch>(&*message)) take(*b);
     else receive_brick(std::get<BrickTransfer>(*message));
-  } else if (!frame_ || frame > frame_->plan.frame_id) {
-    // Pieces that came before their plan; a bounded number of frames, the oldest dropped.
+  } else if (frame > last_plan_ && (frame <= last_plan_ + kEarlyFrames || frame <= kEarlyFrames)) {
+    // Pieces that came before their plan, for one of the next few frames (or the first few of a
+    // restarted coordinator): at most kEarlyBytes of them, the oldest frames dropped first.
+    early_bytes_ += payload_bytes(*message);
     early_[frame].push_back(std::move(*message));
-    while (early_.size() > kEarlyFrames) early_.erase(early_.begin());
-  }  // else: from an abandoned frame
+    while (early_bytes_ > kEarlyBytes || early_.size() > kEarlyFrames) drop_oldest_early();
+  }  // else: from an abandoned frame, or from far off: no plan will come for it
   return take_outbox(now);
 }
 
@@ -107,8 +110,21 @@ Dataset* WorkerCore::dataset(const std::string& id, int edge, std::string& why) 
   return &datasets_.emplace(id, std::move(*d)).first->second;
 }
 
+int64_t WorkerCore::payload_bytes(const PeerMessage& m) {
+  if (const auto* t = std::get_if<BrickTransfer>(&m)) return int64_t(t->voxels.size());
+  int64_t bytes = 0;
+  for (const TilePiece& p : std::get<TileBatch>(m).pieces) bytes += int64_t(p.rgba.size() * 2);
+  return bytes;
+}
+
+void WorkerCore::drop_oldest_early() {
+  for (const PeerMessage& m : early_.begin()->second) early_bytes_ -= payload_bytes(m);
+  early_.erase(early_.begin());
+}
+
 void WorkerCore::start_frame(WorkerPlan plan, double now) {
   frame_.reset();
+  last_plan_ = plan.frame_id;
   const TransferFunctionCache::Key key{plan.transfer_function.id, plan.transfer_function.version};
   if (plan.transfer_function.body) tfs_.put(key, *plan.transfer_function.body);
   const TransferFunction* tf = tfs_.find(key);
@@ -156,7 +172,7 @@ void WorkerCore::start_frame(WorkerPlan plan, double now) {
       if (auto* b = std::get_if<TileBatch>(&m)) take(*b);
       else receive_brick(std::get<BrickTransfer>(m));
     }
-  early_.erase(early_.begin(), early_.upper_bound(id));
+  while (!early_.empty() && early_.begin()->first <= id) drop_oldest_early();
   launch_if_ready(now);
 }
 

@@ -54,7 +54,9 @@ class WorkerCore {
   // How long bricks from other workers are awaited before they are read from the dataset file:
   // a sender that has the brick sends it at once, one that has not (or died) sends nothing.
   static constexpr double kAwaitMs = 300;
-  static constexpr size_t kEarlyFrames = 8;  // frames whose messages may come before their plan
+  // Messages may come before their plan for the next kEarlyFrames frames, kEarlyBytes in all.
+  static constexpr uint64_t kEarlyFrames = 8;
+  static constexpr int64_t kEarlyBytes = int64_t(kMaxMessageBytes);
 
   // `tile_endpoint`: where this worker's peers reach it.
   WorkerCore(WorkerCoreOptions options, std::string tile_endpoint);
@@ -105,6 +107,8 @@ class WorkerCore {
   void take(TileBatch& b);  // moves the pieces it keeps
   void receive_brick(BrickTransfer& b);
   void send_brick(const Frame& f, const Transfer& t);
+  static int64_t payload_bytes(const PeerMessage& m);
+  void drop_oldest_early();
   void fail(const WorkerPlan& plan, const std::string& why,
             ErrorCode code = ErrorCode::internal);
   Dataset* dataset(const std::string& id, int edge, std::string& why);
@@ -114,7 +118,9 @@ class WorkerCore {
   std::string endpoint_;
   std::map<std::string, Dataset> datasets_;
   TransferFunctionCache tfs_;
-  std::map<uint64_t, std::vector<PeerMessage>> early_;
+  std::map<uint64_t, std::vector<PeerMessage>> early_;  // by frame id
+  int64_t early_bytes_ = 0;  // their payloads
+  uint64_t last_plan_ = 0;   // the newest plan's frame id
   std::unique_ptr<Frame> frame_;
   std::optional<WorkerPlan> next_plan_;  // came while a projection ran
   int id_ = -1;
