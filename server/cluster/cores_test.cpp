@@ -378,5 +378,25 @@ TEST(ClusterCores, APieceOutsideTheRegionIsDropped) {
   expect_right(cluster.results[0], data.volume, c, small());
 }
 
+// A frame that times out while its projection runs ends cleanly: the worker's reply waits for
+// the projection, and the tiles it writes outlive it (AddressSanitizer checks this build).
+TEST(ClusterCores, AFrameTimedOutMidProjectionEndsCleanly) {
+  DataDir data("blobs:64");
+  Cluster cluster(data, 1);
+  RenderSettings big = small();
+  big.width = 1600;
+  big.height = 1200;
+  cluster.request(1, cameras(data.volume, 1)[0], big);
+  cluster.from_coordinator(cluster.coordinator.tick(cluster.now));
+  cluster.deliver();  // the plan is there, and the projection starts with it
+  ASSERT_TRUE(cluster.workers[0]->projecting());
+  WorkerOutbox out = cluster.workers[0]->step(cluster.now + kFrameTimeoutMs + 1);
+  EXPECT_FALSE(cluster.workers[0]->projecting());
+  ASSERT_EQ(out.to_coordinator.size(), 1u);
+  const auto* r = std::get_if<RegionResult>(&out.to_coordinator[0]);
+  ASSERT_TRUE(r && r->error);
+  EXPECT_NE(r->error->message.find("gave up waiting"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace ra
