@@ -57,6 +57,19 @@ JobsDep = Annotated[Jobs, Depends(get_jobs)]
 IngestionsDep = Annotated[Ingestions, Depends(get_ingestions)]
 
 
+def same_site(config: Config, connection: HTTPConnection) -> bool:
+    """Whether a browser's WebSocket comes from the gateway's own page or an allowed origin
+    (RENDASUNDER_CORS_ORIGINS). Browsers send Origin on every WebSocket and a page cannot forge
+    it, so a page on another site cannot open a session and read the frames; clients that are
+    not browsers send none."""
+    origin = connection.headers.get("origin")
+    if origin is None:
+        return True
+    host = connection.headers.get("host", "")
+    own = {f"http://{host}", f"https://{host}"}
+    return origin in own or origin in config.cors_origins
+
+
 def authorised(config: Config, connection: HTTPConnection) -> bool:
     """The bearer token, from the Authorization header or (for browsers' WebSockets, which cannot
     set headers) the `token` query parameter; anyone when no token is configured."""

@@ -565,3 +565,16 @@ def test_the_gateway_speaks_curve_with_the_key_and_is_kept_out_without(tmp_path)
             if g:
                 g.stop()
         cluster.stop()
+
+
+def test_a_foreign_origin_is_refused_on_the_websocket(stack):
+    _, gw = stack
+    from websockets.exceptions import InvalidStatus, ConnectionClosed
+    with pytest.raises((InvalidStatus, ConnectionClosed)):
+        live = Live(gw.ws_url, origin="http://evil.example")
+        live.send(hello=spb.Hello(dataset="ct", width=8, height=8))
+        live.recv(timeout=5)
+    live = Live(gw.ws_url, origin=gw.url)  # the gateway's own page
+    live.send(hello=spb.Hello(dataset="ct", width=8, height=8))
+    assert live.recv().WhichOneof("body") == "session_info"
+    live.close()

@@ -182,3 +182,21 @@ def test_a_job_takes_the_dataset_default_preset(tmp_path):
         assert other.json()["tf"] == "grayscale"
         assert other.json()["settings"] == {"step": 0.5, "clip": {"normal": [0, 0, 1], "offset": 2}}
         assert other.json()["width"] == 32
+
+
+def test_a_page_on_another_site_cannot_open_a_session(client):
+    # Before: any Origin was accepted, so any web page the user visits could open a session on
+    # the gateway and read frames of their data.
+    from starlette.websockets import WebSocketDisconnect
+    for origin in ("http://evil.example", "null", "http://testserver.evil.example"):
+        with pytest.raises(WebSocketDisconnect) as refused:
+            with client.websocket_connect("/ws", headers={"origin": origin}):
+                pass
+        assert refused.value.code == 1008
+    for origin in ("http://testserver", None):  # its own page, and clients that are not browsers
+        headers = {"origin": origin} if origin else {}
+        with client.websocket_connect("/ws", headers=headers) as ws:
+            ws.send_bytes(spb.ClientMessage(hello=spb.Hello(dataset="ct", width=8, height=8)).SerializeToString())
+            m = spb.ServerMessage()
+            m.ParseFromString(ws.receive_bytes())
+            assert m.WhichOneof("body") == "session_info"
