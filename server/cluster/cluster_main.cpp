@@ -66,7 +66,7 @@ pid_t spawn(const std::vector<std::string>& args) {
   std::fprintf(stderr,
                "rendasunder-cluster: error: %s\nusage: rendasunder-cluster --workers N "
                "[--threads T] [--replication R] [--lb-threshold X] [--memory-budget BYTES] "
-               "[--curve-key FILE] --data DIR [--port P]\n",
+               "[--max-frame-samples S] [--curve-key FILE] --data DIR [--port P]\n",
                why.c_str());
   std::exit(2);
 }
@@ -76,6 +76,7 @@ pid_t spawn(const std::vector<std::string>& args) {
 int main(int argc, char** argv) {
   int workers = 0, port = 7000;
   std::string threads = "0", replication = "1", threshold = "0.8", budget = "0", data, key;
+  std::vector<std::string> coordinator_extra;  // passed through as they are
   for (int i = 1; i < argc; ++i) {
     std::string f = argv[i];
     if (i + 1 >= argc) usage(f + " needs a value");
@@ -87,6 +88,7 @@ int main(int argc, char** argv) {
     else if (f == "--data") data = v;
     else if (f == "--memory-budget") budget = v;
     else if (f == "--curve-key") key = v;
+    else if (f == "--max-frame-samples") coordinator_extra = {f, v};
     else if (f == "--port") port = std::atoi(v.c_str());
     else usage("unknown option '" + f + "'");
   }
@@ -104,9 +106,12 @@ int main(int argc, char** argv) {
     args.insert(args.end(), curve.begin(), curve.end());
     return args;
   };
-  pid_t coordinator = spawn(with_key({(bin / "rendasunder-coordinator").string(), "--data", data,
-                                      "--port", std::to_string(port), "--replication", replication,
-                                      "--lb-threshold", threshold}));
+  std::vector<std::string> coordinator_args = {(bin / "rendasunder-coordinator").string(),
+                                               "--data", data, "--port", std::to_string(port),
+                                               "--replication", replication, "--lb-threshold",
+                                               threshold};
+  coordinator_args.insert(coordinator_args.end(), coordinator_extra.begin(), coordinator_extra.end());
+  pid_t coordinator = spawn(with_key(coordinator_args));
   children.push_back(coordinator);
   for (int w = 0; w < workers; ++w)
     children.push_back(spawn(with_key({(bin / "rendasunder-worker").string(), "--coordinator",

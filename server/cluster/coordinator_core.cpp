@@ -107,8 +107,14 @@ void CoordinatorCore::reap(double now) {
   if (lost_in_frame) replan();
 }
 
-// The frame in flight starts again, before anything else queued.
+// The frame in flight starts again, before anything else queued; a request planned kMaxAttempts
+// times already fails instead (workers keep leaving).
 void CoordinatorCore::replan() {
+  if (frame_->request.attempts >= kMaxAttempts) {
+    fail_frame(ErrorCode::unavailable, "the frame was planned " + std::to_string(kMaxAttempts + 1) +
+                                           " times and workers kept leaving; retry later");
+    return;
+  }
   Pending again = std::move(frame_->request);
   ++again.attempts;
   frame_.reset();
@@ -202,6 +208,17 @@ void CoordinatorCore::start_next(double now) {
   DatasetState* d = dataset(req.dataset, why);
   if (!d) {
     reply_error(p.client, req.request_id, ErrorCode::unknown_dataset, why);
+    return;
+  }
+  if (const double samples = frame_samples_bound(*d->data.volume, req.settings);
+      samples > o_.max_frame_samples) {
+    char text[256];
+    std::snprintf(text, sizeof text,
+                  "the frame would take up to %.3g samples (%dx%d rays at step %g), more than "
+                  "the limit of %.3g: ask for a larger step or a smaller image",
+                  samples, req.settings.width, req.settings.height, double(req.settings.step),
+                  o_.max_frame_samples);
+    reply_error(p.client, req.request_id, ErrorCode::too_large, text);
     return;
   }
   const TransferFunctionCache::Key key{req.transfer_function.id, req.transfer_function.version};

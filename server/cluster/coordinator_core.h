@@ -42,6 +42,9 @@ struct CoordinatorCoreOptions {
   int liveness = 4;      // intervals without a message before a worker is dead
   int max_pending = 64;  // queued frame requests beyond which clients are told to retry
   int max_pending_per_session = 4;
+  // The most samples a frame may take (frame_samples_bound): a 4096x4096 frame of a 1000-voxel
+  // diagonal at step 1. Beyond it a request is refused TOO_LARGE before it is planned.
+  double max_frame_samples = 1.6e10;
 };
 
 // What one event asks the shell to send: ZeroMQ routing ids with their messages, in order.
@@ -72,7 +75,8 @@ class CoordinatorCore {
   int workers() const { return int(links_.size()); }
   const CoordinatorCounters& counters() const { return counters_; }
 
-  static constexpr int kMaxAttempts = 3;  // plans of one request after a worker lost its body
+  // Plans of one request: after a worker lost its transfer function, or workers left mid-frame.
+  static constexpr int kMaxAttempts = 3;
 
  private:
   struct WorkerLink {

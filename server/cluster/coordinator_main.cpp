@@ -23,17 +23,23 @@ int main(int argc, char** argv) {
     else if (f == "--replication") o.replication = std::atof(value().c_str());
     else if (f == "--lb-threshold") o.lb_threshold = std::atof(value().c_str());
     else if (f == "--curve-key") o.curve_key = value();
+    else if (f == "--max-frame-samples") o.max_frame_samples = std::atof(value().c_str());
     else {
       std::fprintf(stderr,
                    "rendasunder-coordinator: error: unknown option '%s'\nusage: "
                    "rendasunder-coordinator --data DIR [--port P] [--bind ADDR] "
-                   "[--replication R] [--lb-threshold X] [--curve-key FILE]\n",
+                   "[--replication R] [--lb-threshold X] [--max-frame-samples S] "
+                   "[--curve-key FILE]\n",
                    f.c_str());
       return 2;
     }
   }
   if (!(o.lb_threshold > 0 && o.lb_threshold <= 1)) {
     std::fprintf(stderr, "rendasunder-coordinator: error: --lb-threshold must be in (0, 1]\n");
+    return 2;
+  }
+  if (!(o.max_frame_samples > 0)) {
+    std::fprintf(stderr, "rendasunder-coordinator: error: --max-frame-samples must be above 0\n");
     return 2;
   }
   if (!(o.replication >= 1)) {

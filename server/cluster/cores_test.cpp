@@ -13,6 +13,7 @@
 #include <thread>
 
 #include "codec.h"
+#include "dynamic_resolution.h"
 #include "coordinator_core.h"
 #include "worker_core.h"
 
@@ -55,6 +56,7 @@ struct Cluster {
   std::vector<std::unique_ptr<WorkerCore>> workers;
   std::vector<bool> alive;  // a dead worker receives nothing and sends nothing
   std::function<bool(const PeerMessage&)> drop_peer = [](const PeerMessage&) { return false; };
+  std::function<void(int, const WorkerPlan&)> on_plan = [](int, const WorkerPlan&) {};  // before delivery
   std::deque<std::function<void()>> mail;
   std::vector<FrameResult> results;
   double now = 0;
@@ -80,7 +82,9 @@ struct Cluster {
     for (auto& [id, m] : out.to_workers) {
       const int w = std::stoi(id.substr(1));
       mail.push_back([this, w, bytes = encode(m)] {
-        if (alive[w]) from_worker(w, workers[w]->on_coordinator(decode_coordinator_message(bytes), now));
+        auto message = decode_coordinator_message(bytes);
+        if (const auto* plan = std::get_if<WorkerPlan>(&*message)) on_plan(w, *plan);
+        if (alive[w]) from_worker(w, workers[w]->on_coordinator(std::move(message), now));
       });
     }
     for (auto& [client, r] : out.to_clients)
@@ -396,6 +400,61 @@ TEST(ClusterCores, AFrameTimedOutMidProjectionEndsCleanly) {
   const auto* r = std::get_if<RegionResult>(&out.to_coordinator[0]);
   ASSERT_TRUE(r && r->error);
   EXPECT_NE(r->error->message.find("gave up waiting"), std::string::npos);
+}
+
+// A frame priced above the limit is refused at once, TOO_LARGE, naming the bound; it is never
+// planned, so the next request is served at once.
+TEST(ClusterCores, AFramePricedAboveTheLimitIsRefused) {
+  DataDir data("blobs:64");
+  CoordinatorCoreOptions o;
+  o.max_frame_samples = 1e7;
+  Cluster cluster(data, 2, o);
+  const Camera c = cameras(data.volume, 1)[0];
+  RenderSettings costly = small();
+  costly.width = 4096;
+  costly.height = 4096;
+  costly.step = 0.01f;
+  cluster.request(1, c, costly);
+  cluster.request(2, c, small(), true, "other");
+  cluster.run(2);
+  ASSERT_EQ(cluster.results.size(), 2u);
+  ASSERT_TRUE(cluster.result(1).error);
+  EXPECT_EQ(cluster.result(1).error->code, ErrorCode::too_large);
+  EXPECT_NE(cluster.result(1).error->message.find("4096x4096 rays at step 0.01"), std::string::npos);
+  expect_right(cluster.result(2), data.volume, c, small());
+  EXPECT_EQ(cluster.coordinator.counters().frames, 1);
+}
+
+// Workers that keep leaving mid-frame: the request is planned again kMaxAttempts times, then
+// fails UNAVAILABLE instead of looping.
+TEST(ClusterCores, RePlansAreCapped) {
+  DataDir data("blobs:64");
+  Cluster cluster(data, CoordinatorCore::kMaxAttempts + 2);
+  uint64_t last_killed = 0;
+  cluster.on_plan = [&](int w, const WorkerPlan& plan) {  // each frame loses its first worker
+    if (plan.frame_id != last_killed) cluster.alive[w] = false, last_killed = plan.frame_id;
+  };
+  cluster.request(1, cameras(data.volume, 1)[0], small());
+  cluster.run(1);
+  ASSERT_EQ(cluster.results.size(), 1u);
+  ASSERT_TRUE(cluster.results[0].error);
+  EXPECT_EQ(cluster.results[0].error->code, ErrorCode::unavailable);
+  EXPECT_EQ(cluster.coordinator.counters().replans, CoordinatorCore::kMaxAttempts);
+  EXPECT_EQ(cluster.coordinator.counters().frames, CoordinatorCore::kMaxAttempts + 1);
+}
+
+// The bound is the rays times a ray through the whole diagonal: exact for a known case.
+TEST(ClusterCores, TheFrameBoundCountsRaysAndTheDiagonal) {
+  auto empty = make_synthetic("empty:101");  // 101^3 voxels of unit spacing
+  ASSERT_TRUE(empty.ok());
+  BrickedVolume v(*empty, 16);
+  RenderSettings s;
+  s.width = 100;
+  s.height = 10;
+  s.step = 0.5f;
+  EXPECT_NEAR(frame_samples_bound(v, s), 1000 * (100 * std::sqrt(3.0) / 0.5 + 1), 1);
+  s.resolution_level = 3;
+  EXPECT_NEAR(frame_samples_bound(v, s), 1000 * ray_share(3) * (100 * std::sqrt(3.0) / 0.5 + 1), 1);
 }
 
 }  // namespace

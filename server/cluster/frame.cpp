@@ -6,6 +6,8 @@
 #include <bit>
 #include <cstring>
 
+#include "dynamic_resolution.h"
+
 namespace ra {
 namespace {
 
@@ -104,6 +106,16 @@ Status decode_region(const std::vector<uint16_t>& halves, Mode mode, ImageRGBA& 
                          " pixels, its rectangle " + std::to_string(image.pixels.size()));
   read_halves(halves.data(), image.pixels.size(), mode, image.pixels.data());
   return {};
+}
+
+double frame_samples_bound(const BrickedVolume& volume, const RenderSettings& s) {
+  const Vec3 sp = volume.spacing();
+  const Dims& d = volume.dims();
+  const double diagonal = length(Vec3{float(d[0] - 1) * sp.x, float(d[1] - 1) * sp.y,
+                                      float(d[2] - 1) * sp.z});
+  const double step = double(s.step) * std::min({sp.x, sp.y, sp.z});
+  const double rays = double(s.width) * s.height * ray_share(s.resolution_level);
+  return rays * (diagonal / step + 1);
 }
 
 std::vector<PixelRect> composition_regions(int width, int height, int workers) {

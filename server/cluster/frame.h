@@ -12,6 +12,11 @@
 
 namespace ra {
 
+// The most samples a frame can take, before it is planned: its rays (dynamic resolution's share
+// of the pixels) times the samples of a ray through the volume's whole diagonal at its step. A
+// coordinator refuses a frame above its limit, so one request cannot hold the cluster for long.
+double frame_samples_bound(const BrickedVolume& volume, const RenderSettings& s);
+
 // The image partition for composition: one horizontal band of rows per worker.
 std::vector<PixelRect> composition_regions(int width, int height, int workers);
 

@@ -1,6 +1,6 @@
-"""The gateway's FastAPI application: the shared objects, the error replies, the bearer token and
-the routers (routes/). Run with `python -m gateway` from server/ (see __main__.py), or
-uvicorn's factory mode on create_app."""
+"""The gateway's FastAPI application: the shared objects, the error replies, the middleware (CORS,
+the body limit, the bearer token) and the routers (routes/). Run with `python -m gateway` from
+server/ (see __main__.py), or uvicorn's factory mode on create_app."""
 from __future__ import annotations
 
 import logging
@@ -13,6 +13,7 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from .body_limit import BodyLimit
 from .cluster import Cluster
 from .config import Config
 from .deps import authorised
@@ -80,11 +81,9 @@ def create_app(config: Config | None = None, cluster: Cluster | None = None) -> 
                   description="Interactive volume rendering: live sessions on /ws, snapshots, "
                               "datasets, transfer-function presets, flight paths and offline renders.")
     app.state.service, app.state.jobs, app.state.ingestions = service, job_queue, ingestion_runs
-    if config.cors_origins:
-        app.add_middleware(CORSMiddleware, allow_origins=config.cors_origins,
-                           allow_methods=["*"], allow_headers=["*"])
     add_error_handlers(app)
 
+    # The middleware added last runs first: CORS, then the body limit, then the token.
     @app.middleware("http")
     async def require_token(request: Request, call_next):
         p = request.url.path
@@ -92,6 +91,13 @@ def create_app(config: Config | None = None, cluster: Cluster | None = None) -> 
             return error_response(ApiError(render.ERROR_CODE_UNAUTHORIZED,
                                            "a valid bearer token is required"))
         return await call_next(request)
+
+    app.add_middleware(BodyLimit, max_bytes=config.max_body_bytes)
+    # Outside the token check: a browser's preflight carries no token, and a browser reads an
+    # answer (a 401 or a 413 too) only with the CORS headers on it.
+    if config.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=config.cors_origins,
+                           allow_methods=["*"], allow_headers=["*"])
 
     app.include_router(health.router)
     for module in (datasets, snapshots, presets, ingestions, flightpaths, jobs):

@@ -2,9 +2,10 @@
 
 One DEALER socket for the whole gateway; a receiving task hands each FrameResult to the request
 waiting for it. Transfer functions go by (id, version): the body is sent the first time a
-version is used on this connection, and again when the coordinator answers that it does not know
-it (it restarted). A socket monitor tells whether the coordinator is connected, so requests fail
-at once while it is down instead of queueing for it.
+version is used on this connection (of the last SENT_TRANSFER_FUNCTIONS used), and again when the
+coordinator answers that it does not know it (it restarted, or forgot it). A socket monitor
+tells whether the coordinator is connected, so requests fail at once while it is down instead of
+queueing for it.
 """
 from __future__ import annotations
 
@@ -18,9 +19,12 @@ from zmq.utils.monitor import parse_monitor_message
 
 from .domain import Frame, TransferFunction
 from .errors import ApiError
+from .lru import LruDict
 from .protocol import render
 
 log = logging.getLogger("rendasunder.gateway")
+
+SENT_TRANSFER_FUNCTIONS = 1024  # as many as the coordinator keeps (TransferFunctionCache)
 
 
 def load_curve_key(path: str) -> tuple[bytes, bytes]:
@@ -46,7 +50,10 @@ class Cluster:
         self._ctx = zmq.asyncio.Context()
         self._socket: zmq.asyncio.Socket | None = None
         self._waiting: dict[int, asyncio.Future] = {}
-        self._sent_tfs: set[tuple[str, int]] = set()
+        # The (id, version)s whose bodies this connection has sent. Every session's edit and every
+        # snapshot's own points make a new one, so only the most recent are kept: a body that is
+        # forgotten is only sent again.
+        self._sent_tfs: LruDict[tuple[str, int], bool] = LruDict(SENT_TRANSFER_FUNCTIONS)
         self._next_id = 0
         self._tasks: list[asyncio.Task] = []
 
@@ -97,10 +104,10 @@ class Cluster:
             result, ms = await self._exchange(request, timeout_s or self.timeout_s)
             if result.HasField("error"):
                 if (result.error.code == render.ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION and attempt == 0):
-                    self._sent_tfs.discard(key)
+                    self._sent_tfs.pop(key)
                     continue
                 raise ApiError(result.error.code, result.error.message)
-            self._sent_tfs.add(key)
+            self._sent_tfs[key] = True
             return Frame(result.image, result.format, result.width, result.height, result.stats, ms)
         raise AssertionError("unreachable")
 

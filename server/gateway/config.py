@@ -33,6 +33,11 @@ class Config:
     job_share: float = 0.25                         # RENDASUNDER_JOB_SHARE: of the cluster, with live sessions
     max_message_bytes: int = 64 * 1024              # WebSocket messages from clients
     flood_messages_per_s: int = 400                 # beyond: coalesced; 3 s of it: closed
+    # RENDASUNDER_MAX_BODY_BYTES: REST request bodies. The largest a client needs is a flight
+    # path of 10,000 keyframes (~170 bytes each: ~1.7 MB) or a snapshot with a transfer function
+    # of 4096 points a curve (~0.6 MB); ingestions carry only paths.
+    max_body_bytes: int = 4 << 20
+    max_sessions: int = 64                          # RENDASUNDER_MAX_SESSIONS: live, at once
     # RENDASUNDER_IN_FLIGHT: frames a session may have out, 1 or 2. The coordinator renders one
     # frame at a time, so a second only hides the network round trip, and costs a frame time of
     # latency (bench/gateway.py measures both): 1 unless the link to the cluster is slow.
@@ -60,6 +65,8 @@ class Config:
         c.max_width, c.max_height = int(w), int(h)
         c.target_fps = float(_env("TARGET_FPS", str(c.target_fps)))
         c.job_share = float(_env("JOB_SHARE", str(c.job_share)))
+        c.max_body_bytes = int(_env("MAX_BODY_BYTES", str(c.max_body_bytes)))
+        c.max_sessions = int(_env("MAX_SESSIONS", str(c.max_sessions)))
         c.in_flight_per_session = int(_env("IN_FLIGHT", str(c.in_flight_per_session)))
         if c.in_flight_per_session not in (1, 2):
             raise ValueError("RENDASUNDER_IN_FLIGHT must be 1 or 2")

@@ -29,14 +29,15 @@ from .domain import Camera
 from .errors import ApiError, invalid
 from .protocol import render
 
-ID = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$")  # a folder name, never a path
+# A folder name, never a path; matched whole (fullmatch: `$` would let a trailing newline in).
+ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}")
 HISTOGRAM_BINS = 256
 STORE_FORMAT = "rendasunder-store/1"
 _HISTOGRAM_SAMPLES = 16 << 20
 
 
 def check_id(value: str, what: str) -> str:
-    if not ID.match(value) or ".." in value:
+    if not ID.fullmatch(value) or ".." in value:
         raise invalid(f"{what} '{value[:64]}' is not a valid id (letters, digits, _ . -)")
     return value
 
@@ -178,7 +179,7 @@ class Catalogue:
         if self.data_dir.is_dir():
             for folder in sorted(self.data_dir.iterdir()):
                 meta = folder / "meta.json"
-                if folder.name.startswith(".") or not ID.match(folder.name) or not meta.exists():
+                if folder.name.startswith(".") or not ID.fullmatch(folder.name) or not meta.exists():
                     continue
                 try:
                     stamp = meta.stat().st_mtime_ns

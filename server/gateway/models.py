@@ -38,11 +38,14 @@ class KeyframeDoc(BaseModel):
     fov: float | None = Field(None, description="the document's fov when absent")
 
 
+MAX_KEYFRAMES = 10_000  # in one flight path
+
+
 class FlightPathDoc(BaseModel):
     """A flight path as flightpaths/*.json and the core's parse_flight_path have it."""
     space: Literal["world", "volume"] = "world"
     fov: float = 30
-    keyframes: list[KeyframeDoc]
+    keyframes: list[KeyframeDoc] = Field(max_length=MAX_KEYFRAMES)
 
 
 class FlightPathBody(FlightPathDoc):

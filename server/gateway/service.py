@@ -17,6 +17,7 @@ from .datasets import Catalogue, Dataset
 from .domain import Camera, Clip, Frame, TransferFunction
 from .errors import ApiError, invalid
 from .flightpaths import FlightPaths
+from .lru import LruDict
 from .metrics import Metrics
 from .protocol import render
 from .store import Store
@@ -25,6 +26,7 @@ from .transfer_functions import Presets, named, to_proto, validate_json
 log = logging.getLogger("rendasunder.gateway")
 
 MODES = {"composite": render.MODE_COMPOSITE, "mip": render.MODE_MIP}
+RUNG_COST_KINDS = 256  # kinds of frame whose rung costs are kept
 
 
 def check_clip(clip: Clip) -> Clip:
@@ -47,7 +49,9 @@ class Service:
         self.ready = False           # the default dataset has rendered through the cluster
         self.ready_reason = "starting"
         self.sessions: set = set()   # live Session objects
-        self.rung_costs: dict[tuple, list[float]] = {}  # learnt per kind of frame (session/planner.py)
+        # Learnt per kind of frame (session/planner.py); clients choose the kinds (every viewport
+        # is one), so only the most recently used are kept.
+        self.rung_costs: LruDict[tuple, list[float]] = LruDict(RUNG_COST_KINDS)
         self.last_live_frame = 0.0   # time.time() of the last live frame, for the jobs' share
         self._probe: asyncio.Task | None = None
 

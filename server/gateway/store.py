@@ -38,6 +38,7 @@ CREATE TABLE IF NOT EXISTS jobs (
 """
 
 MAX_NAME = 200
+MAX_PATHS = 1000  # saved flight paths
 
 
 def check_name(name) -> str:
@@ -68,8 +69,13 @@ class Store:
     def create_path(self, name: str, keyframes: list[Keyframe], dataset: str | None) -> dict:
         now = time.time()
         pid = uuid.uuid4().hex
-        self._rows("INSERT INTO flight_paths VALUES (?, ?, ?, ?, ?, ?)", pid, check_name(name),
-                   dataset, json.dumps([k.model_dump() for k in keyframes]), now, now)
+        # One statement counts and inserts, so concurrent saves cannot pass the limit together.
+        self._rows("INSERT INTO flight_paths SELECT ?, ?, ?, ?, ?, ? "
+                   "WHERE (SELECT COUNT(*) FROM flight_paths) < ?", pid, check_name(name),
+                   dataset, json.dumps([k.model_dump() for k in keyframes]), now, now, MAX_PATHS)
+        if not self._rows("SELECT 1 FROM flight_paths WHERE id = ?", pid):
+            raise conflict(f"{MAX_PATHS} flight paths are saved, the most there may be: "
+                           "delete one to save another")
         return self.get_path(pid)
 
     def list_paths(self) -> list[dict]:

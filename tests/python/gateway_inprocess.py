@@ -79,3 +79,30 @@ def gateway(work: Path, **overrides):
     cluster = FakeCluster()
     with TestClient(create_app(config(work, **overrides), cluster)) as client:
         yield client, cluster
+
+
+def raw_request(client: TestClient, method: str, path: str, chunks, headers=()) -> tuple[int, bytes, int]:
+    """One request straight to the app under `client` as an ASGI server gives it, the body in the
+    pieces `chunks` yields, read only as the app asks for them (TestClient reads a whole body
+    first). Returns the status, the response body and how many pieces the app read."""
+    pieces, read, sent = iter(chunks), 0, []
+
+    async def receive():
+        nonlocal read
+        piece = next(pieces, None)
+        if piece is None:
+            return {"type": "http.request", "body": b"", "more_body": False}
+        read += 1
+        return {"type": "http.request", "body": piece, "more_body": True}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": method,
+             "scheme": "http", "path": path, "raw_path": path.encode(), "query_string": b"",
+             "root_path": "", "client": ("127.0.0.1", 50000), "server": ("testserver", 80),
+             "headers": [(b"host", b"testserver"), *((k.encode(), v.encode()) for k, v in headers)],
+             "state": {}}
+    client.portal.call(client.app, scope, receive, send)
+    status = next(m["status"] for m in sent if m["type"] == "http.response.start")
+    return status, b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body"), read

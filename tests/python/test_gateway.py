@@ -578,3 +578,15 @@ def test_a_foreign_origin_is_refused_on_the_websocket(stack):
     live.send(hello=spb.Hello(dataset="ct", width=8, height=8))
     assert live.recv().WhichOneof("body") == "session_info"
     live.close()
+
+
+def test_a_costly_snapshot_is_refused_and_a_small_one_served(stack):
+    # Before: 4096x4096 MIP at step 0.01 (~10^12 samples) held the cluster, and a 64x64 snapshot
+    # beside it waited 10 s for a 503. Now it is priced before it is planned, and refused.
+    _, gw = stack
+    costly = gw.get("/api/v1/datasets/ct/snapshot", params={
+        "width": 4096, "height": 4096, "step": 0.01, "mode": "mip", "format": "png"})
+    assert costly.status_code == 413, costly.text
+    assert costly.json()["error"]["code"] == "too_large" and "samples" in costly.json()["error"]["message"]
+    small = gw.get("/api/v1/datasets/ct/snapshot", params={"width": 64, "height": 64})
+    assert small.status_code == 200

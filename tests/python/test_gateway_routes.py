@@ -10,8 +10,8 @@ import sqlite3
 import numpy as np
 import pytest
 
-from gateway_harness import BAD_REST, body_kwargs, spb
-from gateway_inprocess import DATASETS, gateway
+from gateway_harness import BAD_REST, body_kwargs, rpb, spb
+from gateway_inprocess import DATASETS, Config, gateway, raw_request
 
 
 @pytest.fixture(scope="module")
@@ -200,3 +200,144 @@ def test_a_page_on_another_site_cannot_open_a_session(client):
             m = spb.ServerMessage()
             m.ParseFromString(ws.receive_bytes())
             assert m.WhichOneof("body") == "session_info"
+
+
+# -- hostile requests (issue 16) ------------------------------------------------------------------
+
+MiB = 1 << 20
+LIMIT = Config.max_body_bytes  # the default (4 MiB)
+
+
+def pieces(total, size=64 << 10):
+    """`total` bytes of a JSON body that never ends, in pieces of `size`."""
+    yield b'{"name": "' + b"x" * (size - 10)
+    for _ in range(total // size - 1):
+        yield b"x" * size
+
+
+def test_a_body_over_the_limit_gets_413_without_being_read(client):
+    # Before: no limit, so the gateway read and parsed all 16 MB (then answered 400).
+    url = "/api/v1/flightpaths"
+    json_type = ("content-type", "application/json")
+    status, body, read = raw_request(client, "POST", url, pieces(16 * MiB),
+                                     [json_type, ("content-length", str(16 * MiB))])
+    assert (status, read) == (413, 0)
+    assert json.loads(body)["error"]["code"] == "too_large"
+    # Chunked, without a length: read until past the limit, not further.
+    status, body, read = raw_request(client, "POST", url, pieces(16 * MiB), [json_type])
+    assert status == 413 and read == LIMIT // (64 << 10) + 1
+    assert json.loads(body)["error"]["code"] == "too_large"
+    r = client.post(url, content=b"[" * (16 * MiB), headers=dict([json_type]))
+    assert r.status_code == 413 and r.json()["error"]["code"] == "too_large"
+    # A body of exactly the limit is served, with or without its length.
+    doc = json.dumps({"name": "at the limit", "keyframes": keyframes(2, 1.0)}).encode()
+    doc += b" " * (LIMIT - len(doc))
+    for headers in ([json_type, ("content-length", str(LIMIT))], [json_type]):
+        status, body, _ = raw_request(client, "POST", url, [doc[i:i + 65536] for i in range(0, LIMIT, 65536)],
+                                      headers)
+        assert status == 201, body
+
+
+def test_a_flight_path_has_at_most_10000_keyframes(client):
+    # Before: any number (a 1 MiB body holds 18,000 of these).
+    def path(n):
+        frames = [{"t": i, "eye": [0, 0, 30], "center": [0, 0, 0], "up": [0, 1, 0]} for i in range(n)]
+        return json.dumps({"name": "long", "keyframes": frames}, separators=(",", ":"))
+
+    json_type = {"content-type": "application/json"}
+    r = client.post("/api/v1/flightpaths", content=path(10_001), headers=json_type)
+    assert r.status_code == 400, r.text[:200]
+    assert r.json()["error"]["message"].startswith("keyframes:") and "10000" in r.json()["error"]["message"]
+    made = client.post("/api/v1/flightpaths", content=path(10_000), headers=json_type)
+    assert made.status_code == 201 and made.json()["frames"] == 10_000
+    client.delete(f"/api/v1/flightpaths/{made.json()['id']}")
+
+
+def test_at_most_1000_flight_paths_are_saved(tmp_path):
+    # Before: any number.
+    with gateway(tmp_path) as (client, _):
+        pass
+    with sqlite3.connect(tmp_path / "gateway.sqlite3") as db:
+        stored = json.dumps([{"t": 0, "camera": {"eye": [0, 0, 30], "center": [0, 0, 0], "up": [0, 1, 0]}}])
+        db.executemany("INSERT INTO flight_paths VALUES (?, 'p', NULL, ?, 0, 0)",
+                       [(f"p{i}", stored) for i in range(999)])
+    with gateway(tmp_path) as (client, _):
+        body = {"name": "one more", "keyframes": keyframes(2, 1.0)}
+        last = client.post("/api/v1/flightpaths", json=body)
+        assert last.status_code == 201, last.text
+        refused = client.post("/api/v1/flightpaths", json=body)
+        assert refused.status_code == 409 and refused.json()["error"]["code"] == "conflict"
+        assert "1000" in refused.json()["error"]["message"]
+        assert client.delete("/api/v1/flightpaths/p0").status_code == 204
+        assert client.post("/api/v1/flightpaths", json=body).status_code == 201
+
+
+def test_an_id_with_a_trailing_newline_is_not_an_id(client):
+    # Before: `re.match` with `$` let "ct\n" through: a dataset, flight path or job by that name
+    # was looked up (404), and an ingestion would name its new folder "fresh\n".
+    for method, url, body in (
+            ("GET", "/api/v1/datasets/ct%0A", None),
+            ("GET", "/api/v1/datasets/ct%0A/snapshot", None),
+            ("POST", "/api/v1/datasets/ct%0A/snapshot",
+             {"camera": {"eye": [30, 20, 40], "center": [5, 5, 5], "up": [0, 1, 0]}}),
+            ("GET", "/api/v1/flightpaths/axisorbit%0A", None),
+            ("DELETE", "/api/v1/flightpaths/axisorbit%0A", None),
+            ("GET", "/api/v1/flightpaths/axisorbit?dataset=ct%0A", None),
+            ("POST", "/api/v1/flightpaths", {"name": "n", "dataset": "ct\n", "keyframes": keyframes(2, 1.0)}),
+            ("POST", "/api/v1/jobs", {"path": "axisorbit\n", "dataset": "ct"}),
+            ("POST", "/api/v1/jobs", {"path": "axisorbit", "dataset": "ct\n"}),
+            ("GET", "/api/v1/jobs/0123abcd%0A", None),
+            ("POST", "/api/v1/ingestions", {"name": "fresh\n", "inputs": ["ct/volume.raw"],
+                                            "dims": [12, 10, 6], "dtype": "uint8"}),
+            ("GET", "/api/v1/ingestions/0123abcd%0A", None)):
+        r = client.request(method, url, json=body)
+        assert r.status_code == 400, f"{method} {url}: {r.text}"
+        err = r.json()["error"]
+        assert err["code"] == "invalid_request" and "not a valid id" in err["message"]
+    with client.websocket_connect("/ws") as ws:
+        hello = spb.Hello(dataset="ct\n", width=8, height=8)
+        ws.send_bytes(spb.ClientMessage(hello=hello).SerializeToString())
+        m = spb.ServerMessage()
+        m.ParseFromString(ws.receive_bytes())
+        assert m.error.code == rpb.ERROR_CODE_INVALID_REQUEST and "not a valid id" in m.error.message
+
+
+def test_sessions_beyond_the_limit_are_told_to_try_again_later(tmp_path):
+    # Before: no limit, each session with its own 60 Hz tick.
+    from starlette.websockets import WebSocketDisconnect
+    hello = spb.ClientMessage(hello=spb.Hello(dataset="ct", width=8, height=8)).SerializeToString()
+
+    def opened(ws):
+        ws.send_bytes(hello)
+        m = spb.ServerMessage()
+        m.ParseFromString(ws.receive_bytes())
+        return m.WhichOneof("body") == "session_info"
+
+    with gateway(tmp_path, max_sessions=2) as (client, _):
+        with client.websocket_connect("/ws") as one, client.websocket_connect("/ws") as two:
+            assert opened(one) and opened(two)
+            with client.websocket_connect("/ws") as three:
+                with pytest.raises(WebSocketDisconnect) as refused:
+                    opened(three)
+            assert refused.value.code == 1013 and "try again later" in refused.value.reason
+        with client.websocket_connect("/ws") as again:  # the two have closed
+            assert opened(again)
+
+
+def test_a_preflight_is_answered_without_a_token(tmp_path):
+    # Before: the token check ran first and answered the browser's preflight 401.
+    origin = "http://app.example"
+    with gateway(tmp_path, token="s3cret", cors_origins=[origin]) as (client, _):
+        preflight = client.options("/api/v1/datasets", headers={
+            "origin": origin, "access-control-request-method": "GET",
+            "access-control-request-headers": "authorization"})
+        assert preflight.status_code == 200, preflight.text
+        assert preflight.headers["access-control-allow-origin"] == origin
+        assert "authorization" in preflight.headers["access-control-allow-headers"].lower()
+        refused = client.get("/api/v1/datasets", headers={"origin": origin})
+        assert refused.status_code == 401 and refused.headers["access-control-allow-origin"] == origin
+        allowed = client.get("/api/v1/datasets", headers={"origin": origin, "authorization": "Bearer s3cret"})
+        assert allowed.status_code == 200
+        foreign = client.options("/api/v1/datasets", headers={
+            "origin": "http://evil.example", "access-control-request-method": "GET"})
+        assert "access-control-allow-origin" not in foreign.headers

@@ -1,8 +1,9 @@
 """A live session's logic without sockets: the resolution ladder's choice, the flood guard, what
-the planner asks for next, and flight-path controls; and the core's defaults as the gateway
-reads them."""
+the planner asks for next, and flight-path controls; the core's defaults as the gateway reads
+them; and the bounds on what the gateway remembers across sessions."""
 from __future__ import annotations
 
+import asyncio
 import math
 import sys
 from types import SimpleNamespace
@@ -10,12 +11,16 @@ from types import SimpleNamespace
 import pytest
 
 from gateway_harness import BUILD, ROOT
+from gateway_inprocess import FakeCluster, config
 
 sys.path.insert(0, str(ROOT / "server"))
 from gateway.cameras import make  # noqa: E402
+from gateway.cluster import Cluster  # noqa: E402
 from gateway.core_defaults import CoreDefaults  # noqa: E402
+from gateway.domain import TransferFunction  # noqa: E402
 from gateway.errors import ApiError  # noqa: E402
-from gateway.protocol import session as spb  # noqa: E402
+from gateway.protocol import render, session as spb  # noqa: E402
+from gateway.service import Service  # noqa: E402
 from gateway.session.flood import FloodGuard  # noqa: E402
 from gateway.session.ladder import RUNGS, Ladder, unknown_costs  # noqa: E402
 from gateway.session.planner import MOVING_QUALITY, REFINING_QUALITY, Planner  # noqa: E402
@@ -171,3 +176,50 @@ def test_flight_path_controls_are_checked():
                        (A(action=A.ACTION_PLAY, path="p", speed=1000), "speed")):
         with pytest.raises(ApiError, match=message):
             control(None, c, path=lambda pid: pytest.fail("no path is needed"))
+
+
+# -- what the gateway remembers (issue 16) ------------------------------------------------------
+
+def test_rung_costs_are_kept_for_the_256_kinds_of_frame_used_last(tmp_path):
+    # Before: a cost list for every kind ever seen, and every viewport is a kind.
+    service = Service(config(tmp_path), FakeCluster())
+    scene = Scene(service, "s", on_change=lambda: None)
+    scene.dataset, scene.height = service.datasets.get("ct"), 8
+    planner = Planner(service, scene)
+    for width in range(1, 301):
+        scene.width = width
+        planner.costs()[0] = float(width)
+        scene.width = 1
+        planner.costs()  # in use all along: kept
+    assert len(service.rung_costs) == 256
+    kept = {w: service.rung_costs[("ct", w, 8, None, False, "composite")][0]
+            for w in (1, 45, 46, 300) if ("ct", w, 8, None, False, "composite") in service.rung_costs}
+    assert kept == {1: 1.0, 46: 46.0, 300: 300.0}  # the 44 used longest ago are forgotten
+    service.store.close()
+
+
+def test_the_cluster_connection_remembers_the_last_1024_transfer_functions_it_sent():
+    # Before: every (id, version) ever sent, and each session's edit is a new version.
+    cluster = Cluster("tcp://127.0.0.1:1")
+    bodies = []
+
+    async def exchange(request, timeout_s):
+        bodies.append(request.transfer_function.HasField("body"))
+        return render.FrameResult(request_id=request.request_id), 1.0
+
+    cluster._exchange = exchange
+    body = render.TransferFunction()
+    body.opacity.add(value=0, alpha=0)
+
+    async def frames(versions):
+        for v in versions:
+            await cluster.render("ct", render.Camera(), render.RenderSettings(),
+                                 TransferFunction("session-s", v, body))
+
+    asyncio.run(frames(range(1, 2001)))
+    assert len(cluster._sent_tfs) == 1024 and all(bodies)
+    bodies.clear()
+    # 977 to 2000 are known; 977, used again, stays, so 976 coming back drops 978.
+    asyncio.run(frames([2000, 977, 976, 978]))
+    assert bodies == [False, False, True, True]
+    cluster._ctx.destroy(linger=0)
