@@ -56,6 +56,9 @@ services:
       RENDASUNDER_COORDINATOR: tcp://coordinator:7000
       RENDASUNDER_DEFAULT_DATASET: "${RENDASUNDER_DEFAULT_DATASET:-invesalius_cranium_ct}"
       RENDASUNDER_TOKEN: "${RENDASUNDER_TOKEN:-}"
+      # The gateway binds 0.0.0.0 in its container and will not serve that without a token.
+      # Published on loopback only (BIND), RENDASUNDER_INSECURE=1 lets it run without one.
+      RENDASUNDER_INSECURE: "${RENDASUNDER_INSECURE:-}"
     ports:
       - "${BIND:-127.0.0.1}:${PORT:-8000}:8000"   # loopback unless BIND says otherwise
     volumes:

@@ -20,7 +20,7 @@ spec:
             - {name: RENDASUNDER_COORDINATOR, value: "tcp://coordinator:7000"}
             - {name: RENDASUNDER_DEFAULT_DATASET, value: invesalius_cranium_ct}
             - name: RENDASUNDER_TOKEN
-              valueFrom: {secretKeyRef: {name: rendasunder-token, key: token, optional: true}}
+              valueFrom: {secretKeyRef: {name: rendasunder-token, key: token}}  # required: no token, no gateway
           ports:
             - {name: http, containerPort: 8000}
           readinessProbe:

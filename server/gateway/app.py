@@ -9,6 +9,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.middleware.trustedhost import TrustedHostMiddleware
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -83,7 +84,7 @@ def create_app(config: Config | None = None, cluster: Cluster | None = None) -> 
     app.state.service, app.state.jobs, app.state.ingestions = service, job_queue, ingestion_runs
     add_error_handlers(app)
 
-    # The middleware added last runs first: CORS, then the body limit, then the token.
+    # The middleware added last runs first: trusted hosts, CORS, the body limit, the token.
     @app.middleware("http")
     async def require_token(request: Request, call_next):
         p = request.url.path
@@ -98,6 +99,9 @@ def create_app(config: Config | None = None, cluster: Cluster | None = None) -> 
     if config.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=config.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
+    # Outermost: a request for another host name (DNS rebinding) is not ours at all.
+    if config.allowed_hosts:
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=config.allowed_hosts)
 
     app.include_router(health.router)
     for module in (datasets, snapshots, presets, ingestions, flightpaths, jobs):

@@ -25,6 +25,9 @@ class Config:
     token: str = ""                                 # RENDASUNDER_TOKEN: bearer token, empty = none
     curve_key: str = ""                             # RENDASUNDER_CURVE_KEY: the cluster's key file
     cors_origins: list[str] = field(default_factory=list)  # RENDASUNDER_CORS_ORIGINS, comma separated
+    # RENDASUNDER_ALLOWED_HOSTS, comma separated: the Host names it answers; empty: any
+    # (__main__ limits a loopback-bound gateway to loopback names).
+    allowed_hosts: list[str] = field(default_factory=list)
     max_width: int = 4096                           # RENDASUNDER_MAX_SIZE=WxH
     max_height: int = 4096
     frame_timeout_s: float = 10.0                   # a frame not back by then: cluster unavailable
@@ -61,6 +64,7 @@ class Config:
         c.token = _env("TOKEN", "")
         c.curve_key = _env("CURVE_KEY", "")
         c.cors_origins = [o.strip() for o in _env("CORS_ORIGINS", "").split(",") if o.strip()]
+        c.allowed_hosts = [h.strip() for h in _env("ALLOWED_HOSTS", "").split(",") if h.strip()]
         w, _, h = _env("MAX_SIZE", f"{c.max_width}x{c.max_height}").partition("x")
         c.max_width, c.max_height = int(w), int(h)
         c.target_fps = float(_env("TARGET_FPS", str(c.target_fps)))

@@ -47,7 +47,9 @@ class Gateway:
     def start(self, wait_ready=True) -> None:
         self.log = open(self.workdir / f"gateway_{self.port}.log", "a")
         self.proc = subprocess.Popen(
-            [*self.prefix, sys.executable, "-m", "gateway", "--host", self.host, "--port", str(self.port)],
+            [*self.prefix, sys.executable, "-m", "gateway", "--host", self.host, "--port", str(self.port),
+             # the test networks (namespaces) are trusted: no token there
+             *([] if self.host == "127.0.0.1" else ["--insecure"])],
             cwd=ROOT / "server",
             env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.time() + 60

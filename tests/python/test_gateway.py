@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 import subprocess
+import sys
 import threading
 import time
 import zipfile
@@ -17,7 +19,7 @@ import httpx
 import pytest
 from websockets.exceptions import ConnectionClosed
 
-from gateway_harness import (BAD_REST, CT_CENTRE, Gateway, Live, body_kwargs, camera,
+from gateway_harness import (BAD_REST, CT_CENTRE, ROOT, Gateway, Live, body_kwargs, camera,
                              cluster_and_gateway, free_port, rpb, spb)
 from test_cluster import BIN, ENV, Cluster, SplitCluster, ct_head
 
@@ -590,3 +592,36 @@ def test_a_costly_snapshot_is_refused_and_a_small_one_served(stack):
     assert costly.json()["error"]["code"] == "too_large" and "samples" in costly.json()["error"]["message"]
     small = gw.get("/api/v1/datasets/ct/snapshot", params={"width": 64, "height": 64})
     assert small.status_code == 200
+
+
+def test_a_request_for_another_host_name_is_refused(stack):
+    # DNS rebinding: a page at evil.example whose name comes to resolve to 127.0.0.1 reaches a
+    # loopback gateway under its own name. Before: it was answered like any other request.
+    _, gw = stack
+    assert httpx.get(gw.url + "/api/v1/datasets", headers={"host": f"evil.example:{gw.port}"}).status_code == 400
+    for host in (f"127.0.0.1:{gw.port}", f"localhost:{gw.port}"):
+        assert httpx.get(gw.url + "/api/v1/datasets", headers={"host": host}).status_code == 200
+
+
+def test_a_public_address_needs_a_token(tmp_path):
+    # Before: `--host 0.0.0.0` served everyone on the network with no token at all.
+    env = {**os.environ, "RENDASUNDER_TOKEN": "", "RENDASUNDER_DB": str(tmp_path / "db.sqlite3")}
+    run = [sys.executable, "-m", "gateway", "--host", "0.0.0.0", "--port", str(free_port())]
+    r = subprocess.run(run, cwd=ROOT / "server", env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and "refusing to serve 0.0.0.0 without a token" in r.stderr
+    for extra_env, extra in (({"RENDASUNDER_TOKEN": "s3cret"}, []), ({}, ["--insecure"])):
+        p = subprocess.Popen(run + extra, cwd=ROOT / "server", env={**env, **extra_env},
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            url = f"http://127.0.0.1:{run[-1]}/healthz"
+            for _ in range(100):
+                try:
+                    if httpx.get(url, timeout=1).status_code == 200:
+                        break
+                except httpx.HTTPError:
+                    time.sleep(0.2)
+            else:
+                raise AssertionError(f"the gateway did not come up with {extra_env or extra}")
+        finally:
+            p.terminate()
+            p.wait(timeout=10)
