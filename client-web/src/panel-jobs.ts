@@ -1,8 +1,10 @@
 // The offline render of the selected flight path ("render video"): an 800x600 MP4 and a ZIP of
-// PNGs made by the gateway, with a progress bar, a cancel button, and the links when done.
+// PNGs made by the gateway, with a progress bar, a cancel button, and the links when done (which
+// carry the page's token: panel-jobs-save.ts).
 import * as api from "./api";
 import type { TfJson } from "./codec";
-import { byId, checked, link } from "./dom";
+import { byId, checked } from "./dom";
+import { outputLink } from "./panel-jobs-save";
 import type { PathsPanel } from "./panel-paths";
 import type { Session } from "./session";
 
@@ -23,7 +25,13 @@ export class JobsPanel {
   wire(): void {
     byId("render-video").addEventListener("click", () => this.start());
     byId("job-cancel").addEventListener("click", () => {
-      if (this.id) api.cancelJob(this.id).catch((e) => this.toast(e.message));
+      if (!this.id) return;
+      // DELETE /jobs/{id}: the gateway stops the job and removes it, frames and all.
+      api.cancelJob(this.id).then(() => {
+        this.id = "";
+        byId("job-progress").hidden = byId("job-cancel").hidden = true;
+        byId("job-links").textContent = "cancelled";
+      }, (e) => this.toast(e.message));
     });
   }
 
@@ -48,8 +56,10 @@ export class JobsPanel {
     if (!j) return;
     bar.value = j.progress;
     const links = byId("job-links");
-    if (j.status === "done") links.replaceChildren(link(j.mp4 ?? "", "MP4"), " ", link(j.zip ?? "", "ZIP"));
-    else links.textContent = pending(j) ? `${j.done}/${j.total}` : j.status + (j.error ? `: ${j.error}` : "");
+    if (j.status === "done") {
+      links.replaceChildren(outputLink(j.mp4 ?? "", "MP4", `${j.id}.mp4`, api.token, this.toast), " ",
+        outputLink(j.zip ?? "", "ZIP", `${j.id}.zip`, api.token, this.toast));
+    } else links.textContent = pending(j) ? `${j.done}/${j.total}` : j.status + (j.error ? `: ${j.error}` : "");
     if (pending(j)) setTimeout(() => this.poll(), POLL_MS);
   }
 }

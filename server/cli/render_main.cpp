@@ -400,6 +400,7 @@ int render_through_cluster(const Options& o) {
       nlohmann::json j = stats_json(i + 1, result->stats);
       const ra::ClusterStats& c = result->cluster;
       j["plan_ms"] = c.plan_ms;
+      j["assemble_ms"] = c.assemble_ms;
       j["encode_ms"] = c.encode_ms;
       j["tile_bytes"] = c.tile_bytes;
       j["brick_bytes"] = c.brick_bytes;

@@ -150,6 +150,9 @@ TransferFunctionRef from_proto(const pb::TransferFunctionRef& ref) {
   return out;
 }
 
+void to_proto(const PixelRect& r, pb::PixelRect* out);
+PixelRect from_proto(const pb::PixelRect& r);
+
 void to_proto(const RenderSettings& s, pb::RenderSettings* out) {
   out->set_width(s.width);
   out->set_height(s.height);
@@ -171,6 +174,7 @@ void to_proto(const RenderSettings& s, pb::RenderSettings* out) {
     to_proto(s.clip.normal, out->mutable_clip()->mutable_normal());
     out->mutable_clip()->set_offset(s.clip.offset);
   }
+  if (s.window != PixelRect{}) to_proto(s.window, out->mutable_window());
 }
 Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
   RenderSettings out;  // the defaults for absent fields
@@ -199,6 +203,7 @@ Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
   }
   if (s.has_tile_size()) out.tile_size = s.tile_size();
   if (s.has_clip()) out.clip = {from_proto(s.clip().normal()), s.clip().offset()};
+  if (s.has_window()) out.window = from_proto(s.window());
   return out;
 }
 
@@ -226,6 +231,7 @@ void to_proto(const FrameStats& s, pb::FrameStats* out) {
 }
 void to_proto(const ClusterStats& s, pb::FrameStats* out) {
   out->set_plan_ms(s.plan_ms);
+  out->set_assemble_ms(s.assemble_ms);
   out->set_encode_ms(s.encode_ms);
   out->clear_workers();
   for (const WorkerStats& w : s.workers) to_proto(w, out->add_workers());
@@ -261,6 +267,7 @@ FrameStats frame_stats_from_proto(const pb::FrameStats& s) {
 ClusterStats cluster_stats_from_proto(const pb::FrameStats& s) {
   ClusterStats out;
   out.plan_ms = s.plan_ms();
+  out.assemble_ms = s.assemble_ms();
   out.encode_ms = s.encode_ms();
   out.workers.reserve(size_t(s.workers_size()));
   for (const auto& w : s.workers()) out.workers.push_back(from_proto(w));
@@ -301,6 +308,7 @@ void to_proto(const FrameRequest& r, pb::FrameRequest* out) {
   out->set_format(r.format == ImageFormat::png ? pb::IMAGE_FORMAT_PNG : pb::IMAGE_FORMAT_JPEG);
   out->set_jpeg_quality(r.jpeg_quality);
   out->set_session(r.session);
+  out->set_timeout_ms(r.timeout_ms);
 }
 
 std::string encode(const FrameRequest& r) {
@@ -333,6 +341,12 @@ Result<FrameRequest> decode_frame_request(std::string_view bytes) {
     return fail("JPEG quality " + std::to_string(r.jpeg_quality) + " must be 1..100 (0: default)");
   r.session = msg.session();
   if (Status st = check_id(r.session, "session id", false); !st.ok()) return fail(st.message());
+  r.timeout_ms = msg.timeout_ms();
+  if (!std::isfinite(r.timeout_ms) || r.timeout_ms < 0 || r.timeout_ms > kMaxTimeoutMs)
+    return fail("timeout of " + std::to_string(r.timeout_ms) + " ms must be 0..." +
+                std::to_string(int64_t(kMaxTimeoutMs)) + " (0: none)");
+  if (r.settings.window != PixelRect{})
+    return fail("settings.window is the coordinator's to choose: leave it out");
   return r;
 }
 

@@ -190,6 +190,7 @@ TEST(Codec, FrameStatsRoundTrip) {
   ClusterStats c;
   c.plan_ms = 0.75;
   c.encode_ms = 2.5;
+  c.assemble_ms = 1.5;
   c.workers = {{0, 5.5, 1.25, 0.5, 1 << 20, 19}, {1, 6, 1, 0.75, 3 << 19, 21}};
   c.tile_bytes = 5 << 19;
   c.brick_bytes = int64_t(3) << 33;
@@ -221,6 +222,7 @@ TEST(Codec, FrameStatsRoundTrip) {
   ClusterStats d = cluster_stats_from_proto(wire);
   EXPECT_EQ(d.plan_ms, c.plan_ms);
   EXPECT_EQ(d.encode_ms, c.encode_ms);
+  EXPECT_EQ(d.assemble_ms, c.assemble_ms);
   ASSERT_EQ(d.workers.size(), c.workers.size());
   for (size_t i = 0; i < c.workers.size(); ++i) {
     EXPECT_EQ(d.workers[i].worker, c.workers[i].worker);
@@ -381,6 +383,20 @@ TEST(CodecDecode, SettingsOutOfRange) {
   expect_refused(with([](pb::FrameRequest& m) { m.mutable_settings()->set_resolution_level(9); }),
                  "resolution level");
   expect_refused(with([](pb::FrameRequest& m) { m.set_jpeg_quality(101); }), "JPEG quality");
+  for (double t : {-1.0, 1e12, std::nan("")})
+    expect_refused(with([t](pb::FrameRequest& m) { m.set_timeout_ms(t); }), "timeout");
+  // Strips are the coordinator's to cut.
+  expect_refused(with([](pb::FrameRequest& m) {
+                   m.mutable_settings()->mutable_window()->set_x1(8);
+                   m.mutable_settings()->mutable_window()->set_y1(8);
+                 }),
+                 "settings.window");
+}
+
+TEST(Codec, FrameRequestTimeout) {
+  auto r = decode_frame_request(with([](pb::FrameRequest& m) { m.set_timeout_ms(2500); }));
+  ASSERT_TRUE(r.ok()) << r.message();
+  EXPECT_EQ(r->timeout_ms, 2500);
 }
 
 TEST(CodecDecode, DatasetAndTransferFunctionIds) {
@@ -476,6 +492,20 @@ TEST(CodecMessages, PlanRoundTrip) {
   EXPECT_EQ(p.transfers[0].to, 1);
   EXPECT_EQ(p.evictions, want.evictions);
   EXPECT_EQ(p.holdings, want.holdings);
+  EXPECT_EQ(p.settings.window, PixelRect{});
+}
+
+// A plan's strip window travels; one outside the image is refused.
+TEST(CodecMessages, PlanWindows) {
+  WorkerPlan plan = test_plan();
+  plan.settings.window = {0, 24, plan.settings.width, 48};
+  auto m = decode_coordinator_message(encode(CoordinatorMessage{plan}));
+  ASSERT_TRUE(m.ok()) << m.message();
+  EXPECT_EQ(std::get<WorkerPlan>(*m).settings.window, plan.settings.window);
+  plan.settings.window = {0, 24, plan.settings.width, 49};
+  m = decode_coordinator_message(encode(CoordinatorMessage{plan}));
+  ASSERT_FALSE(m.ok());
+  EXPECT_NE(m.message().find("window"), std::string::npos) << m.message();
 }
 
 TEST(CodecMessages, PlansThatContradictThemselvesAreRefused) {

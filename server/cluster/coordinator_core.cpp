@@ -1,6 +1,7 @@
 #include "coordinator_core.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 
 #include "log.h"
@@ -33,7 +34,6 @@ void CoordinatorCore::reply_error(const std::string& client, uint64_t request_id
 
 CoordinatorOutbox CoordinatorCore::on_request(const std::string& client,
                                               Result<FrameRequest> request, double now) {
-  (void)now;
   if (!request.ok()) {
     ++counters_.malformed;
     reply_error(client, 0, ErrorCode::invalid_request, request.message());
@@ -45,8 +45,10 @@ CoordinatorOutbox CoordinatorCore::on_request(const std::string& client,
   if (int(queue_.size()) >= o_.max_pending || of_session >= o_.max_pending_per_session)
     reply_error(client, request->request_id, ErrorCode::overloaded,
                 "too many frames pending; retry later");
-  else
-    queue_.push_back({client, session, std::move(*request)});
+  else {
+    const double deadline = request->timeout_ms > 0 ? now + request->timeout_ms : 0;
+    queue_.push_back({client, session, std::move(*request), 0, deadline});
+  }
   return take();
 }
 
@@ -83,9 +85,29 @@ CoordinatorOutbox CoordinatorCore::tick(double now) {
     last_beat_ = now;
     reap(now);
   }
-  if (frame_ && now - frame_->started_ms > kFrameTimeoutMs)
+  auto expired = [&](const Pending& p) { return p.deadline_ms > 0 && now > p.deadline_ms; };
+  auto too_late = [](const Pending& p) {
+    return "not rendered within the request's timeout of " +
+           std::to_string(int64_t(p.request.timeout_ms)) + " ms";
+  };
+  if (frame_ && now - frame_->started_ms > kFrameTimeoutMs) {
     fail_frame(ErrorCode::internal, "frame timed out");
-  while (!frame_ && !queue_.empty()) start_next(now);
+  } else if (frame_ && expired(frame_->request)) {
+    ++counters_.expired;
+    fail_frame(ErrorCode::deadline_exceeded, too_late(frame_->request));
+  }
+  for (auto it = queue_.begin(); it != queue_.end();) {
+    if (!expired(*it)) {
+      ++it;
+      continue;
+    }
+    ++counters_.expired;
+    if (it->strip >= 0) strips_.reset();
+    reply_error(it->client, it->request.request_id, ErrorCode::deadline_exceeded, too_late(*it));
+    it = queue_.erase(it);
+  }
+  while (!frame_ && start_next(now)) {
+  }
   return take();
 }
 
@@ -188,13 +210,35 @@ Result<Holdings> CoordinatorCore::placement(const DatasetState& d,
   return h;
 }
 
-// Sessions take turns: the next frame is the oldest request of the session served longest ago;
-// a frame planned again goes first. What it needs is resolved before it is planned.
-void CoordinatorCore::start_next(double now) {
+// Strips of rows for a frame of `s`, each within slice_samples and slice_pixels; 1: in one go.
+int CoordinatorCore::strips_for(const BrickedVolume& volume, const RenderSettings& s) const {
+  const double pixels = double(s.width) * s.height;
+  const double n = std::max(frame_samples_bound(volume, s) / o_.slice_samples,
+                            pixels / double(std::max<int64_t>(o_.slice_pixels, 1)));
+  return std::clamp(int(std::ceil(n)), 1, s.height);
+}
+
+// A request that needs strips waits while another frame is in strips.
+bool CoordinatorCore::waits(const Pending& p) {
+  if (!strips_ || p.strip >= 0) return false;
+  std::string why;
+  const DatasetState* d = dataset(p.request.dataset, why);
+  return d && strips_for(*d->data.volume, p.request.settings) > 1;
+}
+
+// Sessions take turns: the next frame is the oldest request of the session served longest ago
+// (a frame's next strip goes to the back of the queue); a frame planned again goes first. What
+// it needs is resolved before it is planned. False: nothing can start now.
+bool CoordinatorCore::start_next(double now) {
+  if (queue_.empty() || encoding_ >= kMaxEncoding) return false;
   auto next = queue_.begin();
-  if (next->attempts == 0)
+  if (next->attempts == 0) {
+    next = queue_.end();
     for (auto it = queue_.begin(); it != queue_.end(); ++it)
-      if (served_[it->session] < served_[next->session]) next = it;
+      if (!waits(*it) && (next == queue_.end() || served_[it->session] < served_[next->session]))
+        next = it;
+    if (next == queue_.end()) return false;
+  }
   Pending p = std::move(*next);
   queue_.erase(next);
   served_[p.session] = ++turns_;
@@ -202,13 +246,13 @@ void CoordinatorCore::start_next(double now) {
   const FrameRequest& req = p.request;
   if (links_.empty()) {
     reply_error(p.client, req.request_id, ErrorCode::unavailable, "no workers are connected");
-    return;
+    return true;
   }
   std::string why;
   DatasetState* d = dataset(req.dataset, why);
   if (!d) {
     reply_error(p.client, req.request_id, ErrorCode::unknown_dataset, why);
-    return;
+    return true;
   }
   if (const double samples = frame_samples_bound(*d->data.volume, req.settings);
       samples > o_.max_frame_samples) {
@@ -219,7 +263,23 @@ void CoordinatorCore::start_next(double now) {
                   samples, req.settings.width, req.settings.height, double(req.settings.step),
                   o_.max_frame_samples);
     reply_error(p.client, req.request_id, ErrorCode::too_large, text);
-    return;
+    return true;
+  }
+  if (p.strip < 0) {
+    if (const int n = strips_for(*d->data.volume, req.settings); n > 1) {
+      if (req.settings.resolution_level > 0) {
+        // Dynamic resolution's upsampling reads across strips: such a frame goes in one piece.
+        reply_error(p.client, req.request_id, ErrorCode::too_large,
+                    "a frame this large is rendered at full density only (resolution level 0)");
+        return true;
+      }
+      strips_ = std::make_unique<Strips>();
+      strips_->started_ms = now;
+      const int64_t H = req.settings.height;
+      for (int i = 0; i < n; ++i)
+        strips_->windows.push_back({0, int(H * i / n), req.settings.width, int(H * (i + 1) / n)});
+      p.strip = 0;
+    }
   }
   const TransferFunctionCache::Key key{req.transfer_function.id, req.transfer_function.version};
   if (req.transfer_function.body && tfs_.put(key, *req.transfer_function.body))
@@ -229,9 +289,11 @@ void CoordinatorCore::start_next(double now) {
     reply_error(p.client, req.request_id, ErrorCode::unknown_transfer_function,
                 "transfer function '" + key.first + "' version " + std::to_string(key.second) +
                     " not known: send its body");
-    return;
+    if (p.strip >= 0) strips_.reset();
+    return true;
   }
   start_frame(std::move(p), *d, *tf, now);
+  return true;
 }
 
 // Plans the frame over the workers connected now and sends each its part.
@@ -239,12 +301,19 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
                                   double now) {
   const FrameRequest& req = p.request;
   const double t0 = now_ms();  // the planning's own time, whatever clock `now` is on
+  auto refuse = [&](ErrorCode code, const std::string& why) {
+    if (p.strip >= 0) strips_.reset();
+    reply_error(p.client, req.request_id, code, why);
+  };
   auto f = std::make_unique<InFlight>();
   f->started_ms = now;
+  f->settings = req.settings;
+  PixelRect area{0, 0, req.settings.width, req.settings.height};
+  if (p.strip >= 0) area = f->settings.window = strips_->windows[size_t(p.strip)];
   f->workers = usable_workers(d);
   if (f->workers.empty()) {
-    reply_error(p.client, req.request_id, ErrorCode::unavailable,
-                "no connected worker's memory budget holds a brick of dataset '" + req.dataset + "'");
+    refuse(ErrorCode::unavailable,
+           "no connected worker's memory budget holds a brick of dataset '" + req.dataset + "'");
     return;
   }
   f->frame_id = uint64_t(++counters_.frames);
@@ -254,20 +323,19 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
   if (placed) {
     auto h = placement(d, f->workers);
     if (!h.ok()) {
-      reply_error(p.client, req.request_id, ErrorCode::unavailable, h.message());
+      refuse(ErrorCode::unavailable, h.message());
       return;
     }
     d.holdings = std::move(*h);
     d.placed_on = f->workers;
     d.history = {};
   }
-  auto fp = d.data.renderer->footprints(req.camera, tf, req.settings);
+  auto fp = d.data.renderer->footprints(req.camera, tf, f->settings);
   if (!fp.ok()) {
-    reply_error(p.client, req.request_id, ErrorCode::invalid_request, fp.message());
+    refuse(ErrorCode::invalid_request, fp.message());
     return;
   }
-  f->plan = plan_frame(*fp, req.settings.width, req.settings.height, d.history, d.holdings,
-                       o_.lb_threshold);
+  f->plan = plan_frame(*fp, area, d.history, d.holdings, o_.lb_threshold);
   const Assignment& a = f->plan.assignment;
   for (int b : f->plan.front_to_back)
     if (a.worker[b] >= 0) f->cluster.footprints.push_back({b, a.worker[b], fp->rect[b]});
@@ -295,7 +363,7 @@ void CoordinatorCore::send_plans(const DatasetState& d, bool placed) {
   common.dataset = req.dataset;
   common.brick_edge = d.data.volume->edge();
   common.camera = req.camera;
-  common.settings = req.settings;
+  common.settings = f.settings;
   common.transfer_function = {key.first, key.second, std::nullopt};
   common.regions = f.plan.regions;
   for (const std::string& id : f.workers) common.tile_endpoints.push_back(links_.at(id).tile_endpoint);
@@ -360,62 +428,144 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
   if (std::all_of(f.received.begin(), f.received.end(), [](bool b) { return b; })) finish(now);
 }
 
-void CoordinatorCore::finish(double now) {
-  InFlight& f = *frame_;
-  const FrameRequest& req = f.request.request;
-  DatasetState& d = datasets_.at(req.dataset);
-  // Assembly and encoding. A composite frame at full density has nothing left to finish: its
-  // regions go straight from half precision into the 8-bit frame, which is kept from frame to
-  // frame (a fresh float frame costs more in page faults than the JPEG encoding).
-  const double t0 = now_ms();
-  const int W = req.settings.width, H = req.settings.height;
-  rgb_.width = W, rgb_.height = H;
-  rgb_.rgb.resize(size_t(W) * H * 3);
-  if (req.settings.mode == Mode::composite && req.settings.resolution_level == 0) {
-    for (size_t w = 0; w < f.regions.size(); ++w) halves_to_rgb8(f.regions[w], f.plan.regions[w], rgb_);
-  } else {
+// The regions of the frame in flight into its 8-bit image (black background). Its buffer is
+// reused from frame to frame: a fresh one costs more in page faults than the JPEG encoding.
+void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb) const {
+  const RenderSettings& s = f.settings;
+  rgb.width = s.width, rgb.height = s.height;
+  rgb.rgb.resize(size_t(s.width) * s.height * 3);
+  if (s.resolution_level > 0) {  // upsampling reads across regions: the whole frame at once
     std::vector<ImageRGBA> images(f.regions.size());
     for (size_t w = 0; w < f.regions.size(); ++w) {
       images[w].resize(f.plan.regions[w].width(), f.plan.regions[w].height());
-      (void)decode_region(f.regions[w], req.settings.mode, images[w]);  // sizes checked on arrival
+      (void)decode_region(f.regions[w], s.mode, images[w]);  // sizes checked on arrival
     }
     ImageRGBA image;
-    image.resize(W, H);
+    image.resize(s.width, s.height);
     assemble(images, f.plan.regions, image);
-    d.data.renderer->finish(f.tf, req.settings, image);
-    rgb_ = to_rgb8(image, {0, 0, 0});
-  }
-  auto bytes = req.format == ImageFormat::png
-                   ? encode_png(rgb_)
-                   : encode_jpeg(rgb_, req.jpeg_quality > 0 ? req.jpeg_quality : o_.jpeg_quality);
-  f.cluster.encode_ms = now_ms() - t0;
-  if (!bytes.ok()) {
-    fail_frame(ErrorCode::internal, bytes.message());
+    d.data.renderer->finish(f.tf, s, image);
+    rgb = to_rgb8(image, {0, 0, 0});
     return;
   }
-  double mx = 0, sum = 0;
-  for (const WorkerStats& w : f.cluster.workers) {
-    mx = std::max(mx, w.project_ms), sum += w.project_ms;
-    f.stats.thread_busy_ms.push_back(w.project_ms);
+  // At full density a pixel is finished alone: region by region. A composite region has nothing
+  // left to finish and goes straight from half precision into the frame.
+  for (size_t w = 0; w < f.regions.size(); ++w) {
+    const PixelRect& r = f.plan.regions[w];
+    if (s.mode == Mode::composite) {
+      halves_to_rgb8(f.regions[w], r, rgb);
+      continue;
+    }
+    ImageRGBA image;
+    image.resize(r.width(), r.height());
+    (void)decode_region(f.regions[w], s.mode, image);
+    RenderSettings alone = s;
+    alone.width = r.width(), alone.height = r.height(), alone.window = {};
+    d.data.renderer->finish(f.tf, alone, image);
+    const Image8 part = to_rgb8(image, {0, 0, 0});
+    for (int y = 0; y < r.height(); ++y)
+      std::memcpy(&rgb.rgb[(size_t(r.y0 + y) * s.width + r.x0) * 3],
+                  &part.rgb[size_t(y) * r.width() * 3], size_t(r.width()) * 3);
   }
-  f.cluster.measured_balance = mx > 0 ? sum / double(f.cluster.workers.size()) / mx : 1;
-  f.stats.ms = now - f.started_ms + (now_ms() - t0);
-  f.stats.threads = int(f.workers.size());
-  f.stats.load_balance = f.cluster.measured_balance;
-  FrameResult r;
-  r.request_id = req.request_id;
-  r.image = std::move(*bytes);
-  r.format = req.format;
-  r.width = W;
-  r.height = H;
-  r.stats = std::move(f.stats);
-  r.cluster = std::move(f.cluster);
-  out_.to_clients.emplace_back(f.request.client, std::move(r));
+}
+
+void CoordinatorCore::finish(double now) {
+  InFlight& f = *frame_;
+  const DatasetState& d = datasets_.at(f.request.request.dataset);
+  const double t0 = now_ms();
+  if (f.request.strip < 0) {
+    regions_to_rgb8(f, d, rgb_);
+    answer(f.request, rgb_, std::move(f.stats), std::move(f.cluster), f.started_ms, t0, now);
+    frame_.reset();
+    return;
+  }
+  // A strip: into the frame's image, its figures added to the frame's; the next strip waits
+  // its turn at the back of the queue.
+  Strips& st = *strips_;
+  regions_to_rgb8(f, d, st.rgb);
+  st.stats.samples += f.stats.samples;
+  st.stats.samples_skipped += f.stats.samples_skipped;
+  st.stats.bricks_rendered += f.stats.bricks_rendered;
+  ClusterStats& c = st.cluster;
+  c.plan_ms += f.cluster.plan_ms;
+  c.tile_bytes += f.cluster.tile_bytes;
+  c.brick_bytes += f.cluster.brick_bytes;
+  c.bricks_moved += f.cluster.bricks_moved;
+  c.estimated_balance = f.cluster.estimated_balance;
+  c.footprints.insert(c.footprints.end(), f.cluster.footprints.begin(), f.cluster.footprints.end());
+  for (const WorkerStats& w : f.cluster.workers) {
+    auto same = std::find_if(c.workers.begin(), c.workers.end(),
+                             [&](const WorkerStats& x) { return x.worker == w.worker; });
+    if (same == c.workers.end()) {
+      c.workers.push_back(w);
+      continue;
+    }
+    same->project_ms += w.project_ms, same->composite_ms += w.composite_ms;
+    same->transfer_ms += w.transfer_ms, same->tile_bytes += w.tile_bytes;
+    same->bricks += w.bricks;
+  }
+  Pending p = std::move(f.request);
   frame_.reset();
+  if (++p.strip < int(st.windows.size())) {
+    queue_.push_back(std::move(p));
+    return;
+  }
+  answer(p, st.rgb, std::move(st.stats), std::move(st.cluster), st.started_ms, t0, now);
+  strips_.reset();
+}
+
+FrameResult encode_frame(EncodeJob& job) {
+  FrameResult r = std::move(job.result);
+  const double t0 = now_ms();
+  auto bytes = r.format == ImageFormat::png ? encode_png(job.rgb) : encode_jpeg(job.rgb, job.jpeg_quality);
+  if (!bytes.ok()) {
+    log(kName, "error", -1, -1, bytes.message());
+    FrameResult e;
+    e.request_id = r.request_id;
+    e.error = Error{ErrorCode::internal, bytes.message()};
+    return e;
+  }
+  r.image = std::move(*bytes);
+  r.cluster.encode_ms = now_ms() - t0;
+  r.stats.ms += r.cluster.encode_ms;
+  return r;
+}
+
+void CoordinatorCore::on_encoded(Image8 rgb) {
+  encoding_ = std::max(encoding_ - 1, 0);
+  if (rgb_.rgb.empty()) rgb_ = std::move(rgb);
+}
+
+// The finished frame, with its figures, goes to be encoded.
+void CoordinatorCore::answer(const Pending& p, Image8& rgb, FrameStats stats,
+                             ClusterStats cluster, double started_ms, double t0, double now) {
+  const FrameRequest& req = p.request;
+  cluster.assemble_ms = now_ms() - t0;
+  double mx = 0, sum = 0;
+  for (const WorkerStats& w : cluster.workers) {
+    mx = std::max(mx, w.project_ms), sum += w.project_ms;
+    stats.thread_busy_ms.push_back(w.project_ms);
+  }
+  cluster.measured_balance = mx > 0 ? sum / double(cluster.workers.size()) / mx : 1;
+  stats.ms = now - started_ms + cluster.assemble_ms;
+  stats.threads = int(cluster.workers.size());
+  stats.load_balance = cluster.measured_balance;
+  EncodeJob job;
+  job.client = p.client;
+  job.result.request_id = req.request_id;
+  job.result.format = req.format;
+  job.result.width = rgb.width;
+  job.result.height = rgb.height;
+  job.result.stats = std::move(stats);
+  job.result.cluster = std::move(cluster);
+  job.rgb = std::move(rgb);
+  job.jpeg_quality = req.jpeg_quality > 0 ? req.jpeg_quality : o_.jpeg_quality;
+  out_.to_encode.push_back(std::move(job));
+  ++encoding_;
 }
 
 void CoordinatorCore::fail_frame(ErrorCode code, const std::string& why) {
   log(kName, "error", (long long)frame_->frame_id, -1, why);
+  if (frame_->request.strip >= 0) strips_.reset();
   reply_error(frame_->request.client, frame_->request.request.request_id, code, why);
   frame_.reset();
 }

@@ -12,9 +12,14 @@
 //                when the set of workers changed, the frame is planned (plan_frame) and each
 //                worker gets its WorkerPlan
 //   on_worker    a Registration gets a Welcome; a RegionResult is checked against the plan and
-//                kept with its brick costs; the last one assembles and encodes the frame and
-//                answers the client. A worker that lost a transfer function body makes the
+//                kept with its brick costs; the last one assembles the frame, which the shell
+//                encodes off its loop (EncodeJob) and sends to the client. A worker that lost a transfer function body makes the
 //                frame be planned again with the bodies resent (at most kMaxAttempts times).
+// A costly frame (frame_samples_bound above slice_samples, or more than slice_pixels) is
+// rendered in strips of rows, one strip a turn: between its strips the other sessions' frames
+// are served, so one large snapshot cannot hold a small one for long. One such frame is in
+// strips at a time (it holds its 8-bit image between turns); others wait their turn. A request
+// past its timeout_ms is dropped, whether queued, between strips or in flight.
 #pragma once
 
 #include <cstdint>
@@ -45,19 +50,36 @@ struct CoordinatorCoreOptions {
   // The most samples a frame may take (frame_samples_bound): a 4096x4096 frame of a 1000-voxel
   // diagonal at step 1. Beyond it a request is refused TOO_LARGE before it is planned.
   double max_frame_samples = 1.6e10;
+  // A frame above either is rendered in strips within both: about a second of these 2 cores.
+  double slice_samples = 1e9;
+  int64_t slice_pixels = int64_t(4) << 20;
 };
 
-// What one event asks the shell to send: ZeroMQ routing ids with their messages, in order.
+// A finished frame for its client, to be encoded off the message loop: a 4096x4096 PNG takes
+// seconds, longer than the workers' liveness.
+struct EncodeJob {
+  std::string client;
+  FrameResult result;  // all but the image
+  Image8 rgb;
+  int jpeg_quality = 90;
+};
+// Encodes it: the result with its image and encode_ms, or an error. `rgb` stays.
+FrameResult encode_frame(EncodeJob& job);
+
+// What one event asks the shell to do: ZeroMQ routing ids with their messages, in order, and
+// frames to encode, each answered with on_encoded() when done.
 struct CoordinatorOutbox {
   std::vector<std::pair<std::string, CoordinatorMessage>> to_workers;
   std::vector<std::pair<std::string, FrameResult>> to_clients;
+  std::vector<EncodeJob> to_encode;
 };
 
 // The figures the statistics report about the coordinator itself.
 struct CoordinatorCounters {
   int64_t malformed = 0;  // requests and worker messages refused as malformed or inconsistent
   int64_t replans = 0;    // frames planned again (a lost worker, a lost transfer function)
-  int64_t frames = 0;     // frames planned
+  int64_t frames = 0;     // frames planned (each strip of a frame in strips is one)
+  int64_t expired = 0;    // requests dropped past their timeout
 };
 
 class CoordinatorCore {
@@ -71,6 +93,11 @@ class CoordinatorCore {
   CoordinatorOutbox on_worker(const std::string& worker, Result<WorkerMessage> message, double now);
   // Call at least every heartbeat_ms / 2.
   CoordinatorOutbox tick(double now);
+  // An EncodeJob is done; its image buffer comes back for the next frame.
+  void on_encoded(Image8 rgb);
+
+  // Frames encoding at once, beyond which no new frame starts (each holds its image).
+  static constexpr int kMaxEncoding = 2;
 
   int workers() const { return int(links_.size()); }
   const CoordinatorCounters& counters() const { return counters_; }
@@ -98,6 +125,15 @@ class CoordinatorCore {
     std::string session;  // the unit of fairness: the client's socket and its session id
     FrameRequest request;
     int attempts = 0;     // times it was planned again
+    double deadline_ms = 0;  // on the core's clock; 0: none
+    int strip = -1;          // of a frame in strips: the next strip to render (strips_)
+  };
+  struct Strips {  // the frame rendered in strips, between its turns
+    std::vector<PixelRect> windows;
+    Image8 rgb;
+    FrameStats stats;
+    ClusterStats cluster;
+    double started_ms = 0;
   };
   struct InFlight {  // the frame being rendered
     uint64_t frame_id = 0;
@@ -105,6 +141,7 @@ class CoordinatorCore {
     std::vector<std::string> workers;  // routing ids, index = worker in the plan
     FramePlan plan;
     TransferFunction tf;
+    RenderSettings settings;  // the request's, with the window of its strip
     std::vector<std::vector<uint16_t>> regions;  // each worker's region, half precision
     std::vector<bool> received;
     ClusterStats cluster;
@@ -116,13 +153,18 @@ class CoordinatorCore {
   void on_region(const std::string& id, RegionResult r, double now);
   void reap(double now);
   void replan();
-  void start_next(double now);
+  bool start_next(double now);
+  bool waits(const Pending& p);
+  int strips_for(const BrickedVolume& volume, const RenderSettings& s) const;
   void start_frame(Pending p, DatasetState& d, const TransferFunction& tf, double now);
   std::vector<std::string> usable_workers(const DatasetState& d);
   Result<Holdings> placement(const DatasetState& d, const std::vector<std::string>& workers);
   void send_plans(const DatasetState& d, bool placed);
   DatasetState* dataset(const std::string& id, std::string& why);
   void finish(double now);
+  void regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb) const;
+  void answer(const Pending& p, Image8& rgb, FrameStats stats, ClusterStats cluster,
+              double started_ms, double t0, double now);
   void fail_frame(ErrorCode code, const std::string& why);
   void reply_error(const std::string& client, uint64_t request_id, ErrorCode code,
                    const std::string& message);
@@ -136,9 +178,11 @@ class CoordinatorCore {
   std::map<std::string, uint64_t> served_;  // session -> turn it was last served
   uint64_t turns_ = 0;
   std::unique_ptr<InFlight> frame_;
+  std::unique_ptr<Strips> strips_;
   uint64_t registrations_ = 0;
   double last_beat_ = -1e300;
-  Image8 rgb_;  // the 8-bit frame, reused
+  Image8 rgb_;  // the 8-bit frame; its buffer comes back from the encoder, for the next frame
+  int encoding_ = 0;  // EncodeJobs not yet done
   CoordinatorCounters counters_;
   CoordinatorOutbox out_;
 };

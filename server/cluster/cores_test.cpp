@@ -62,10 +62,9 @@ struct Cluster {
   double now = 0;
 
   // Bricks of 16 voxels, not the auto edge: the tests need many bricks on every machine.
-  Cluster(const DataDir& data, int n, CoordinatorCoreOptions o = {})
+  Cluster(const DataDir& data, int n, CoordinatorCoreOptions o = {}, WorkerCoreOptions wo = {})
       : coordinator((o.data_dir = data.dir.string(), o.brick_edge = 16, o)) {
     for (int w = 0; w < n; ++w) {
-      WorkerCoreOptions wo;
       wo.data_dir = data.dir.string();
       wo.threads = 1;
       workers.push_back(std::make_unique<WorkerCore>(wo, endpoint(w)));
@@ -89,6 +88,11 @@ struct Cluster {
     }
     for (auto& [client, r] : out.to_clients)
       mail.push_back([this, bytes = encode(r)] { results.push_back(*decode_frame_result(bytes)); });
+    for (EncodeJob& job : out.to_encode)  // the shell's encoder thread
+      mail.push_back([this, job = std::move(job)]() mutable {
+        results.push_back(*decode_frame_result(encode(encode_frame(job))));
+        coordinator.on_encoded(std::move(job.rgb));
+      });
   }
 
   void from_worker(int w, WorkerOutbox out) {
@@ -115,8 +119,9 @@ struct Cluster {
   }
 
   void request(uint64_t id, const Camera& c, const RenderSettings& s, bool body = true,
-               const std::string& session = "s") {
+               const std::string& session = "s", double timeout_ms = 0) {
     FrameRequest r;
+    r.timeout_ms = timeout_ms;
     r.request_id = id;
     r.dataset = "vol";
     r.camera = c;
@@ -455,6 +460,120 @@ TEST(ClusterCores, TheFrameBoundCountsRaysAndTheDiagonal) {
   EXPECT_NEAR(frame_samples_bound(v, s), 1000 * (100 * std::sqrt(3.0) / 0.5 + 1), 1);
   s.resolution_level = 3;
   EXPECT_NEAR(frame_samples_bound(v, s), 1000 * ray_share(3) * (100 * std::sqrt(3.0) / 0.5 + 1), 1);
+}
+
+// A costly frame goes in strips of rows, one a turn: its picture is the single-process render,
+// and frames asked for after its first strip started come back before it, another session's
+// and its own session's alike.
+TEST(ClusterCores, ACostlyFrameGoesInStripsAndOthersTakeTurns) {
+  DataDir data("blobs:64");
+  CoordinatorCoreOptions o;
+  o.slice_pixels = 96 * 12;  // small() in 6 strips
+  for (Mode mode : {Mode::composite, Mode::mip}) {
+    Cluster cluster(data, 2, o);
+    RenderSettings s = small(), tiny = small();
+    s.mode = tiny.mode = mode;
+    tiny.width = 32, tiny.height = 24;
+    const Camera c = cameras(data.volume, 1)[0];
+    cluster.request(1, c, s, true, "a");
+    cluster.from_coordinator(cluster.coordinator.tick(cluster.now));  // its first strip starts
+    cluster.deliver();
+    cluster.request(2, c, tiny, true, "b");
+    cluster.request(3, c, tiny, true, "a");
+    cluster.run(3);
+    ASSERT_EQ(cluster.results.size(), 3u);
+    std::vector<uint64_t> order;
+    for (const FrameResult& r : cluster.results) order.push_back(r.request_id);
+    EXPECT_EQ(order, (std::vector<uint64_t>{2, 3, 1}));
+    expect_right(cluster.result(1), data.volume, c, s);
+    expect_right(cluster.result(2), data.volume, c, tiny);
+    EXPECT_EQ(cluster.coordinator.counters().frames, 6 + 2);
+    EXPECT_EQ(cluster.result(1).width, 96);
+    EXPECT_GT(cluster.result(1).stats.samples, 0);
+  }
+}
+
+// Strips and dynamic resolution do not mix (its upsampling reads across strips): TOO_LARGE.
+TEST(ClusterCores, AReducedFrameTooLargeForOnePieceIsRefused) {
+  DataDir data("blobs:32");
+  CoordinatorCoreOptions o;
+  o.slice_pixels = 1000;
+  Cluster cluster(data, 1, o);
+  RenderSettings s = small();
+  s.resolution_level = 2;
+  cluster.request(1, cameras(data.volume, 1)[0], s);
+  cluster.run(1);
+  ASSERT_TRUE(cluster.results.at(0).error);
+  EXPECT_EQ(cluster.results[0].error->code, ErrorCode::too_large);
+  EXPECT_NE(cluster.results[0].error->message.find("full density"), std::string::npos);
+}
+
+// A request past its timeout is dropped, DEADLINE_EXCEEDED, in flight, between its strips or
+// still queued; the next frame in strips is served whole.
+TEST(ClusterCores, RequestsPastTheirTimeoutAreDropped) {
+  DataDir data("blobs:64");
+  CoordinatorCoreOptions o;
+  o.slice_pixels = 96 * 12;
+  Cluster cluster(data, 2, o);
+  const Camera c = cameras(data.volume, 1)[0];
+  cluster.request(1, c, small(), true, "a", /*timeout_ms=*/12);  // strips outlast it
+  cluster.request(2, c, small(), true, "b", /*timeout_ms=*/1);   // never starts in time
+  cluster.run(2);
+  ASSERT_EQ(cluster.results.size(), 2u);
+  for (uint64_t id : {1, 2}) {
+    ASSERT_TRUE(cluster.result(id).error) << id;
+    EXPECT_EQ(cluster.result(id).error->code, ErrorCode::deadline_exceeded) << id;
+    EXPECT_NE(cluster.result(id).error->message.find("timeout"), std::string::npos);
+  }
+  EXPECT_EQ(cluster.coordinator.counters().expired, 2);
+  cluster.request(3, c, small(), true, "a");
+  cluster.run(3);
+  expect_right(cluster.result(3), data.volume, c, small());
+}
+
+// A new plan stops the projection under way: the coordinator dropped a costly frame at its
+// timeout, and the next frame is served without waiting for the old one's minutes of work.
+TEST(ClusterCores, ANewPlanStopsTheProjectionUnderWay) {
+  DataDir data("blobs:64");
+  CoordinatorCoreOptions o;
+  o.max_frame_samples = o.slice_samples = 1e15;
+  o.slice_pixels = int64_t(1) << 40;
+  Cluster cluster(data, 1, o);
+  const Camera c = cameras(data.volume, 1)[0];
+  RenderSettings costly = small();
+  costly.width = costly.height = 2048;
+  costly.step = 0.02f;  // some 10^10 samples: minutes on one thread
+  costly.ert = 1;
+  cluster.request(1, c, costly, true, "a", /*timeout_ms=*/50);
+  cluster.request(2, c, small(), true, "b");
+  cluster.run(2, kFrameTimeoutMs / 2);  // well before a worker would give up on its own
+  ASSERT_EQ(cluster.results.size(), 2u);
+  EXPECT_EQ(cluster.result(1).error->code, ErrorCode::deadline_exceeded);
+  expect_right(cluster.result(2), data.volume, c, small());
+}
+
+// Tile pieces go in batches of bounded size: a frame whose pieces for one worker come to more
+// than max_batch_bytes arrives in several, and is still right.
+TEST(ClusterCores, TilePiecesGoInBatchesOfBoundedSize) {
+  DataDir data("blobs:64");
+  WorkerCoreOptions wo;
+  wo.max_batch_bytes = 16 << 10;
+  Cluster cluster(data, 2, {}, wo);
+  int64_t batches = 0, largest = 0;
+  cluster.drop_peer = [&](const PeerMessage& m) {
+    if (const auto* b = std::get_if<TileBatch>(&m)) {
+      ++batches;
+      int64_t bytes = 0;
+      for (const TilePiece& p : b->pieces) bytes += int64_t(p.rgba.size() * 2);
+      if (b->pieces.size() > 1) largest = std::max(largest, bytes);
+    }
+    return false;
+  };
+  const Camera c = cameras(data.volume, 1)[0];
+  Image8 got = cluster.frame(1, c, small());
+  EXPECT_LE(max_channel_difference(single_process(data.volume, c, small()), got), 1);
+  EXPECT_GT(batches, 2 * 2);  // more than one a worker pair
+  EXPECT_LE(largest, wo.max_batch_bytes);
 }
 
 }  // namespace

@@ -118,17 +118,19 @@ double frame_samples_bound(const BrickedVolume& volume, const RenderSettings& s)
   return rays * (diagonal / step + 1);
 }
 
-std::vector<PixelRect> composition_regions(int width, int height, int workers) {
+std::vector<PixelRect> composition_regions(PixelRect a, int workers) {
   std::vector<PixelRect> r;
-  for (int w = 0; w < workers; ++w) r.push_back({0, height * w / workers, width, height * (w + 1) / workers});
+  const int64_t h = a.height();
+  for (int w = 0; w < workers; ++w)
+    r.push_back({a.x0, a.y0 + int(h * w / workers), a.x1, a.y0 + int(h * (w + 1) / workers)});
   return r;
 }
 
-FramePlan plan_frame(const Renderer::Footprints& fp, int width, int height,
+FramePlan plan_frame(const Renderer::Footprints& fp, PixelRect area,
                      BrickHistory& history, Holdings& holdings, double threshold) {
   const int bricks = int(fp.rect.size()), workers = holdings.workers;
   FramePlan plan;
-  plan.regions = composition_regions(width, height, workers);
+  plan.regions = composition_regions(area, workers);
   plan.front_to_back = fp.front_to_back;
   plan.rank.assign(bricks, -1);
   for (size_t i = 0; i < fp.front_to_back.size(); ++i) plan.rank[fp.front_to_back[i]] = int(i);
@@ -142,15 +144,15 @@ FramePlan plan_frame(const Renderer::Footprints& fp, int width, int height,
   history.level.resize(bricks, 0);
   auto measured = [&](int b) { return history.cost[b] > 0; };
   auto predicted = [&](int b) { return std::ldexp(history.cost[b], -plan.level[b]); };
-  auto area = [&](int b) { return double(fp.rect[b].width()) * fp.rect[b].height(); };
+  auto pixels = [&](int b) { return double(fp.rect[b].width()) * fp.rect[b].height(); };
   double measured_cost = 0, measured_area = 0;
   for (int b : fp.front_to_back)
-    if (measured(b)) measured_cost += predicted(b), measured_area += area(b);
+    if (measured(b)) measured_cost += predicted(b), measured_area += pixels(b);
   const double per_pixel = measured_area > 0 ? measured_cost / measured_area : 1;
   std::vector<BrickDemand> demand(bricks);
   for (int b : fp.front_to_back) {
     const PixelRect& r = fp.rect[b];
-    demand[b].cost = measured(b) ? predicted(b) : area(b) * per_pixel;
+    demand[b].cost = measured(b) ? predicted(b) : pixels(b) * per_pixel;
     for (int w = 0; w < workers; ++w)
       if (!intersect(r, plan.regions[w]).empty()) demand[b].compositors.push_back(w);
     demand[b].anywhere = plan.level[b] > 0;

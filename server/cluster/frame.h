@@ -17,8 +17,8 @@ namespace ra {
 // coordinator refuses a frame above its limit, so one request cannot hold the cluster for long.
 double frame_samples_bound(const BrickedVolume& volume, const RenderSettings& s);
 
-// The image partition for composition: one horizontal band of rows per worker.
-std::vector<PixelRect> composition_regions(int width, int height, int workers);
+// The image partition for composition: one horizontal band of `area`'s rows per worker.
+std::vector<PixelRect> composition_regions(PixelRect area, int workers);
 
 // What the coordinator decides for one frame.
 struct FramePlan {
@@ -47,7 +47,8 @@ struct BrickHistory {
 // `holdings` is updated with the planned transfers and evictions. Bricks sampled from a coarser
 // level move nowhere: every worker reads those from the brick store, and the one that read a
 // brick at this level last keeps it while the balance allows; `history` records the readers.
-FramePlan plan_frame(const Renderer::Footprints& footprints, int width, int height,
+// `area` is the part of the image rendered: all of it, or the strip of a frame in strips.
+FramePlan plan_frame(const Renderer::Footprints& footprints, PixelRect area,
                      BrickHistory& history, Holdings& holdings, double threshold);
 
 // A piece of a tile as it travels to a compositing worker: its non-empty part within one

@@ -31,7 +31,7 @@ struct Cluster {
                double threshold) {
     auto fp = coordinator.footprints(c, tf, s);
     RA_CHECK(fp.ok());
-    FramePlan plan = plan_frame(*fp, s.width, s.height, history, holdings, threshold);
+    FramePlan plan = plan_frame(*fp, {0, 0, s.width, s.height}, history, holdings, threshold);
     transfers += int(plan.assignment.transfers.size());
     const int n = int(workers.size());
     std::vector<std::vector<TilePiece>> inbox(n);
@@ -240,12 +240,12 @@ TEST(ClusterFrame, CostEstimatesFollowLevelsAndMeasuredTimePerPixel) {
   ASSERT_GT(coarse, 0) << "the far view samples no coarser level";
   Holdings h = *initial_placement(int(volume.bricks().size()), 2, 1.0);
   BrickHistory history{cost, {}, {}};
-  FramePlan plan = plan_frame(*fp, s.width, s.height, history, h, 0.5);
+  FramePlan plan = plan_frame(*fp, {0, 0, s.width, s.height}, history, h, 0.5);
   EXPECT_EQ(plan.level, fp->level);
   double work = plan.assignment.work[0] + plan.assignment.work[1];
   EXPECT_NEAR(work, predicted + unmeasured_area * predicted / predicted_area, 1e-6 * work);
   // The same view again: each coarse brick stays with the worker that has read it.
-  FramePlan again = plan_frame(*fp, s.width, s.height, history, h, 0.5);
+  FramePlan again = plan_frame(*fp, {0, 0, s.width, s.height}, history, h, 0.5);
   for (int b : fp->front_to_back)
     if (fp->level[b] > 0) {
       EXPECT_EQ(again.assignment.worker[b], plan.assignment.worker[b]) << b;

@@ -30,8 +30,10 @@ constexpr size_t kMaxFrameRequestBytes = 1 << 20;
 constexpr size_t kMaxMessageBytes = size_t(256) << 20;  // a 4K frame of half-float tiles fits
 constexpr size_t kMaxIdLength = 128;  // dataset, transfer function and session ids
 
-// How long a frame may take, at the coordinator and at each worker, before it is given up.
+// How long a frame (or one strip of a frame rendered in strips) may take, at the coordinator
+// and at each worker, before it is given up; a request's own timeout_ms is at most an hour.
 constexpr double kFrameTimeoutMs = 30000;
+constexpr double kMaxTimeoutMs = 3600e3;
 
 // render.proto's ErrorCode, number for number: one list for the cluster, the gateway and the
 // browser.
@@ -48,6 +50,7 @@ enum class ErrorCode {
   too_large = 9,
   rate_limited = 10,
   conflict = 11,
+  deadline_exceeded = 12,
 };
 std::string error_code_name(ErrorCode code);  // "ERROR_CODE_INVALID_REQUEST", as render.proto has it
 
@@ -75,6 +78,7 @@ struct FrameRequest {
   ImageFormat format = ImageFormat::jpeg;
   int jpeg_quality = 0;  // 1..100; 0: the coordinator's default
   std::string session;
+  double timeout_ms = 0;  // how long the client waits, from arrival; 0: no limit
 };
 
 // One worker's part of a cluster frame.
@@ -93,7 +97,7 @@ struct BrickFootprint {
 
 // The cluster's figures for a frame, beside the core's FrameStats.
 struct ClusterStats {
-  double plan_ms = 0, encode_ms = 0;
+  double plan_ms = 0, assemble_ms = 0, encode_ms = 0;
   std::vector<WorkerStats> workers;
   int64_t tile_bytes = 0, brick_bytes = 0;
   int bricks_moved = 0;

@@ -51,8 +51,12 @@ WorkerOutbox WorkerCore::on_coordinator(Result<CoordinatorMessage> message, doub
     id_ = w->worker;
     log(kName, "info", -1, id_, "registered, tiles at " + endpoint_);
   } else if (auto* plan = std::get_if<WorkerPlan>(&*message)) {
-    if (projecting() && frame_->launched) next_plan_ = std::move(*plan);  // see step()
-    else start_frame(std::move(*plan), now);
+    if (projecting() && frame_->launched) {  // see step()
+      frame_->cancel = true;  // the coordinator has moved on
+      next_plan_ = std::move(*plan);
+    } else {
+      start_frame(std::move(*plan), now);
+    }
   }
   return take_outbox(now);
 }
@@ -261,15 +265,17 @@ void WorkerCore::launch_if_ready(double now) {
   BrickedVolume* v = f.dataset->volume.get();
   f.projection = std::async(std::launch::async, [r, v, camera = f.plan.camera, tf = f.tf,
                                                  s = f.settings, loads = std::move(f.loads),
-                                                 projects = f.plan.projects, tiles = &f.tiles]() {
+                                                 projects = f.plan.projects, tiles = &f.tiles,
+                                                 cancel = &f.cancel]() {
     for (auto [level, b] : loads)
       if (Status st = v->level(level).load(b); !st.ok()) return Result<FrameStats>(st);
-    return r->project(camera, tf, s, projects, *tiles);
+    return r->project(camera, tf, s, projects, *tiles, cancel);
   });
   f.launched = true;
 }
 
-// Every worker gets one batch from us, its pieces and the `last` mark (none may be empty).
+// Every worker gets its pieces from us in batches of at most max_batch_bytes, the final one
+// (which may be empty) with the `last` mark.
 void WorkerCore::send_tiles(double now) {
   Frame& f = *frame_;
   auto stats = f.projection.get();
@@ -282,16 +288,26 @@ void WorkerCore::send_tiles(double now) {
   f.stats = *stats;
   const int n = int(f.plan.regions.size());
   std::vector<TileBatch> batches(static_cast<size_t>(n));
-  for (int w = 0; w < n; ++w) batches[w] = {f.plan.frame_id, f.plan.worker, {}, true};
+  std::vector<int64_t> bytes(static_cast<size_t>(n), 0);
+  for (int w = 0; w < n; ++w) batches[w] = {f.plan.frame_id, f.plan.worker, {}, false};
   for (const BrickTile& t : f.tiles) {
     std::vector<TilePiece> pieces = split_tile(t, f.layout.regions, f.settings.mode);
-    for (int w = 0; w < n; ++w)
-      if (!pieces[w].rgba.empty()) {
-        if (w != f.plan.worker) f.tile_bytes += int64_t(pieces[w].rgba.size() * 2);
-        batches[w].pieces.push_back(std::move(pieces[w]));
+    for (int w = 0; w < n; ++w) {
+      const int64_t size = int64_t(pieces[w].rgba.size() * 2);
+      if (size == 0) continue;
+      if (w != f.plan.worker) f.tile_bytes += size;
+      if (bytes[w] > 0 && bytes[w] + size > o_.max_batch_bytes) {
+        out_.to_peers.emplace_back(f.plan.tile_endpoints[w], std::exchange(batches[w], {f.plan.frame_id, f.plan.worker, {}, false}));
+        bytes[w] = 0;
       }
+      bytes[w] += size;
+      batches[w].pieces.push_back(std::move(pieces[w]));
+    }
   }
-  for (int w = 0; w < n; ++w) out_.to_peers.emplace_back(f.plan.tile_endpoints[w], std::move(batches[w]));
+  for (int w = 0; w < n; ++w) {
+    batches[w].last = true;
+    out_.to_peers.emplace_back(f.plan.tile_endpoints[w], std::move(batches[w]));
+  }
 }
 
 void WorkerCore::send_region() {

@@ -9,15 +9,16 @@
 //                hold them; evictions and a fresh placement drop what is no longer ours
 //   step         once the awaited bricks are here (or kAwaitMs has passed: they are read from
 //                the dataset file instead), the projection runs on its own thread with the
-//                brick reads it needs, so heartbeats go on; when it ends, every worker gets one
-//                TileBatch of the pieces in its region, marked last
+//                brick reads it needs, so heartbeats go on; when it ends, every worker gets the
+//                pieces in its region in TileBatches of bounded size, the final one marked last
 //   peer         pieces for this worker's region are kept; pieces and bricks that come before
 //                their plan wait for it (a bounded number of frames)
 //   step         once every worker's last batch is here the region is composited and sent
-// A plan that arrives while a projection runs waits for it to end (it may evict the bricks that
-// projection reads); a frame that has not ended after kFrameTimeoutMs fails.
+// A plan that arrives while a projection runs stops it and waits for it to end (it may evict the
+// bricks that projection reads); a frame that has not ended after kFrameTimeoutMs fails.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <future>
 #include <map>
@@ -41,6 +42,9 @@ struct WorkerCoreOptions {
   int64_t memory_budget_bytes = 0; // advertised; 0: unlimited
   int heartbeat_ms = 250;
   int liveness = 4;  // intervals of silence before the coordinator counts as gone
+  // Tile pieces for one worker go in batches of at most this many bytes (a piece larger than it
+  // goes alone), well under kMaxMessageBytes, which a receiver refuses beyond.
+  int64_t max_batch_bytes = int64_t(64) << 20;
 };
 
 // What one event asks the shell to send, in order.
@@ -87,10 +91,13 @@ class WorkerCore {
     Dataset* dataset = nullptr;
     std::set<int> awaiting;                  // bricks to project that another worker is sending
     std::vector<std::pair<int, int>> loads;  // (level, brick) to read from the dataset's files
-    // The projection writes into `tiles`, so they are declared first: the future's destructor
-    // waits for the projection before the tiles are freed.
+    // The projection writes into `tiles` and reads `cancel`, so they are declared first: the
+    // future's destructor waits for the projection before they are freed. A frame that goes
+    // (failed, replaced by a new plan, the coordinator gone) tells its projection to stop first.
     std::vector<BrickTile> tiles;
+    std::atomic<bool> cancel{false};
     std::future<Result<FrameStats>> projection;
+    ~Frame() { cancel = true; }
     bool launched = false, projected = false;
     FrameStats stats;
     std::vector<TilePiece> pieces;  // for this worker's region

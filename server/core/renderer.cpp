@@ -64,6 +64,9 @@ Status validate(const RenderSettings& s) {
   if (s.tile_size < 1 || s.tile_size > 1024) return Status::error("tile size must be 1..1024");
   if (!finite(s.clip.normal) || !std::isfinite(s.clip.offset))
     return Status::error("clip plane normal and offset must be finite numbers");
+  if (s.window != PixelRect{} && (s.window.empty() || !contains({0, 0, s.width, s.height}, s.window)))
+    return Status::error("the window must be a non-empty rectangle inside the " +
+                         std::to_string(s.width) + "x" + std::to_string(s.height) + " image");
   return {};
 }
 
@@ -81,9 +84,18 @@ struct Renderer::Frame {
   std::vector<uint8_t> visible;  // per brick: may contribute under this transfer function
   int threads = 1;
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
-  const Ray* rays = nullptr;      // every pixel's ray, made once: it meets many bricks
+  PixelRect window;               // what is rendered: the settings' window, or the whole image
+  const Ray* rays = nullptr;      // every window pixel's ray, made once: it meets many bricks
+  const std::atomic<bool>* cancel = nullptr;  // set: stop (project() only)
+  bool cancelled() const { return cancel && cancel->load(std::memory_order_relaxed); }
 
-  Frame(const RenderSettings& settings, const Camera& c) : s(settings), view(c, s.width, s.height) {}
+  Frame(const RenderSettings& settings, const Camera& c)
+      : s(settings), view(c, s.width, s.height),
+        window(s.window == PixelRect{} ? PixelRect{0, 0, s.width, s.height} : s.window) {}
+
+  const Ray& ray_at(int x, int y) const {
+    return rays[size_t(y - window.y0) * window.width() + (x - window.x0)];
+  }
 
   Ray ray(int x, int y) const {
     Vec3 o, d;
@@ -332,7 +344,7 @@ PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc
   const int w = r.x1 - r.x0, h = r.y1 - r.y0;
   PacketCount count;
   Packet p;
-  for (int by = 0; by < h; by += 4)
+  for (int by = 0; by < h && !f.cancelled(); by += 4)
     for (int bx = 0; bx < w; bx += 4) {
       bool any = false;
       for (int l = 0; l < kPacketWidth; ++l) {
@@ -342,7 +354,7 @@ PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc
         size_t pixel = size_t(r.y0 + y) * f.s.width + r.x0 + x;
         const Rgba& a = acc[size_t(y) * stride + x];
         if (!f.cast[pixel] || a.a >= k.ert) continue;
-        const Ray& ray = f.rays[pixel];
+        const Ray& ray = f.ray_at(r.x0 + x, r.y0 + y);
         float t0, t1;
         brick_interval(volume_, brick, ray, t0, t1);
         SampleRange range = sample_range(t0, t1, ray, k.inv_step);
@@ -394,7 +406,8 @@ void Renderer::update_occupancy(int level, const SampleTable& table, bool skip_e
 }
 
 // Screen footprint of each brick that may contribute: the box around its projected corners, or
-// the whole screen when a corner is behind the eye. Empty for hidden and culled bricks.
+// the whole screen when a corner is behind the eye, within the window. Empty for hidden and
+// culled bricks.
 void Renderer::find_footprints(const Frame& f) {
   const auto& bricks = volume_.bricks();
   const int W = f.s.width, H = f.s.height;
@@ -422,6 +435,7 @@ void Renderer::find_footprints(const Frame& f) {
       r = {std::max(0, clampf(std::floor(x0), W) - 1), std::max(0, clampf(std::floor(y0), H) - 1),
            std::min(W, clampf(std::ceil(x1), W) + 2), std::min(H, clampf(std::ceil(y1), H) + 2)};
     }
+    r = intersect(r, f.window);
     if (r.empty()) r = {};
   }
 }
@@ -500,6 +514,7 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
     ThreadTally& t = tally[omp_get_thread_num()];
     for (size_t n; (n = next.fetch_add(1, std::memory_order_relaxed)) < queue.size();) {
       auto t0 = Clock::now();
+      if (f.cancelled()) break;
       int b = queue[n];
       BrickTile& tile = tiles_[b];
       const PixelRect& r = tile.rect;
@@ -514,10 +529,10 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
         const int l = f.level[b];
         const BrickSampler<T> sampler(*f.volume[l], f.volume[l]->bricks()[b]);
         const KernelParams& k = f.k[l];
-        for (int y = r.y0; y < r.y1; ++y)
+        for (int y = r.y0; y < r.y1 && !f.cancelled(); ++y)
           for (int x = r.x0; x < r.x1; ++x) {
             if (!f.cast[size_t(y) * W + x]) continue;
-            const Ray& ray = f.rays[size_t(y) * W + x];
+            const Ray& ray = f.ray_at(x, y);
             float t0r, t1r;
             brick_interval(volume_, bricks[b], ray, t0r, t1r);
             SampleRange range = sample_range(t0r, t1r, ray, k.inv_step);
@@ -674,6 +689,7 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   if (rays && (packets || s.partition == Partition::object_blocked)) {
     // A pixel's ray meets many bricks: make it once, and only where the footprints of the
     // frame's bricks (all that may show something, or a worker's share) cover the screen.
+    const PixelRect& w = f.window;
     std::vector<int> lo(s.height, s.width), hi(s.height, 0);
     auto cover = [&](const PixelRect& r) {
       for (int y = r.y0; y < r.y1; ++y) lo[y] = std::min(lo[y], r.x0), hi[y] = std::max(hi[y], r.x1);
@@ -684,12 +700,13 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
     } else {
       for (const PixelRect& r : footprints_) cover(r);
     }
-    rays_.resize(size_t(s.width) * s.height);
-#pragma omp parallel for num_threads(f.threads) schedule(static)
-    for (int y = 0; y < s.height; ++y)
-      for (int x = lo[y]; x < hi[y]; ++x)
-        if (cast_[size_t(y) * s.width + x]) rays_[size_t(y) * s.width + x] = f.ray(x, y);
+    rays_.resize(size_t(w.width()) * w.height());
     f.rays = rays_.data();
+#pragma omp parallel for num_threads(f.threads) schedule(static)
+    for (int y = w.y0; y < w.y1; ++y)
+      for (int x = lo[y]; x < hi[y]; ++x)
+        if (cast_[size_t(y) * s.width + x])
+          rays_[size_t(y - w.y0) * w.width() + (x - w.x0)] = f.ray(x, y);
   }
   return {};
 }
@@ -731,6 +748,8 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
     if (!f.volume[f.level[b.id]]->resident(b.id))
       return Status::error("a whole frame needs every brick loaded; brick " +
                            std::to_string(b.id) + " is not");
+  if (s.window != PixelRect{} && s.partition != Partition::object_blocked)
+    return Status::error("a window is rendered by the object partition only");
   image.reshape(s.width, s.height);  // every pixel is written below
   if (s.partition == Partition::object_blocked) {
     std::vector<int> all(volume_.bricks().size());
@@ -776,7 +795,8 @@ Result<Renderer::Footprints> Renderer::footprints(const Camera& camera,
 
 Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunction& tf,
                                      const RenderSettings& s, const std::vector<int>& bricks,
-                                     std::vector<BrickTile>& tiles) {
+                                     std::vector<BrickTile>& tiles,
+                                     const std::atomic<bool>* cancel) {
   auto start = Clock::now();
   Frame f(s, camera);
   FrameStats stats;
@@ -788,7 +808,9 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
       return Status::error("brick " + std::to_string(b) + " of level " + std::to_string(f.level[b]) +
                            " is not loaded");
   }
+  f.cancel = cancel;
   with_kernel(f, [&]<class T, bool Shade, Mode M>() { project_queue<T, Shade, M>(f, bricks, stats); });
+  if (f.cancelled()) return Status::error("the projection was cancelled");
   tiles.clear();
   for (int b : bricks)
     if (!footprints_[b].empty() && tiles_[b].samples > 0) {

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <algorithm>
+#include <atomic>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -25,6 +26,15 @@ enum class Partition {
 const char* partition_name(Partition p);
 bool parse_partition(const std::string& name, Partition& p);
 
+// A screen rectangle in pixels, half-open.
+struct PixelRect {
+  int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+  bool empty() const { return x0 >= x1 || y0 >= y1; }
+  int width() const { return x1 - x0; }
+  int height() const { return y1 - y0; }
+  bool operator==(const PixelRect&) const = default;
+};
+
 struct RenderSettings {
   int width = 800, height = 600;
   float step = 1;          // sample distance in voxels (of the smallest spacing)
@@ -45,6 +55,10 @@ struct RenderSettings {
   // and bytes where rays are farther apart than voxels, at a small cost in detail. Off: the
   // exact image.
   bool multiresolution = false;
+  // The part of the image the object partition renders, inside it; {} (all zero): the whole
+  // image. A cluster renders a costly frame as a sequence of windows, each a strip of rows, so
+  // other requests take turns between them. The pixels inside are those of the whole frame.
+  PixelRect window;
 };
 
 // What validate(RenderSettings) accepts; `rendasunder-render --print-defaults` tells the gateway
@@ -69,13 +83,6 @@ struct FrameStats {
   std::vector<double> brick_cost_ns;  // measured cost of each brick this frame
 };
 
-// A screen rectangle in pixels, half-open.
-struct PixelRect {
-  int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
-  bool empty() const { return x0 >= x1 || y0 >= y1; }
-  int width() const { return x1 - x0; }
-  int height() const { return y1 - y0; }
-};
 inline bool contains(const PixelRect& outer, const PixelRect& r) {
   return r.x0 >= outer.x0 && r.y0 >= outer.y0 && r.x1 <= outer.x1 && r.y1 <= outer.y1;
 }
@@ -120,9 +127,12 @@ class Renderer {
   Result<Footprints> footprints(const Camera& camera, const TransferFunction& tf,
                                 const RenderSettings& s);
   // The projection step for `bricks` only: one tile for each that took a sample.
+  // `cancel`, when given and set (from another thread), ends it within a few rows of packets,
+  // with an error.
   Result<FrameStats> project(const Camera& camera, const TransferFunction& tf,
                              const RenderSettings& s, const std::vector<int>& bricks,
-                             std::vector<BrickTile>& tiles);
+                             std::vector<BrickTile>& tiles,
+                             const std::atomic<bool>* cancel = nullptr);
   // The last step, on the assembled frame: MIP colouring and dynamic-resolution upsampling.
   void finish(const TransferFunction& tf, const RenderSettings& s, ImageRGBA& image) const;
   // The level each brick is sampled from (all 0 without multiresolution): a cluster worker
@@ -160,7 +170,7 @@ class Renderer {
   std::vector<BrickTile> tiles_;    // one per brick, reused across frames
   std::vector<PixelRect> footprints_;  // this frame's screen footprint of each brick
   std::vector<uint8_t> cast_;       // dynamic-resolution ray mask
-  std::vector<Ray> rays_;           // per-pixel rays of the object partition
+  std::vector<Ray> rays_;           // per-pixel rays of the object partition, over the window
   // Per resolution level, what the packet kernel reads.
   struct LevelState {
     std::vector<uint16_t> half_table;  // the level's sample table in half precision

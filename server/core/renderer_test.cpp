@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
+#include <numeric>
 #include <cstdlib>
 #include <random>
 
@@ -598,6 +600,94 @@ TEST(Renderer, PacketsMatchTheScalarKernel) {
           else EXPECT_NEAR(packet_total, double(without.samples), 0.002 * double(without.samples));
         }
   }
+}
+
+// A frame rendered window by window, strips of rows as a cluster renders a costly one, has the
+// whole frame's pixels inside each window and nothing outside it. (At full density only:
+// dynamic resolution's upsampling reads rays across a window's edges.)
+TEST(Renderer, WindowsHoldTheWholeFramesPixels) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  const TransferFunction tf = blob_tf();
+  for (const Camera& c : random_cameras(6))
+    for (Mode mode : {Mode::composite, Mode::mip}) {
+      RenderSettings s;
+      s.width = 70;
+      s.height = 53;
+      s.shading = mode == Mode::composite;
+      s.mode = mode;
+      s.partition = Partition::object_blocked;
+      Renderer whole_r(b);
+      ImageRGBA whole;
+      ASSERT_TRUE(whole_r.render(c, tf, s, whole).ok());
+      int64_t samples = 0;
+      for (PixelRect w : {PixelRect{0, 0, 70, 17}, PixelRect{0, 17, 70, 35}, PixelRect{0, 35, 70, 53},
+                          PixelRect{13, 5, 41, 30}}) {
+        s.window = w;
+        Renderer r(b);
+        ImageRGBA part;
+        auto st = r.render(c, tf, s, part);
+        ASSERT_TRUE(st.ok()) << st.message();
+        if (w.x0 == 0) samples += st->samples;
+        float inside = 0, outside = 0;
+        for (int y = 0; y < s.height; ++y)
+          for (int x = 0; x < s.width; ++x) {
+            const Rgba &p = part.at(x, y), &q = whole.at(x, y);
+            if (contains(w, {x, y, x + 1, y + 1}))
+              inside = std::max({inside, std::abs(p.r - q.r), std::abs(p.a - q.a)});
+            else
+              outside = std::max(outside, p.a);
+          }
+        EXPECT_LE(inside, 1e-6f) << "window " << w.y0 << ".." << w.y1 << " mode " << int(mode);
+        EXPECT_EQ(outside, 0);
+      }
+      s.window = {};
+      FrameStats all;
+      (void)test::render8(b, c, tf, s, &all);
+      EXPECT_EQ(samples, all.samples);  // the strips together take the frame's samples
+    }
+}
+
+TEST(Renderer, RejectsWindowsOutsideTheImage) {
+  auto v = make_synthetic("blobs:32");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  Renderer r(b);
+  ImageRGBA im;
+  RenderSettings s;
+  s.width = 40;
+  s.height = 30;
+  for (PixelRect w : {PixelRect{0, 0, 41, 30}, PixelRect{0, -1, 40, 30}, PixelRect{5, 5, 5, 9},
+                      PixelRect{0, 20, 40, 10}}) {
+    s.window = w;
+    auto st = r.render(random_cameras(1)[0], blob_tf(), s, im);
+    ASSERT_FALSE(st.ok());
+    EXPECT_NE(st.message().find("window"), std::string::npos) << st.message();
+  }
+  s.window = {0, 0, 40, 10};
+  s.partition = Partition::image_tiled;
+  EXPECT_FALSE(r.render(random_cameras(1)[0], blob_tf(), s, im).ok());
+}
+
+// A projection told to stop ends with an error, before its bricks are done.
+TEST(Renderer, CancelledProjectionEnds) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  Renderer r(b);
+  RenderSettings s;
+  std::vector<int> all(b.bricks().size());
+  std::iota(all.begin(), all.end(), 0);
+  std::vector<BrickTile> tiles;
+  std::atomic<bool> cancel{false};
+  auto st = r.project(random_cameras(1)[0], blob_tf(), s, all, tiles, &cancel);
+  ASSERT_TRUE(st.ok());
+  EXPECT_GT(st->samples, 0);
+  cancel = true;
+  st = r.project(random_cameras(1)[0], blob_tf(), s, all, tiles, &cancel);
+  ASSERT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("cancelled"), std::string::npos);
 }
 
 }  // namespace

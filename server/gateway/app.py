@@ -17,7 +17,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from .body_limit import BodyLimit
 from .cluster import Cluster
 from .config import Config
-from .deps import authorised
+from .deps import token_refusal
 from .errors import ApiError, invalid
 from .ingestions import Ingestions
 from .jobs import Jobs
@@ -88,9 +88,11 @@ def create_app(config: Config | None = None, cluster: Cluster | None = None) -> 
     @app.middleware("http")
     async def require_token(request: Request, call_next):
         p = request.url.path
-        if (p.startswith(API) or p == "/metrics") and not authorised(config, request):
-            return error_response(ApiError(render.ERROR_CODE_UNAUTHORIZED,
-                                           "a valid bearer token is required"))
+        # The API and /metrics need the token; /readyz adds the operators' detail with it.
+        if p.startswith(API) or p in ("/metrics", "/readyz"):
+            why = token_refusal(config, request, required=p != "/readyz")
+            if why:
+                return error_response(ApiError(render.ERROR_CODE_UNAUTHORIZED, why))
         return await call_next(request)
 
     app.add_middleware(BodyLimit, max_bytes=config.max_body_bytes)

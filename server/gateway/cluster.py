@@ -91,17 +91,19 @@ class Cluster:
                      tf: TransferFunction, *, png: bool = False, quality: int = 0,
                      session: str = "", timeout_s: float | None = None) -> Frame:
         """One frame from the cluster, or an ApiError (UNAVAILABLE when the cluster is down)."""
+        timeout_s = timeout_s or self.timeout_s
         for attempt in range(2):
             key = (tf.id, tf.version)
+            # The cluster drops the frame when this gateway stops waiting for it.
             request = render.FrameRequest(
                 request_id=self._new_id(), dataset=dataset, camera=camera, settings=settings,
                 format=render.IMAGE_FORMAT_PNG if png else render.IMAGE_FORMAT_JPEG,
-                jpeg_quality=quality, session=session)
+                jpeg_quality=quality, session=session, timeout_ms=timeout_s * 1e3)
             request.transfer_function.id = tf.id
             request.transfer_function.version = tf.version
             if key not in self._sent_tfs:
                 request.transfer_function.body.CopyFrom(tf.body)
-            result, ms = await self._exchange(request, timeout_s or self.timeout_s)
+            result, ms = await self._exchange(request, timeout_s)
             if result.HasField("error"):
                 if (result.error.code == render.ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION and attempt == 0):
                     self._sent_tfs.pop(key)

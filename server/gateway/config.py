@@ -45,6 +45,16 @@ class Config:
     # frame at a time, so a second only hides the network round trip, and costs a frame time of
     # latency (bench/gateway.py measures both): 1 unless the link to the cluster is slow.
     in_flight_per_session: int = 1
+    # Offline render jobs (jobs.py). Frames and pixels are priced when a job is asked for; bytes
+    # are counted as it writes, a ZIP of its frames reserved before it is made.
+    job_max_frames: int = 100_000                   # RENDASUNDER_JOB_MAX_FRAMES
+    # RENDASUNDER_JOB_MAX_PIXELS: frames x width x height, ~4,800 frames at 1920x1080.
+    job_max_pixels: int = 10_000_000_000
+    job_max_bytes: int = 16 << 30                   # RENDASUNDER_JOB_MAX_BYTES: frames, ZIP, MP4
+    jobs_quota_bytes: int = 64 << 30                # RENDASUNDER_JOBS_QUOTA: the jobs directory
+    max_jobs: int = 200                             # RENDASUNDER_MAX_JOBS: stored, finished or not
+    max_queued_jobs: int = 16                       # RENDASUNDER_MAX_QUEUED_JOBS: queued or running
+    job_retention_s: float = 7 * 86400.0            # RENDASUNDER_JOB_RETENTION_S: finished jobs kept
 
     @property
     def render_binary(self) -> Path:
@@ -72,6 +82,16 @@ class Config:
         c.max_body_bytes = int(_env("MAX_BODY_BYTES", str(c.max_body_bytes)))
         c.max_sessions = int(_env("MAX_SESSIONS", str(c.max_sessions)))
         c.in_flight_per_session = int(_env("IN_FLIGHT", str(c.in_flight_per_session)))
+        c.job_max_frames = int(_env("JOB_MAX_FRAMES", str(c.job_max_frames)))
+        c.job_max_pixels = int(_env("JOB_MAX_PIXELS", str(c.job_max_pixels)))
+        c.job_max_bytes = int(_env("JOB_MAX_BYTES", str(c.job_max_bytes)))
+        c.jobs_quota_bytes = int(_env("JOBS_QUOTA", str(c.jobs_quota_bytes)))
+        c.max_jobs = int(_env("MAX_JOBS", str(c.max_jobs)))
+        c.max_queued_jobs = int(_env("MAX_QUEUED_JOBS", str(c.max_queued_jobs)))
+        c.job_retention_s = float(_env("JOB_RETENTION_S", str(c.job_retention_s)))
+        if min(c.job_max_frames, c.job_max_pixels, c.job_max_bytes, c.jobs_quota_bytes,
+               c.max_jobs, c.max_queued_jobs, c.job_retention_s) <= 0:
+            raise ValueError("the RENDASUNDER_JOB* and RENDASUNDER_MAX_*JOBS limits must be positive")
         if c.in_flight_per_session not in (1, 2):
             raise ValueError("RENDASUNDER_IN_FLIGHT must be 1 or 2")
         return c

@@ -70,11 +70,46 @@ def same_site(config: Config, connection: HTTPConnection) -> bool:
     return origin in own or origin in config.cors_origins
 
 
-def authorised(config: Config, connection: HTTPConnection) -> bool:
-    """The bearer token, from the Authorization header or (for browsers' WebSockets, which cannot
-    set headers) the `token` query parameter; anyone when no token is configured."""
-    if not config.token:
-        return True
+def bearer(connection: HTTPConnection) -> str | None:
+    """The token in the Authorization header (`Bearer ...`), or None."""
     given = connection.headers.get("authorization", "")
-    given = given[7:] if given.lower().startswith("bearer ") else connection.query_params.get("token", "")
-    return hmac.compare_digest(given.encode(), config.token.encode())
+    return given[7:] if given.lower().startswith("bearer ") else None
+
+
+def valid(config: Config, given: str | None) -> bool:
+    """Whether `given` is the configured token. The comparison takes the same time wherever the
+    two differ, so the answer's timing does not spell the token out byte by byte."""
+    return given is not None and hmac.compare_digest(given.encode(), config.token.encode())
+
+
+def authenticated(config: Config, connection: HTTPConnection) -> bool:
+    """Whether the caller showed the configured token in the Authorization header: never when no
+    token is configured, since then nobody has (where `authorised` lets everyone in)."""
+    return bool(config.token) and valid(config, bearer(connection))
+
+
+def token_refusal(config: Config, connection: HTTPConnection, *, required=True) -> str | None:
+    """Why a request is refused, or None to let it in; anyone gets in when no token is configured.
+    The token goes in the Authorization header; only a WebSocket may carry it as `?token=`, since
+    browsers cannot set headers there. Anywhere else a URL with the token ends up in access logs,
+    browser history and Referer headers, so it is refused even beside a good header, for the
+    client to learn the right way at once. `required=False`: a route the token only adds to
+    (/readyz) refuses it in the query but lets in a request without it."""
+    if not config.token:
+        return None
+    if connection.scope["type"] == "websocket":
+        given = bearer(connection)
+        if valid(config, given if given is not None else connection.query_params.get("token")):
+            return None
+        return "a valid bearer token is required"
+    if "token" in connection.query_params:
+        return ("the token goes in the Authorization: Bearer header, not in the query string "
+                "(?token= is accepted only on /ws)")
+    if required and not valid(config, bearer(connection)):
+        return "a valid bearer token is required in the Authorization: Bearer header"
+    return None
+
+
+def authorised(config: Config, connection: HTTPConnection) -> bool:
+    """Whether a request that needs the token may come in: the token check as a yes or no."""
+    return token_refusal(config, connection) is None

@@ -39,6 +39,7 @@ CREATE TABLE IF NOT EXISTS jobs (
 
 MAX_NAME = 200
 MAX_PATHS = 1000  # saved flight paths
+_UNFINISHED = "('queued', 'running')"  # the statuses of a job that the runner still has to do
 
 
 def check_name(name) -> str:
@@ -111,10 +112,20 @@ class Store:
 
     # -- jobs ------------------------------------------------------------------------------------
 
-    def create_job(self, spec: dict, total: int) -> dict:
+    def create_job(self, spec: dict, total: int, max_jobs: int, max_queued: int) -> dict:
         jid = uuid.uuid4().hex
-        self._rows("INSERT INTO jobs (id, spec, status, total, created) VALUES (?, ?, 'queued', ?, ?)",
-                   jid, json.dumps(spec), total, time.time())
+        # One statement counts and inserts, so concurrent requests cannot pass the limits together.
+        self._rows("INSERT INTO jobs (id, spec, status, total, created) "
+                   "SELECT ?, ?, 'queued', ?, ? WHERE (SELECT COUNT(*) FROM jobs) < ? AND "
+                   f"(SELECT COUNT(*) FROM jobs WHERE status IN {_UNFINISHED}) < ?",
+                   jid, json.dumps(spec), total, time.time(), max_jobs, max_queued)
+        if not self._rows("SELECT 1 FROM jobs WHERE id = ?", jid):
+            if len(self.unfinished_jobs()) >= max_queued:
+                raise ApiError(render.ERROR_CODE_RATE_LIMITED,
+                               f"{max_queued} render jobs are queued or running, the most there "
+                               "may be: try again when one has finished")
+            raise conflict(f"{max_jobs} render jobs are stored, the most there may be: "
+                           "delete one to start another")
         return self.get_job(jid)
 
     def get_job(self, jid: str) -> dict:
@@ -126,15 +137,39 @@ class Store:
     def list_jobs(self) -> list[dict]:
         return [self._job(r) for r in self._rows("SELECT * FROM jobs ORDER BY created")]
 
+    def job_statuses(self) -> dict[str, str]:
+        return {r["id"]: r["status"] for r in self._rows("SELECT id, status FROM jobs")}
+
     def update_job(self, jid: str, **fields) -> None:
         if fields.get("status") in ("done", "failed", "cancelled"):
             fields["finished"] = time.time()
         sets = ", ".join(f"{k} = ?" for k in fields)
         self._rows(f"UPDATE jobs SET {sets} WHERE id = ?", *fields.values(), jid)
 
+    def finish_job(self, jid: str, status: str, error: str | None = None) -> bool:
+        """Marks a queued or running job done, failed or cancelled; False if it had already
+        finished (a job cancelled while it failed stays cancelled) or is gone."""
+        with self._lock:
+            cur = self._db.execute(f"UPDATE jobs SET status = ?, error = ?, finished = ? "
+                                   f"WHERE id = ? AND status IN {_UNFINISHED}",
+                                   (status, error, time.time(), jid))
+            return cur.rowcount == 1
+
+    def delete_job(self, jid: str) -> None:
+        self._rows("DELETE FROM jobs WHERE id = ?", jid)
+
     def unfinished_jobs(self) -> list[dict]:
-        return [self._job(r) for r in
-                self._rows("SELECT * FROM jobs WHERE status IN ('queued', 'running') ORDER BY created")]
+        return [self._job(r) for r in self._rows(
+            f"SELECT * FROM jobs WHERE status IN {_UNFINISHED} ORDER BY created")]
+
+    def next_job(self) -> dict | None:
+        """The oldest queued or running job: the one to render next."""
+        rows = self._rows(f"SELECT * FROM jobs WHERE status IN {_UNFINISHED} ORDER BY created LIMIT 1")
+        return self._job(rows[0]) if rows else None
+
+    def jobs_finished_before(self, t: float) -> list[str]:
+        return [r["id"] for r in self._rows(
+            f"SELECT id FROM jobs WHERE status NOT IN {_UNFINISHED} AND finished < ?", t)]
 
     @staticmethod
     def _job(r: sqlite3.Row) -> dict:

@@ -3,6 +3,7 @@ rendasunder-cluster, frames requested by rendasunder-render --coordinator, compa
 single-process render of the same inputs."""
 
 import json
+import struct
 import os
 import random
 import re
@@ -283,6 +284,23 @@ def test_stats_carry_the_cluster_figures(cluster, tmp_path):
         assert key in line
     assert len(line["workers"]) == 3
     assert (tmp_path / "s.jpg").read_bytes()[:2] == b"\xff\xd8"
+
+
+def test_a_large_png_is_encoded_off_the_coordinators_loop(tmp_path):
+    # Before: a 4096x4096 PNG (some 4 s of zlib here) was compressed inside the coordinator's
+    # message loop; its workers heard nothing for longer than their liveness, reconnected and
+    # dropped their caches. Now it is encoded on a thread of its own.
+    c = Cluster(tmp_path, workers=2)
+    try:
+        r = c.render(tmp_path / "big.png", "--size", "4096x4096", "--step", "2", "--stats")
+        assert json.loads(r.stdout.splitlines()[-1])["encode_ms"] > 0
+        assert (tmp_path / "big.png").read_bytes()[16:24] == struct.pack(">II", 4096, 4096)
+        time.sleep(0.5)
+        log = Path(c.log.name).read_text()
+        assert log.count("worker joined") == 2, log
+        assert "silent" not in log
+    finally:
+        c.stop()
 
 
 def test_replication_and_threshold_leave_the_picture_alone(tmp_path):

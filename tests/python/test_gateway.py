@@ -440,7 +440,7 @@ def test_an_offline_render_gives_a_zip_and_a_playable_mp4(gw, tmp_path):
 
 def test_a_render_job_can_be_cancelled(gw):
     job = gw.post("/api/v1/jobs", json={"path": "axisorbit", "dataset": "ct", "width": 320, "height": 240}).json()
-    r = httpx.delete(f"{gw.url}/api/v1/jobs/{job['id']}").json()
+    r = httpx.post(f"{gw.url}/api/v1/jobs/{job['id']}/cancel").json()
     assert r["status"] == "cancelled"
     time.sleep(1)
     after = gw.get(f"/api/v1/jobs/{job['id']}").json()
@@ -592,6 +592,26 @@ def test_a_costly_snapshot_is_refused_and_a_small_one_served(stack):
     assert costly.json()["error"]["code"] == "too_large" and "samples" in costly.json()["error"]["message"]
     small = gw.get("/api/v1/datasets/ct/snapshot", params={"width": 64, "height": 64})
     assert small.status_code == 200
+
+
+def test_a_small_snapshot_is_served_between_the_strips_of_a_costly_one(stack):
+    # Before: a snapshot under the cost limit held the whole cluster until it was done, and a
+    # 64x64 snapshot asked for beside it waited behind it. Now the costly one goes in strips of
+    # rows and the small one is served between two of them.
+    _, gw = stack
+    done = []
+
+    def costly():
+        r = gw.get("/api/v1/datasets/ct/snapshot", params={"width": 3072, "height": 3072, "step": 0.5})
+        done.append(("costly", r.status_code, r.headers.get("X-Render-Ms")))
+
+    thread = threading.Thread(target=costly)
+    thread.start()
+    time.sleep(0.5)  # its first strips are under way: it takes seconds
+    small = gw.get("/api/v1/datasets/ct/snapshot", params={"width": 64, "height": 64})
+    done.append(("small", small.status_code, small.headers.get("X-Render-Ms")))
+    thread.join()
+    assert [(who, status) for who, status, _ in done] == [("small", 200), ("costly", 200)], done
 
 
 def test_a_request_for_another_host_name_is_refused(stack):

@@ -27,8 +27,10 @@ def test_run_starts_everything_and_stops_everything(tmp_path):
         while f"open http://127.0.0.1:{port}/" not in (tmp_path / "run.log").read_text():
             assert run.poll() is None and time.time() < deadline, (tmp_path / "run.log").read_text()
             time.sleep(0.3)
+        # Ready, and no more said without the token (the dataset's id is for operators); the
+        # snapshot below shows the bundled dataset loaded.
         ready = httpx.get(f"http://127.0.0.1:{port}/readyz").json()
-        assert ready["ready"] and ready["dataset"] == "invesalius_cranium_ct"
+        assert ready == {"ready": True}
         r = httpx.get(f"http://127.0.0.1:{port}/api/v1/datasets/invesalius_cranium_ct/snapshot?width=64&height=48")
         assert r.status_code == 200 and r.content[:4] == b"\x89PNG"
     finally:

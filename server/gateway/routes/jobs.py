@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, Response
 
 from ..datasets import check_id
 from ..deps import JobsDep, StoreDep
@@ -26,9 +26,17 @@ async def get_job(job_id: str, jobs: JobsDep, store: StoreDep):
     return jobs.describe(store.get_job(check_id(job_id, "job")))
 
 
-@router.delete("/{job_id}")
+@router.post("/{job_id}/cancel")
 async def cancel_job(job_id: str, jobs: JobsDep):
-    return jobs.cancel(check_id(job_id, "job"))
+    """Stops the job and removes its frames; it stays listed, cancelled, until it expires."""
+    return await jobs.cancel(check_id(job_id, "job"))
+
+
+@router.delete("/{job_id}", status_code=204)
+async def delete_job(job_id: str, jobs: JobsDep):
+    """Stops the job if it runs, then removes its frames, ZIP, MP4 and the job itself."""
+    await jobs.delete(check_id(job_id, "job"))
+    return Response(status_code=204)
 
 
 @router.get("/{job_id}/frames.zip")
