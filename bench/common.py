@@ -2,6 +2,7 @@
 
 import contextlib
 import csv
+import io
 import json
 import shlex
 import statistics
@@ -169,3 +170,44 @@ def synthetic_store(name, n):
     print(f"  generated {n}^3 in {t1 - t0:.0f} s, ingested in {time.time() - t1:.0f} s: "
           f"{command_text(cmd)}")
     return store
+
+
+def real_datasets(ids):
+    """The meta.json of each of `ids` found in ../shared/data, in that order; with none of them
+    there (a user's clone), the bundled CT head."""
+    shared = ROOT.parent / "shared" / "data"
+    metas = [shared / i / "meta.json" for i in ids if (shared / i / "meta.json").is_file()]
+    return metas or [ROOT / "data" / "invesalius_cranium_ct" / "meta.json"]
+
+
+# sRGB to linear light for each 8-bit value, and back (by the sRGB transfer function).
+_LINEAR = np.array([c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
+                    for c in np.arange(256) / 255.0], np.float32)
+
+
+def _srgb(linear):
+    c = np.clip(linear, 0, 1)
+    c = np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, np.float32(1 / 2.4)) - 0.055)
+    return np.floor(c * 255 + 0.5).astype(np.uint8)
+
+
+def stretch(image, width, height):
+    """The image (h x w x 3 sRGB uint8) over a width x height viewport as the client draws it: an
+    sRGB texture with linear filtering (WebGL filters it in linear light), clamped at the edges,
+    texel centres at half-pixel offsets."""
+    out = _LINEAR[image]
+    for axis, n_out in ((1, width), (0, height)):
+        n_in = out.shape[axis]
+        pos = np.clip((np.arange(n_out) + 0.5) * n_in / n_out - 0.5, 0, n_in - 1)
+        lo = np.floor(pos).astype(int)
+        hi = np.minimum(lo + 1, n_in - 1)
+        t = (pos - lo).astype(np.float32).reshape([-1 if i == axis else 1 for i in range(3)])
+        below = np.take(out, lo, axis)
+        out = below + (np.take(out, hi, axis) - below) * t
+    return _srgb(out)
+
+
+def decode_image(data):
+    """A PNG or JPEG as an H x W x 3 uint8 array."""
+    from PIL import Image  # Pillow, which matplotlib (bench/requirements.txt) requires
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))

@@ -411,6 +411,7 @@ int render_through_cluster(const Options& o) {
       for (const ra::WorkerStats& w : c.workers)
         workers.push_back({{"worker", w.worker}, {"project_ms", w.project_ms},
                            {"composite_ms", w.composite_ms}, {"transfer_ms", w.transfer_ms},
+                           {"exchange_ms", w.exchange_ms},
                            {"tile_bytes", w.tile_bytes},
                            {"bricks", w.bricks}});
       j["workers"] = workers;

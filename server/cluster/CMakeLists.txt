@@ -14,7 +14,7 @@ target_link_libraries(rendasunder-keygen PRIVATE rendasunder_cluster)
 add_executable(rendasunder-cluster cluster_main.cpp)
 target_link_libraries(rendasunder-cluster PRIVATE rendasunder_core)
 
-add_executable(rendasunder_cluster_tests frame_test.cpp codec_test.cpp cores_test.cpp)
+add_executable(rendasunder_cluster_tests frame_test.cpp codec_test.cpp cores_test.cpp fuzz_test.cpp)
 target_link_libraries(rendasunder_cluster_tests PRIVATE rendasunder_cluster GTest::gtest_main)
 include(GoogleTest)
 gtest_discover_tests(rendasunder_cluster_tests DISCOVERY_TIMEOUT 60)

@@ -17,20 +17,20 @@ Result<Dataset> open_dataset(const std::string& data_dir, const std::string& id,
 bool TransferFunctionCache::put(const Key& key, const TransferFunction& body) {
   auto it = by_key_.find(key);
   if (it != by_key_.end()) {
-    if (transfer_function_to_json(it->second) == transfer_function_to_json(body)) return false;
-    it->second = body;
+    if (transfer_function_to_json(it->second.body) == transfer_function_to_json(body)) return false;
+    it->second = {body, ++serials_};
     return true;
   }
   if (by_key_.size() >= kCapacity) {
     by_key_.erase(order_.front());
     order_.pop_front();
   }
-  by_key_.emplace(key, body);
+  by_key_.emplace(key, Entry{body, ++serials_});
   order_.push_back(key);
   return true;
 }
 
-const TransferFunction* TransferFunctionCache::find(const Key& key) const {
+const TransferFunctionCache::Entry* TransferFunctionCache::find(const Key& key) const {
   auto it = by_key_.find(key);
   return it == by_key_.end() ? nullptr : &it->second;
 }

@@ -35,15 +35,21 @@ class TransferFunctionCache {
   using Key = std::pair<std::string, uint64_t>;
   static constexpr size_t kCapacity = 1024;
 
+  struct Entry {
+    TransferFunction body;
+    uint64_t serial = 0;  // unique to this body under this key, in this cache's life
+  };
+
   // A body sent for a key is the truth for it, even if it differs from what was cached (a client
-  // that reuses a name). Returns whether the cache changed.
+  // that reuses a name); it then gets a new serial. Returns whether the cache changed.
   bool put(const Key& key, const TransferFunction& body);
-  const TransferFunction* find(const Key& key) const;
+  const Entry* find(const Key& key) const;
   size_t size() const { return by_key_.size(); }
 
  private:
-  std::map<Key, TransferFunction> by_key_;
+  std::map<Key, Entry> by_key_;
   std::deque<Key> order_;  // oldest first
+  uint64_t serials_ = 0;
 };
 
 }  // namespace ra

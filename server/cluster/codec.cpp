@@ -285,6 +285,7 @@ void to_proto(const WorkerStats& w, pb::WorkerStats* out) {
   out->set_project_ms(w.project_ms);
   out->set_composite_ms(w.composite_ms);
   out->set_transfer_ms(w.transfer_ms);
+  out->set_exchange_ms(w.exchange_ms);
   out->set_tile_bytes(w.tile_bytes);
   out->set_bricks(w.bricks);
 }
@@ -294,6 +295,7 @@ WorkerStats from_proto(const pb::WorkerStats& w) {
   out.project_ms = w.project_ms();
   out.composite_ms = w.composite_ms();
   out.transfer_ms = w.transfer_ms();
+  out.exchange_ms = w.exchange_ms();
   out.tile_bytes = w.tile_bytes();
   out.bricks = w.bricks();
   return out;

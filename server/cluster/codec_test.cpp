@@ -191,7 +191,7 @@ TEST(Codec, FrameStatsRoundTrip) {
   c.plan_ms = 0.75;
   c.encode_ms = 2.5;
   c.assemble_ms = 1.5;
-  c.workers = {{0, 5.5, 1.25, 0.5, 1 << 20, 19}, {1, 6, 1, 0.75, 3 << 19, 21}};
+  c.workers = {{0, 5.5, 1.25, 0.5, 2.5, 1 << 20, 19}, {1, 6, 1, 0.75, 3.5, 3 << 19, 21}};
   c.tile_bytes = 5 << 19;
   c.brick_bytes = int64_t(3) << 33;
   c.bricks_moved = 4;
@@ -229,6 +229,7 @@ TEST(Codec, FrameStatsRoundTrip) {
     EXPECT_EQ(d.workers[i].project_ms, c.workers[i].project_ms);
     EXPECT_EQ(d.workers[i].composite_ms, c.workers[i].composite_ms);
     EXPECT_EQ(d.workers[i].transfer_ms, c.workers[i].transfer_ms);
+    EXPECT_EQ(d.workers[i].exchange_ms, c.workers[i].exchange_ms);
     EXPECT_EQ(d.workers[i].tile_bytes, c.workers[i].tile_bytes);
     EXPECT_EQ(d.workers[i].bricks, c.workers[i].bricks);
   }

@@ -281,24 +281,26 @@ bool CoordinatorCore::start_next(double now) {
       p.strip = 0;
     }
   }
-  const TransferFunctionCache::Key key{req.transfer_function.id, req.transfer_function.version};
-  if (req.transfer_function.body && tfs_.put(key, *req.transfer_function.body))
-    for (auto& [id, link] : links_) link.tfs_sent.erase(key);  // workers get the new body
-  const TransferFunction* tf = tfs_.find(key);
+  // Each client's transfer functions are its own: one cannot change what another's (id, version)
+  // shows. Workers know each body by its id and the cache's serial for it.
+  const TransferFunctionCache::Key key{p.client + '\0' + req.transfer_function.id,
+                                       req.transfer_function.version};
+  if (req.transfer_function.body) tfs_.put(key, *req.transfer_function.body);
+  const TransferFunctionCache::Entry* tf = tfs_.find(key);
   if (!tf) {
     reply_error(p.client, req.request_id, ErrorCode::unknown_transfer_function,
-                "transfer function '" + key.first + "' version " + std::to_string(key.second) +
-                    " not known: send its body");
+                "transfer function '" + req.transfer_function.id + "' version " +
+                    std::to_string(key.second) + " not known: send its body");
     if (p.strip >= 0) strips_.reset();
     return true;
   }
-  start_frame(std::move(p), *d, *tf, now);
+  start_frame(std::move(p), *d, tf->body, {req.transfer_function.id, tf->serial}, now);
   return true;
 }
 
 // Plans the frame over the workers connected now and sends each its part.
 void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunction& tf,
-                                  double now) {
+                                  TransferFunctionCache::Key tf_key, double now) {
   const FrameRequest& req = p.request;
   const double t0 = now_ms();  // the planning's own time, whatever clock `now` is on
   auto refuse = [&](ErrorCode code, const std::string& why) {
@@ -348,6 +350,7 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
   f->regions.resize(f->workers.size());
   f->received.assign(f->workers.size(), false);
   f->tf = tf;
+  f->tf_key = std::move(tf_key);
   f->request = std::move(p);
   frame_ = std::move(f);
   send_plans(d, placed);
@@ -356,7 +359,7 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
 void CoordinatorCore::send_plans(const DatasetState& d, bool placed) {
   InFlight& f = *frame_;
   const FrameRequest& req = f.request.request;
-  const TransferFunctionCache::Key key{req.transfer_function.id, req.transfer_function.version};
+  const TransferFunctionCache::Key& key = f.tf_key;
   const int n = int(f.workers.size());
   WorkerPlan common;
   common.frame_id = f.frame_id;
@@ -500,7 +503,8 @@ void CoordinatorCore::finish(double now) {
       continue;
     }
     same->project_ms += w.project_ms, same->composite_ms += w.composite_ms;
-    same->transfer_ms += w.transfer_ms, same->tile_bytes += w.tile_bytes;
+    same->transfer_ms += w.transfer_ms, same->exchange_ms += w.exchange_ms;
+    same->tile_bytes += w.tile_bytes;
     same->bricks += w.bricks;
   }
   Pending p = std::move(f.request);

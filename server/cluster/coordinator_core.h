@@ -111,7 +111,7 @@ class CoordinatorCore {
     int threads = 1;
     int64_t memory_budget = 0;  // bytes for brick cache slots; 0: unlimited
     double heard_ms = 0;
-    std::set<TransferFunctionCache::Key> tfs_sent;  // bodies it has been sent (it caches them)
+    std::set<TransferFunctionCache::Key> tfs_sent;  // (id, serial)s it has been sent (it caches them)
     bool told_too_small = false;  // its budget holds no brick: logged once
   };
   struct DatasetState {
@@ -141,6 +141,7 @@ class CoordinatorCore {
     std::vector<std::string> workers;  // routing ids, index = worker in the plan
     FramePlan plan;
     TransferFunction tf;
+    TransferFunctionCache::Key tf_key;  // as the workers know it: (id, serial)
     RenderSettings settings;  // the request's, with the window of its strip
     std::vector<std::vector<uint16_t>> regions;  // each worker's region, half precision
     std::vector<bool> received;
@@ -156,7 +157,8 @@ class CoordinatorCore {
   bool start_next(double now);
   bool waits(const Pending& p);
   int strips_for(const BrickedVolume& volume, const RenderSettings& s) const;
-  void start_frame(Pending p, DatasetState& d, const TransferFunction& tf, double now);
+  void start_frame(Pending p, DatasetState& d, const TransferFunction& tf,
+                   TransferFunctionCache::Key tf_key, double now);
   std::vector<std::string> usable_workers(const DatasetState& d);
   Result<Holdings> placement(const DatasetState& d, const std::vector<std::string>& workers);
   void send_plans(const DatasetState& d, bool placed);

@@ -84,7 +84,9 @@ struct FrameRequest {
 // One worker's part of a cluster frame.
 struct WorkerStats {
   int worker = -1;
-  double project_ms = 0, composite_ms = 0, transfer_ms = 0;
+  double project_ms = 0, composite_ms = 0;
+  double transfer_ms = 0;  // waiting for the bricks moved to it, before projecting
+  double exchange_ms = 0;  // from its projection's end to the last tile batch for its region
   int64_t tile_bytes = 0;  // tile-piece bytes it sent
   int bricks = 0;          // bricks it projected
 };

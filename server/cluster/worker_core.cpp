@@ -96,7 +96,7 @@ WorkerOutbox WorkerCore::step(double now) {
   if (frame_ && frame_->launched && !frame_->projected && ready(frame_->projection))
     send_tiles(now);
   if (frame_ && frame_->projected && int(frame_->lasts.size()) == int(frame_->plan.regions.size()))
-    send_region();
+    send_region(now);
   else if (frame_ && now - frame_->started_ms > kFrameTimeoutMs)
     fail(frame_->plan, "gave up waiting for tile pieces from the other workers");
   return take_outbox(now);
@@ -131,7 +131,7 @@ void WorkerCore::start_frame(WorkerPlan plan, double now) {
   last_plan_ = plan.frame_id;
   const TransferFunctionCache::Key key{plan.transfer_function.id, plan.transfer_function.version};
   if (plan.transfer_function.body) tfs_.put(key, *plan.transfer_function.body);
-  const TransferFunction* tf = tfs_.find(key);
+  const TransferFunctionCache::Entry* tf = tfs_.find(key);
   if (!tf) {
     fail(plan, "transfer function '" + key.first + "' version " + std::to_string(key.second) +
                    " was never sent", ErrorCode::unknown_transfer_function);
@@ -153,7 +153,7 @@ void WorkerCore::start_frame(WorkerPlan plan, double now) {
       }
   auto f = std::make_unique<Frame>();
   f->started_ms = now;
-  f->tf = *tf;
+  f->tf = tf->body;
   f->settings = plan.settings;
   f->settings.threads = o_.threads;
   f->layout.regions = plan.regions;
@@ -310,7 +310,7 @@ void WorkerCore::send_tiles(double now) {
   }
 }
 
-void WorkerCore::send_region() {
+void WorkerCore::send_region(double now) {
   Frame& f = *frame_;
   const double t0 = now_ms();
   ImageRGBA region = composite_region(f.pieces, f.layout, f.plan.worker, f.settings.mode,
@@ -328,6 +328,7 @@ void WorkerCore::send_region() {
   r.worker_stats.worker = f.plan.worker;
   r.worker_stats.project_ms = f.projected_ms - f.started_ms - f.transfer_ms;
   r.worker_stats.transfer_ms = f.transfer_ms;
+  r.worker_stats.exchange_ms = now - f.projected_ms;
   r.worker_stats.composite_ms = now_ms() - t0;
   r.worker_stats.tile_bytes = f.tile_bytes;
   r.worker_stats.bricks = int(f.tiles.size());

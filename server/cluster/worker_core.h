@@ -110,7 +110,7 @@ class WorkerCore {
   void prepare_bricks(Frame& f);
   void launch_if_ready(double now);
   void send_tiles(double now);
-  void send_region();
+  void send_region(double now);
   void take(TileBatch& b);  // moves the pieces it keeps
   void receive_brick(BrickTransfer& b);
   void send_brick(const Frame& f, const Transfer& t);
