@@ -1,6 +1,11 @@
 #include "curve.h"
 
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 
 #include <array>
 #include <fstream>
@@ -18,22 +23,31 @@ Result<CurveKeys> make_curve_keys() {
   return CurveKeys{pub.data(), sec.data()};
 }
 
+// The file is private before the secret goes into it: created 0600, or an existing one made
+// 0600 first (a mode given to open() does not change a file that is already there).
 Status write_curve_keys(const std::string& path, const CurveKeys& keys) {
-  {
-    std::ofstream out(path, std::ios::trunc);
-    if (!out) return Status::error("cannot write '" + path + "'");
-    out << "# RendAsunder cluster key (CurveZMQ). Whoever holds this file can join the cluster:\n"
-           "# give it to the coordinator, every worker and the gateway, and to nobody else.\n"
-        << "public=" << keys.public_key << "\nsecret=" << keys.secret_key << "\n";
-    if (!out) return Status::error("cannot write '" + path + "'");
+  const int fd = open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC, 0600);
+  if (fd < 0) return Status::error("cannot write '" + path + "': " + std::strerror(errno));
+  if (fchmod(fd, 0600) != 0) {
+    close(fd);
+    return Status::error("cannot make '" + path + "' private");
   }
-  if (chmod(path.c_str(), 0600) != 0) return Status::error("cannot make '" + path + "' private");
+  const std::string text =
+      "# RendAsunder cluster key (CurveZMQ). Whoever holds this file can join the cluster:\n"
+      "# give it to the coordinator, every worker and the gateway, and to nobody else.\n"
+      "public=" + keys.public_key + "\nsecret=" + keys.secret_key + "\n";
+  const bool written = write(fd, text.data(), text.size()) == ssize_t(text.size());
+  if (close(fd) != 0 || !written) return Status::error("cannot write '" + path + "'");
   return {};
 }
 
 Result<CurveKeys> load_curve_keys(const std::string& path) {
   std::ifstream in(path);
   if (!in) return Status::error("cannot open the cluster key '" + path + "'");
+  // As ssh does with its keys: a secret others can read is no longer one.
+  struct stat st {};
+  if (stat(path.c_str(), &st) == 0 && (st.st_mode & 077))
+    return Status::error("the cluster key '" + path + "' can be read by others: chmod 600 it");
   CurveKeys keys;
   std::string line;
   while (std::getline(in, line)) {

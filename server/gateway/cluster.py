@@ -10,6 +10,7 @@ queueing for it.
 from __future__ import annotations
 
 import asyncio
+import os
 import logging
 import time
 
@@ -28,7 +29,10 @@ SENT_TRANSFER_FUNCTIONS = 1024  # as many as the coordinator keeps (TransferFunc
 
 
 def load_curve_key(path: str) -> tuple[bytes, bytes]:
-    """The cluster key file rendasunder-keygen writes: (public, secret), Z85."""
+    """The cluster key file rendasunder-keygen writes: (public, secret), Z85. Like ssh, and the
+    cluster's processes, it refuses a key file that others can read."""
+    if os.stat(path).st_mode & 0o077:
+        raise ValueError(f"the cluster key {path} can be read by others: chmod 600 it")
     keys = {}
     for line in open(path).read().splitlines():
         name, _, value = line.partition("=")

@@ -3,13 +3,14 @@ rendasunder-cluster, frames requested by rendasunder-render --coordinator, compa
 single-process render of the same inputs."""
 
 import json
-import struct
 import os
 import random
 import re
 import signal
 import socket
+import struct
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -454,6 +455,20 @@ def test_curve_keeps_out_whoever_lacks_the_cluster_key(tmp_path):
     for k in (key, other):
         subprocess.run([str(BIN / "rendasunder-keygen"), str(k)], check=True, capture_output=True, env=ENV)
     assert oct(key.stat().st_mode & 0o777) == "0o600"
+    # A key file others can read is refused, by the processes and the gateway alike. Before: used.
+    shared = tmp_path / "shared.key"
+    shared.write_text(key.read_text())
+    shared.chmod(0o644)
+    r = subprocess.run([str(BIN / "rendasunder-coordinator"), "--curve-key", str(shared), "--port",
+                        str(free_port_pair())], capture_output=True, text=True, env=ENV, timeout=30)
+    assert r.returncode == 2 and "can be read by others" in r.stdout + r.stderr, r.stdout + r.stderr
+    sys.path.insert(0, str(ROOT / "server"))
+    from gateway.cluster import load_curve_key
+    with pytest.raises(ValueError, match="can be read by others"):
+        load_curve_key(str(shared))
+    # Written over an existing file that others could read, the key is private again.
+    subprocess.run([str(BIN / "rendasunder-keygen"), str(shared)], check=True, capture_output=True, env=ENV)
+    assert oct(shared.stat().st_mode & 0o777) == "0o600"
     c = Cluster(tmp_path, workers=2, renders=False, curve_key=key)
     try:
         # With the key: frames, equal to the local render.
