@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <bit>
 #include <chrono>
 #include <numeric>
 
@@ -84,6 +85,7 @@ struct Renderer::Frame {
   std::vector<uint8_t> visible;  // per brick: may contribute under this transfer function
   int threads = 1;
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
+  const uint16_t* block_cast = nullptr;  // the same per 4x4 block (Renderer::block_cast_)
   PixelRect window;               // what is rendered: the settings' window, or the whole image
   const Ray* rays = nullptr;      // every window pixel's ray, made once: it meets many bricks
   const std::atomic<bool>* cancel = nullptr;  // set: stop (project() only)
@@ -318,7 +320,7 @@ void Renderer::bisect(Rect r, int parts, std::vector<Rect>& out) const {
   bisect(b, parts - left_parts, out);
 }
 
-// Marches the rays of a screen rectangle through one brick, 4x4 pixels to a packet of 16 rays.
+// Marches the rays of a screen rectangle through one brick, 16 rays to a packet.
 // acc holds the rectangle's accumulators (row stride `stride`); rays already opaque stay idle.
 // Brick b is sampled from its level's voxels; its t-interval comes from level 0's planes.
 template <class T>
@@ -341,39 +343,57 @@ PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc
                  m[0] * m[1],
                  {m[0] - 1, m[1] - 1, m[2] - 1},
                  level_state_[lv].dense[b] != 0};
-  const int w = r.x1 - r.x0, h = r.y1 - r.y0;
   PacketCount count;
   Packet p;
-  for (int by = 0; by < h && !f.cancelled(); by += 4)
-    for (int bx = 0; bx < w; bx += 4) {
-      bool any = false;
-      for (int l = 0; l < kPacketWidth; ++l) {
-        int x = bx + (l & 3), y = by + (l >> 2);
-        p.k0[l] = p.k1[l] = 0;
-        if (x >= w || y >= h) continue;
-        size_t pixel = size_t(r.y0 + y) * f.s.width + r.x0 + x;
-        const Rgba& a = acc[size_t(y) * stride + x];
-        if (!f.cast[pixel] || a.a >= k.ert) continue;
-        const Ray& ray = f.ray_at(r.x0 + x, r.y0 + y);
-        float t0, t1;
-        brick_interval(volume_, brick, ray, t0, t1);
-        SampleRange range = sample_range(t0, t1, ray, k.inv_step);
-        if (range.k0 >= range.k1) continue;
-        Vec3 o = ray.o * scale - sampler.origin, d = ray.d * scale;
-        p.ox[l] = o.x, p.oy[l] = o.y, p.oz[l] = o.z;
-        p.dx[l] = d.x, p.dy[l] = d.y, p.dz[l] = d.z;
-        p.wx[l] = ray.world_dir.x, p.wy[l] = ray.world_dir.y, p.wz[l] = ray.world_dir.z;
-        p.k0[l] = range.k0, p.k1[l] = range.k1;
-        p.r[l] = a.r, p.g[l] = a.g, p.b[l] = a.b, p.a[l] = a.a;
-        any = true;
+  int lanes = 0, at[kPacketWidth];  // lanes filled, and each one's accumulator
+  auto march = [&] {
+    for (int l = lanes; l < kPacketWidth; ++l) p.k0[l] = p.k1[l] = 0;
+    PacketCount c = march_packet_composite(pb, k, p, f.s.shading);
+    count.taken += c.taken;
+    count.skipped += c.skipped;
+    for (int l = 0; l < lanes; ++l) acc[at[l]] = {p.r[l], p.g[l], p.b[l], p.a[l]};
+    lanes = 0;
+  };
+  // The screen in 4x4 blocks, the blocks of each 16x16 square in Z order, and each ray to cast
+  // takes the next lane: a packet holds 16 neighbouring rays on dynamic resolution's lattice of
+  // stride 1 (one block), 2 (2x2 blocks) or 4 (the square), and a reduced frame marches as few
+  // packets, and looks at as few pixels, as it has rays. Squares and blocks are aligned to the
+  // screen, as the lattices are.
+  const int bw = (f.s.width + 3) / 4;
+  for (int sy = r.y0 & ~15; sy < r.y1 && !f.cancelled(); sy += 16)
+    for (int sx = r.x0 & ~15; sx < r.x1; sx += 16) {
+      for (int block = 0; block < 16; ++block) {
+        const int bx = sx + 4 * ((block & 1) | ((block >> 1) & 2));
+        const int by = sy + 4 * (((block >> 1) & 1) | ((block >> 2) & 2));
+        if (bx >= r.x1 || by >= r.y1 || bx + 4 <= r.x0 || by + 4 <= r.y0) continue;
+        // The block's cast pixels inside r.
+        const int c0 = std::max(r.x0 - bx, 0), c1 = std::min(r.x1 - bx, 4);
+        const int r0 = std::max(r.y0 - by, 0), r1 = std::min(r.y1 - by, 4);
+        const uint32_t cols = ((1u << c1) - 1) & ~((1u << c0) - 1);
+        const uint32_t rows = ((1u << 4 * r1) - 1) & ~((1u << 4 * r0) - 1);
+        uint32_t mask = f.block_cast[size_t(by / 4) * bw + bx / 4] & rows & (cols * 0x1111u);
+        for (; mask; mask &= mask - 1) {
+          const int i = std::countr_zero(mask), x = bx + (i & 3), y = by + (i >> 2);
+          const int index = (y - r.y0) * stride + (x - r.x0);
+          const Rgba& a = acc[index];
+          if (a.a >= k.ert) continue;
+          const Ray& ray = f.ray_at(x, y);
+          float t0, t1;
+          brick_interval(volume_, brick, ray, t0, t1);
+          SampleRange range = sample_range(t0, t1, ray, k.inv_step);
+          if (range.k0 >= range.k1) continue;
+          const int l = lanes;
+          Vec3 o = ray.o * scale - sampler.origin, d = ray.d * scale;
+          p.ox[l] = o.x, p.oy[l] = o.y, p.oz[l] = o.z;
+          p.dx[l] = d.x, p.dy[l] = d.y, p.dz[l] = d.z;
+          p.wx[l] = ray.world_dir.x, p.wy[l] = ray.world_dir.y, p.wz[l] = ray.world_dir.z;
+          p.k0[l] = range.k0, p.k1[l] = range.k1;
+          p.r[l] = a.r, p.g[l] = a.g, p.b[l] = a.b, p.a[l] = a.a;
+          at[l] = index;
+          if (++lanes == kPacketWidth) march();
+        }
       }
-      if (!any) continue;
-      PacketCount c = march_packet_composite(pb, k, p, f.s.shading);
-      count.taken += c.taken;
-      count.skipped += c.skipped;
-      for (int l = 0; l < kPacketWidth; ++l)
-        if (p.k0[l] < p.k1[l])
-          acc[size_t(by + (l >> 2)) * stride + bx + (l & 3)] = {p.r[l], p.g[l], p.b[l], p.a[l]};
+      if (lanes > 0) march();  // the square's last rays
     }
   return count;
 }
@@ -671,8 +691,18 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
       update_occupancy(l, f.table[l], s.skip_empty);
     }
   }
-  build_ray_mask(s.width, s.height, s.resolution_level, cast_);
+  if (const std::array<int, 3> key{s.width, s.height, s.resolution_level}; key != cast_key_) {
+    build_ray_mask(s.width, s.height, s.resolution_level, cast_);
+    const int bw = (s.width + 3) / 4, bh = (s.height + 3) / 4;
+    block_cast_.assign(size_t(bw) * bh, 0);
+    for (int y = 0; y < s.height; ++y)
+      for (int x = 0; x < s.width; ++x)
+        if (cast_[size_t(y) * s.width + x])
+          block_cast_[size_t(y / 4) * bw + x / 4] |= uint16_t(1u << ((y & 3) * 4 + (x & 3)));
+    cast_key_ = key;
+  }
   f.cast = cast_.data();
+  f.block_cast = block_cast_.data();
   stats.threads = f.threads;
   const auto& bricks = volume_.bricks();
   f.level = levels(f.view, f.levels);

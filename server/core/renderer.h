@@ -4,6 +4,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cstdint>
 #include <string>
@@ -169,7 +170,11 @@ class Renderer {
   int cells_x_ = 0, cells_y_ = 0;
   std::vector<BrickTile> tiles_;    // one per brick, reused across frames
   std::vector<PixelRect> footprints_;  // this frame's screen footprint of each brick
-  std::vector<uint8_t> cast_;       // dynamic-resolution ray mask
+  // Dynamic resolution's ray mask, per pixel and per 4x4 block of pixels (bit i: pixel
+  // (i % 4, i / 4) of the block), kept while the image size and level stay.
+  std::vector<uint8_t> cast_;
+  std::vector<uint16_t> block_cast_;
+  std::array<int, 3> cast_key_{};   // width, height, level they were made for
   std::vector<Ray> rays_;           // per-pixel rays of the object partition, over the window
   // Per resolution level, what the packet kernel reads.
   struct LevelState {
