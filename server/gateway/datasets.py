@@ -34,6 +34,11 @@ ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}")
 HISTOGRAM_BINS = 256
 STORE_FORMAT = "rendasunder-store/1"
 _HISTOGRAM_SAMPLES = 16 << 20
+# The core's limits (server/core/volume.cpp: kMaxDim, kMaxVoxels and the chunk rule), so that a
+# dataset listed here is one the cluster loads.
+MAX_DIM = 1 << 15
+MAX_VOXELS = 1 << 36
+MAX_CHUNK = 1024
 
 
 def check_id(value: str, what: str) -> str:
@@ -114,15 +119,21 @@ def read_dataset(folder: Path) -> Dataset:
         meta = json.loads(meta_path.read_text())
     except (OSError, ValueError) as e:
         raise ValueError(f"{meta_path}: {e}")
+    except RecursionError:  # JSON nested deeper than the parser's stack
+        raise ValueError(f"{meta_path}: nested too deeply to be a meta.json")
     store = isinstance(meta, dict) and meta.get("format") == STORE_FORMAT
     if not isinstance(meta, dict) or not (store or isinstance(meta.get("raw_file"), str)):
         raise ValueError(f"{meta_path}: missing string 'raw_file'")
     dims = meta.get("dims")
-    if not (isinstance(dims, list) and len(dims) == 3 and all(isinstance(d, int) and d >= 2 for d in dims)):
+    if not (isinstance(dims, list) and len(dims) == 3 and all(_is_int(d) for d in dims)):
         raise ValueError(f"{meta_path}: 'dims' must be an array of 3 integers")
-    bits = {"uint8": 8, "uint16": 16}.get(meta.get("dtype", "uint8"))
+    if not all(2 <= d <= MAX_DIM for d in dims) or math.prod(dims) > MAX_VOXELS:
+        raise ValueError(f"{meta_path}: dims {dims[0]}x{dims[1]}x{dims[2]}: each must be between 2"
+                         f" and {MAX_DIM}, and at most 2^36 voxels in all")
+    dtype = meta.get("dtype", "uint8")
+    bits = {"uint8": 8, "uint16": 16}.get(dtype) if isinstance(dtype, str) else None
     if bits is None:
-        raise ValueError(f"{meta_path}: unsupported dtype '{meta.get('dtype')}' (uint8 or uint16)")
+        raise ValueError(f"{meta_path}: unsupported dtype {json.dumps(dtype)[:32]} (uint8 or uint16)")
     spacing = meta.get("spacing_mm", meta.get("spacing", [1, 1, 1]))
     if not (isinstance(spacing, list) and len(spacing) == 3 and
             all(isinstance(s, (int, float)) and s > 0 and math.isfinite(s) for s in spacing)):
@@ -140,19 +151,28 @@ def read_dataset(folder: Path) -> Dataset:
                    str(meta.get("modality", "")))
 
 
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)  # JSON's true is no number
+
+
 def _store_dataset(folder: Path, meta: dict, dims, spacing, bits: int, nbytes: int) -> Dataset:
     meta_path = folder / "meta.json"
     levels, hist, value_max = meta.get("levels"), meta.get("histogram"), meta.get("value_max")
+    chunk = meta.get("chunk")
+    if not (_is_int(chunk) and 2 <= chunk <= MAX_CHUNK and chunk & (chunk - 1) == 0):
+        raise ValueError(f"{meta_path}: 'chunk' must be a power of two between 2 and {MAX_CHUNK},"
+                         f" not {json.dumps(chunk)[:32]}")
     if not (isinstance(levels, list) and levels and isinstance(levels[0], dict)
             and isinstance(levels[0].get("file"), str)):
         raise ValueError(f"{meta_path}: 'levels' must list the level files")
+    if "/" in levels[0]["file"] or levels[0]["file"] in ("", ".", ".."):
+        raise ValueError(f"{meta_path}: a level's 'file' must name a file in the dataset folder")
     if not isinstance(value_max, int) or not 0 <= value_max < (1 << bits):
         raise ValueError(f"{meta_path}: 'value_max' must be an integer within {bits} bits")
     counts = hist.get("counts") if isinstance(hist, dict) else None
     if not (isinstance(counts, list) and len(counts) == HISTOGRAM_BINS
             and all(isinstance(c, int) for c in counts)):
         raise ValueError(f"{meta_path}: 'histogram.counts' must be {HISTOGRAM_BINS} integers")
-    chunk = meta.get("chunk", 32)
     level0 = folder / levels[0]["file"]
     expected = math.prod(-(-d // chunk) for d in dims) * chunk**3 * bits // 8
     size = level0.stat().st_size if level0.exists() else -1

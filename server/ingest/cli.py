@@ -3,6 +3,9 @@
 Exit status: 0 done, 2 bad input or usage (one line on stderr naming the file and the problem),
 1 a failure writing the output, 130 interrupted (SIGINT or SIGTERM). Whatever stops a run
 removes its partial folder DIR/.NAME.partial-<pid>.
+
+The gateway gives the inputs on stdin (--inputs-from -: a command line holds only ~2 MB, a
+series of DICOM slices can be more) and the data directory as --root.
 """
 from __future__ import annotations
 
@@ -62,8 +65,12 @@ class Progress:
 def parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog=PROG, description="Convert a raw, NRRD, NIfTI or DICOM volume "
                                 "into a RendAsunder brick store (server/ingest/FORMAT.md).")
-    p.add_argument("inputs", nargs="+", metavar="INPUT",
+    p.add_argument("inputs", nargs="*", metavar="INPUT",
                    help="a raw, .nrrd/.nhdr or .nii/.nii.gz file, a DICOM folder, or DICOM slices")
+    p.add_argument("--inputs-from", metavar="FILE",
+                   help="more inputs, NUL-separated (as find -print0 writes them); - for stdin")
+    p.add_argument("--root", metavar="DIR",
+                   help="every input, and every file a DICOM folder holds, must lead inside DIR")
     p.add_argument("--out", required=True, metavar="DIR/NAME", help="the dataset folder to write")
     p.add_argument("--bits", type=int, choices=(8, 16), default=8)
     p.add_argument("--window", type=float, nargs=2, metavar=("LO", "HI"),
@@ -81,6 +88,14 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     a = p.parse_args(argv)
     if a.header_bytes < 0:
         p.error("--header-bytes must be >= 0")
+    if a.inputs_from is not None:
+        try:
+            listed = sys.stdin.buffer.read() if a.inputs_from == "-" else Path(a.inputs_from).read_bytes()
+        except OSError as e:
+            p.error(f"--inputs-from {a.inputs_from}: {e.strerror}")
+        a.inputs += [os.fsdecode(name) for name in listed.split(b"\0") if name]
+    if not a.inputs:
+        p.error("no INPUT given")
     return a
 
 
@@ -125,7 +140,12 @@ def run(a: argparse.Namespace) -> str:
         raise InputError(f"{out}: already exists (use --force to replace it)")
     raw = RawOptions(tuple(a.dims) if a.dims else None, a.dtype, a.endian, tuple(a.spacing),
                      a.header_bytes)
-    volume = open_inputs(a.inputs, raw)
+    root = None
+    if a.root is not None:
+        root = Path(a.root).resolve()
+        if not root.is_dir():
+            raise InputError(f"{a.root}: the input root is not a directory")
+    volume = open_inputs(a.inputs, raw, root)
     sampled = 0
     if a.window is None and volume.window is None:
         sampled = len(rescaling.sample_slices(volume))

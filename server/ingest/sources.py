@@ -3,7 +3,8 @@ hands out Z-slabs on demand, so no reader ever holds the whole volume (except co
 which pynrrd can only decode whole).
 
 Arrays are indexed [z, y, x] (X fastest, as on disk); dims, spacing and orientation are (x, y, z).
-The parsing is the libraries': numpy's memmap for raw, pynrrd, nibabel and pydicom.
+The parsing is the libraries': numpy's memmap for raw, pynrrd, nibabel and pydicom. Where an
+input may lead (a detached NRRD data file, the files of a DICOM folder) is paths.py's rule.
 """
 from __future__ import annotations
 
@@ -15,11 +16,16 @@ from typing import Callable
 
 import numpy as np
 
-RAW_DTYPES = ("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64")
+from .paths import data_file_problem, inside
 
 
 class InputError(Exception):
     """Bad input: the message names the file and the problem (exit status 2)."""
+
+
+RAW_DTYPES = ("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64")
+MAX_DIM = 1 << 15       # the core's limits (server/core/volume.cpp): a store it cannot load is
+MAX_VOXELS = 1 << 36    # refused before it is written
 
 
 @dataclass
@@ -67,6 +73,9 @@ def _check_dims(dims, where: str) -> tuple[int, int, int]:
         raise InputError(f"{where}: {len(dims)} dimensions, a volume needs 3")
     if min(dims) < 2:
         raise InputError(f"{where}: dims {dims[0]}x{dims[1]}x{dims[2]}: every axis needs at least 2 voxels")
+    if max(dims) > MAX_DIM or math.prod(dims) > MAX_VOXELS:
+        raise InputError(f"{where}: dims {dims[0]}x{dims[1]}x{dims[2]}: at most {MAX_DIM} voxels an "
+                         "axis and 2^36 in all")
     return dims
 
 
@@ -161,8 +170,10 @@ def open_nrrd(path: Path) -> Volume:
     line_skip = header.get("lineskip", header.get("line skip", 0))
     byte_skip = header.get("byteskip", header.get("byte skip", 0))
     data_file = header.get("datafile", header.get("data file"))
-    if encoding == "raw" and line_skip == 0 and byte_skip >= 0 and not (
-            isinstance(data_file, str) and "%" in data_file):
+    problem = data_file_problem(path, str(data_file)) if data_file is not None else None
+    if problem:
+        raise InputError(problem)
+    if encoding == "raw" and line_skip == 0 and byte_skip >= 0:
         target = path if data_file is None else path.parent / data_file
         start = offset + byte_skip if data_file is None else byte_skip
         need = dims[0] * dims[1] * dims[2] * np.dtype(dt).itemsize
@@ -233,7 +244,20 @@ def _first(value) -> float:
         return float(value)
 
 
-def open_dicom(paths: list[Path]) -> Volume:
+def _folder_slices(folder: Path, root: Path | None) -> list[Path]:
+    """The files of a DICOM folder, in name order; one that leads out of the root is refused."""
+    files = []
+    for f in sorted(folder.iterdir()):
+        if f.name.startswith(".") or f.name.upper() == "DICOMDIR":
+            continue
+        if root is not None and not inside(f, root):
+            raise InputError(f"{f}: a link to a file outside the input root, not followed")
+        if f.is_file():
+            files.append(f)
+    return files
+
+
+def open_dicom(paths: list[Path], root: Path | None = None) -> Volume:
     import pydicom
     from pydicom.errors import InvalidDicomError
 
@@ -241,8 +265,7 @@ def open_dicom(paths: list[Path]) -> Volume:
     files: list[Path] = []
     for p in paths:
         if p.is_dir():
-            files += sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith(".")
-                            and f.name.upper() != "DICOMDIR")
+            files += _folder_slices(p, root)
         else:
             files.append(p)
     slices = []
@@ -350,9 +373,12 @@ def _is_dicom(path: Path) -> bool:
         return f.read(132)[128:132] == b"DICM"
 
 
-def open_inputs(inputs: list[str], raw: RawOptions) -> Volume:
+def open_inputs(inputs: list[str], raw: RawOptions, root: Path | None = None) -> Volume:
+    """`root`: a resolved folder every input and every file of a DICOM folder must resolve in."""
     paths = [Path(p) for p in inputs]
     for p in paths:
+        if root is not None and not inside(p, root):
+            raise InputError(f"{p}: outside the input root")
         if not p.exists():
             raise InputError(f"{p}: no such file or directory")
         if not (p.is_dir() or p.is_file()):
@@ -368,7 +394,7 @@ def open_inputs(inputs: list[str], raw: RawOptions) -> Volume:
             raise InputError(f"{inputs[0]}: raw input is one file")
         return open_raw(paths[0], raw)
     if len(paths) > 1 or paths[0].is_dir():
-        return open_dicom(paths)
+        return open_dicom(paths, root)
     p = paths[0]
     name = p.name.lower()
     if name.endswith((".nrrd", ".nhdr")):
@@ -376,6 +402,6 @@ def open_inputs(inputs: list[str], raw: RawOptions) -> Volume:
     if name.endswith((".nii", ".nii.gz")):
         return open_nifti(p)
     if _is_dicom(p):
-        return open_dicom(paths)
+        return open_dicom(paths, root)
     raise InputError(f"{p}: not a recognised format (expected .nrrd, .nhdr, .nii, .nii.gz, "
                      "DICOM slices, or a raw file with --dims and --dtype)")
