@@ -55,6 +55,8 @@ output:
   --quality Q                        JPEG quality (90)
   --suite axisorbit|typicalview|FILE.json [--frames K]   K frames spread over the suite
   --repeat N                         render each frame N times (for timing)
+  --jitter N                         jittered sampling, frame N of a sequence (0: none)
+  --accumulate N                     the mean of N jittered frames (1..64): no sampling grain
   --stats                            one JSON line of statistics per frame on stdout
 )";
 
@@ -74,7 +76,7 @@ struct Options {
   ra::Vec3 background{0, 0, 0};
   std::string tf = "grayscale";
   std::string out, suite;
-  int frames = 0, quality = 90, repeat = 1;
+  int frames = 0, quality = 90, repeat = 1, accumulate = 1;
   bool stats = false;
 };
 
@@ -136,7 +138,8 @@ std::string defaults_json() {
         {"step", {decimal(ra::kMinStep), decimal(ra::kMaxStep)}},
         {"ert", {0, 1}},  // 0 < ert <= 1
         {"resolution_level", ra::kMaxResolutionLevel},
-        {"transfer_function_points", ra::kMaxTransferFunctionPoints}}},
+        {"transfer_function_points", ra::kMaxTransferFunctionPoints},
+        {"accumulate", ra::kMaxAccumulate}}},
       {"defaults",
        {{"width", s.width},
         {"height", s.height},
@@ -237,6 +240,8 @@ Options parse(int argc, char** argv) {
     else if (f == "--suite") o.suite = a.value(f);
     else if (f == "--frames") o.frames = a.integer(f);
     else if (f == "--repeat") o.repeat = a.integer(f);
+    else if (f == "--jitter") o.render.jitter = a.integer(f);
+    else if (f == "--accumulate") o.accumulate = a.integer(f);
     else if (f == "--stats") o.stats = true;
     else fail("unknown option '" + f + "' (see --help)", 2);
   }
@@ -250,6 +255,8 @@ Options parse(int argc, char** argv) {
     fail("with --suite, --out must be a pattern with a frame number, e.g. frame%03d.png", 2);
   if (o.frames < 0) fail("--frames must not be negative", 2);
   if (o.repeat < 1) fail("--repeat must be at least 1", 2);
+  if (o.accumulate < 1 || o.accumulate > ra::kMaxAccumulate)
+    fail("--accumulate must be 1.." + std::to_string(ra::kMaxAccumulate), 2);
   if (o.quality < 1 || o.quality > 100) fail("--quality must be between 1 and 100", 2);
   bool look = o.eye || o.center || o.up;
   if (look && !(o.eye && o.center && o.up)) fail("--eye, --center and --up go together", 2);
@@ -437,6 +444,30 @@ int render_through_cluster(const Options& o) {
   return 0;
 }
 
+// The mean of n jittered frames (jitter 1..n): the still frame's sampling grain averaged away.
+ra::Result<ra::FrameStats> accumulate(ra::Renderer& renderer, const ra::Camera& camera,
+                                      const ra::TransferFunction& tf, ra::RenderSettings s, int n,
+                                      ra::ImageRGBA& image) {
+  ra::ImageRGBA frame;
+  ra::FrameStats total;
+  for (int k = 1; k <= n; ++k) {
+    s.jitter = k;
+    auto stats = renderer.render(camera, tf, s, k == 1 ? image : frame);
+    if (!stats.ok()) return stats;
+    if (k > 1)
+      for (size_t p = 0; p < image.pixels.size(); ++p) {
+        ra::Rgba& a = image.pixels[p];
+        const ra::Rgba& b = frame.pixels[p];
+        a = {a.r + b.r, a.g + b.g, a.b + b.b, a.a + b.a};
+      }
+    total.ms += stats->ms, total.rays += stats->rays, total.samples += stats->samples;
+    total.samples_skipped += stats->samples_skipped, total.threads = stats->threads;
+  }
+  for (ra::Rgba& a : image.pixels) a = {a.r / n, a.g / n, a.b / n, a.a / n};
+  total.ns_per_sample = total.samples ? total.ms * 1e6 * total.threads / double(total.samples) : 0;
+  return total;
+}
+
 int main(int argc, char** argv) {
   Options o = parse(argc, argv);
   if (ra::Status s = ra::validate(o.render); !s.ok()) fail(s.message(), 2);
@@ -452,7 +483,8 @@ int main(int argc, char** argv) {
   ra::ImageRGBA image;
   for (size_t i = 0; i < cams.size(); ++i) {
     for (int r = 0; r < o.repeat; ++r) {
-      auto stats = renderer.render(cams[i], tf, o.render, image);
+      auto stats = o.accumulate > 1 ? accumulate(renderer, cams[i], tf, o.render, o.accumulate, image)
+                                    : renderer.render(cams[i], tf, o.render, image);
       if (!stats.ok()) fail(stats.message());
       if (o.stats) {
         nlohmann::json j = stats_json(i + 1, *stats);

@@ -175,6 +175,7 @@ void to_proto(const RenderSettings& s, pb::RenderSettings* out) {
     out->mutable_clip()->set_offset(s.clip.offset);
   }
   if (s.window != PixelRect{}) to_proto(s.window, out->mutable_window());
+  out->set_jitter(s.jitter);
 }
 Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
   RenderSettings out;  // the defaults for absent fields
@@ -204,6 +205,7 @@ Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
   if (s.has_tile_size()) out.tile_size = s.tile_size();
   if (s.has_clip()) out.clip = {from_proto(s.clip().normal()), s.clip().offset()};
   if (s.has_window()) out.window = from_proto(s.window());
+  out.jitter = s.jitter();
   return out;
 }
 
@@ -311,6 +313,7 @@ void to_proto(const FrameRequest& r, pb::FrameRequest* out) {
   out->set_jpeg_quality(r.jpeg_quality);
   out->set_session(r.session);
   out->set_timeout_ms(r.timeout_ms);
+  out->set_accumulate(r.accumulate);
 }
 
 std::string encode(const FrameRequest& r) {
@@ -349,6 +352,12 @@ Result<FrameRequest> decode_frame_request(std::string_view bytes) {
                 std::to_string(int64_t(kMaxTimeoutMs)) + " (0: none)");
   if (r.settings.window != PixelRect{})
     return fail("settings.window is the coordinator's to choose: leave it out");
+  r.accumulate = std::max(msg.accumulate(), 1);
+  if (r.accumulate > kMaxAccumulate)
+    return fail("accumulate " + std::to_string(r.accumulate) + " must be 1.." +
+                std::to_string(kMaxAccumulate));
+  if (r.accumulate > 1 && r.settings.resolution_level > 0)
+    return fail("an accumulated frame is a still frame: resolution level 0");
   return r;
 }
 

@@ -323,12 +323,15 @@ TEST(CodecDecode, TruncatedMessages) {
   // Every prefix: no crash. Protobuf has no end marker, so a cut on a field boundary parses as a
   // shorter message (ZeroMQ frames arrive whole, so this does not happen on our sockets). A cut
   // anywhere before the end of the transfer function is refused: a submessage is cut or a
-  // required part is missing. A later cut loses only format, quality or session.
+  // required part is missing. A later cut loses only format, quality, session, timeout or
+  // accumulation.
   pb::FrameRequest required;
   to_proto(test_request(), &required);
   required.clear_format();
   required.clear_jpeg_quality();
   required.clear_session();
+  required.clear_timeout_ms();
+  required.clear_accumulate();
   const size_t required_ends = required.SerializeAsString().size();
   ASSERT_LT(required_ends, full.size());
   for (size_t n = 0; n < full.size(); ++n) {
@@ -394,10 +397,25 @@ TEST(CodecDecode, SettingsOutOfRange) {
                  "settings.window");
 }
 
-TEST(Codec, FrameRequestTimeout) {
-  auto r = decode_frame_request(with([](pb::FrameRequest& m) { m.set_timeout_ms(2500); }));
+TEST(Codec, FrameRequestTimeoutJitterAndAccumulation) {
+  auto r = decode_frame_request(with([](pb::FrameRequest& m) {
+    m.set_timeout_ms(2500);
+    m.set_accumulate(8);
+    m.mutable_settings()->set_jitter(3);
+    m.mutable_settings()->set_resolution_level(0);
+  }));
   ASSERT_TRUE(r.ok()) << r.message();
   EXPECT_EQ(r->timeout_ms, 2500);
+  EXPECT_EQ(r->accumulate, 8);
+  EXPECT_EQ(r->settings.jitter, 3);
+  EXPECT_EQ(decode_frame_request(with([](pb::FrameRequest&) {}))->accumulate, 1);
+  expect_refused(with([](pb::FrameRequest& m) { m.set_accumulate(65); }), "accumulate");
+  expect_refused(with([](pb::FrameRequest& m) {
+                   m.set_accumulate(2);
+                   m.mutable_settings()->set_resolution_level(1);
+                 }),
+                 "still frame");
+  expect_refused(with([](pb::FrameRequest& m) { m.mutable_settings()->set_jitter(-1); }), "jitter");
 }
 
 TEST(CodecDecode, DatasetAndTransferFunctionIds) {

@@ -102,7 +102,7 @@ CoordinatorOutbox CoordinatorCore::tick(double now) {
       continue;
     }
     ++counters_.expired;
-    if (it->strip >= 0) strips_.reset();
+    if (it->pass >= 0) passes_.reset();
     reply_error(it->client, it->request.request_id, ErrorCode::deadline_exceeded, too_late(*it));
     it = queue_.erase(it);
   }
@@ -218,12 +218,17 @@ int CoordinatorCore::strips_for(const BrickedVolume& volume, const RenderSetting
   return std::clamp(int(std::ceil(n)), 1, s.height);
 }
 
-// A request that needs strips waits while another frame is in strips.
+// Its strips times the frames it averages.
+int CoordinatorCore::passes_for(const BrickedVolume& volume, const FrameRequest& r) const {
+  return strips_for(volume, r.settings) * std::max(r.accumulate, 1);
+}
+
+// A request that needs passes waits while another frame is in passes.
 bool CoordinatorCore::waits(const Pending& p) {
-  if (!strips_ || p.strip >= 0) return false;
+  if (!passes_ || p.pass >= 0) return false;
   std::string why;
   const DatasetState* d = dataset(p.request.dataset, why);
-  return d && strips_for(*d->data.volume, p.request.settings) > 1;
+  return d && passes_for(*d->data.volume, p.request) > 1;
 }
 
 // Sessions take turns: the next frame is the oldest request of the session served longest ago
@@ -254,31 +259,36 @@ bool CoordinatorCore::start_next(double now) {
     reply_error(p.client, req.request_id, ErrorCode::unknown_dataset, why);
     return true;
   }
-  if (const double samples = frame_samples_bound(*d->data.volume, req.settings);
+  if (const double samples = frame_samples_bound(*d->data.volume, req.settings) * req.accumulate;
       samples > o_.max_frame_samples) {
     char text[256];
     std::snprintf(text, sizeof text,
-                  "the frame would take up to %.3g samples (%dx%d rays at step %g), more than "
-                  "the limit of %.3g: ask for a larger step or a smaller image",
+                  "the frame would take up to %.3g samples (%dx%d rays at step %g, %d frames), "
+                  "more than the limit of %.3g: ask for a larger step or a smaller image",
                   samples, req.settings.width, req.settings.height, double(req.settings.step),
-                  o_.max_frame_samples);
+                  req.accumulate, o_.max_frame_samples);
     reply_error(p.client, req.request_id, ErrorCode::too_large, text);
     return true;
   }
-  if (p.strip < 0) {
-    if (const int n = strips_for(*d->data.volume, req.settings); n > 1) {
-      if (req.settings.resolution_level > 0) {
-        // Dynamic resolution's upsampling reads across strips: such a frame goes in one piece.
-        reply_error(p.client, req.request_id, ErrorCode::too_large,
-                    "a frame this large is rendered at full density only (resolution level 0)");
-        return true;
-      }
-      strips_ = std::make_unique<Strips>();
-      strips_->started_ms = now;
+  if (p.pass < 0) {
+    const int n = strips_for(*d->data.volume, req.settings), frames = std::max(req.accumulate, 1);
+    if (n > 1 && req.settings.resolution_level > 0) {
+      // Dynamic resolution's upsampling reads across strips: such a frame goes in one piece.
+      reply_error(p.client, req.request_id, ErrorCode::too_large,
+                  "a frame this large is rendered at full density only (resolution level 0)");
+      return true;
+    }
+    if (n * frames > 1) {
+      passes_ = std::make_unique<Passes>();
+      passes_->started_ms = now;
+      passes_->accumulate = frames;
       const int64_t H = req.settings.height;
-      for (int i = 0; i < n; ++i)
-        strips_->windows.push_back({0, int(H * i / n), req.settings.width, int(H * (i + 1) / n)});
-      p.strip = 0;
+      for (int a = 1; a <= frames; ++a)
+        for (int i = 0; i < n; ++i) {
+          passes_->windows.push_back({0, int(H * i / n), req.settings.width, int(H * (i + 1) / n)});
+          passes_->jitter.push_back(frames > 1 ? a : req.settings.jitter);
+        }
+      p.pass = 0;
     }
   }
   // Each client's transfer functions are its own: one cannot change what another's (id, version)
@@ -291,7 +301,7 @@ bool CoordinatorCore::start_next(double now) {
     reply_error(p.client, req.request_id, ErrorCode::unknown_transfer_function,
                 "transfer function '" + req.transfer_function.id + "' version " +
                     std::to_string(key.second) + " not known: send its body");
-    if (p.strip >= 0) strips_.reset();
+    if (p.pass >= 0) passes_.reset();
     return true;
   }
   start_frame(std::move(p), *d, tf->body, {req.transfer_function.id, tf->serial}, now);
@@ -304,14 +314,17 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
   const FrameRequest& req = p.request;
   const double t0 = now_ms();  // the planning's own time, whatever clock `now` is on
   auto refuse = [&](ErrorCode code, const std::string& why) {
-    if (p.strip >= 0) strips_.reset();
+    if (p.pass >= 0) passes_.reset();
     reply_error(p.client, req.request_id, code, why);
   };
   auto f = std::make_unique<InFlight>();
   f->started_ms = now;
   f->settings = req.settings;
   PixelRect area{0, 0, req.settings.width, req.settings.height};
-  if (p.strip >= 0) area = f->settings.window = strips_->windows[size_t(p.strip)];
+  if (p.pass >= 0) {
+    area = f->settings.window = passes_->windows[size_t(p.pass)];
+    f->settings.jitter = passes_->jitter[size_t(p.pass)];
+  }
   f->workers = usable_workers(d);
   if (f->workers.empty()) {
     refuse(ErrorCode::unavailable,
@@ -475,16 +488,17 @@ void CoordinatorCore::finish(double now) {
   InFlight& f = *frame_;
   const DatasetState& d = datasets_.at(f.request.request.dataset);
   const double t0 = now_ms();
-  if (f.request.strip < 0) {
+  if (f.request.pass < 0) {
     regions_to_rgb8(f, d, rgb_);
     answer(f.request, rgb_, std::move(f.stats), std::move(f.cluster), f.started_ms, t0, now);
     frame_.reset();
     return;
   }
-  // A strip: into the frame's image, its figures added to the frame's; the next strip waits
-  // its turn at the back of the queue.
-  Strips& st = *strips_;
-  regions_to_rgb8(f, d, st.rgb);
+  // A pass: into the frame's image (or its sum), its figures added to the frame's; the next pass
+  // waits its turn at the back of the queue.
+  Passes& st = *passes_;
+  if (st.accumulate > 1) add_regions(f, d, st.sum);
+  else regions_to_rgb8(f, d, st.rgb);
   st.stats.samples += f.stats.samples;
   st.stats.samples_skipped += f.stats.samples_skipped;
   st.stats.bricks_rendered += f.stats.bricks_rendered;
@@ -509,12 +523,39 @@ void CoordinatorCore::finish(double now) {
   }
   Pending p = std::move(f.request);
   frame_.reset();
-  if (++p.strip < int(st.windows.size())) {
+  if (++p.pass < int(st.windows.size())) {
     queue_.push_back(std::move(p));
     return;
   }
+  if (st.accumulate > 1) {
+    const float scale = 1.f / float(st.accumulate);
+    for (Rgba& c : st.sum.pixels) c = {c.r * scale, c.g * scale, c.b * scale, c.a * scale};
+    st.rgb = to_rgb8(st.sum, {0, 0, 0});
+  }
   answer(p, st.rgb, std::move(st.stats), std::move(st.cluster), st.started_ms, t0, now);
-  strips_.reset();
+  passes_.reset();
+}
+
+// The finished regions of an averaged frame's pass added to the sum (full density only: each
+// pixel is finished alone).
+void CoordinatorCore::add_regions(const InFlight& f, const DatasetState& d, ImageRGBA& sum) const {
+  const RenderSettings& s = f.settings;
+  if (sum.width != s.width || sum.height != s.height) sum.resize(s.width, s.height);
+  for (size_t w = 0; w < f.regions.size(); ++w) {
+    const PixelRect& r = f.plan.regions[w];
+    ImageRGBA image;
+    image.resize(r.width(), r.height());
+    (void)decode_region(f.regions[w], s.mode, image);  // sizes checked on arrival
+    RenderSettings alone = s;
+    alone.width = r.width(), alone.height = r.height(), alone.window = {};
+    d.data.renderer->finish(f.tf, alone, image);
+    for (int y = 0; y < r.height(); ++y)
+      for (int x = 0; x < r.width(); ++x) {
+        Rgba& a = sum.at(r.x0 + x, r.y0 + y);
+        const Rgba& c = image.at(x, y);
+        a = {a.r + c.r, a.g + c.g, a.b + c.b, a.a + c.a};
+      }
+  }
 }
 
 FrameResult encode_frame(EncodeJob& job) {
@@ -569,7 +610,7 @@ void CoordinatorCore::answer(const Pending& p, Image8& rgb, FrameStats stats,
 
 void CoordinatorCore::fail_frame(ErrorCode code, const std::string& why) {
   log(kName, "error", (long long)frame_->frame_id, -1, why);
-  if (frame_->request.strip >= 0) strips_.reset();
+  if (frame_->request.pass >= 0) passes_.reset();
   reply_error(frame_->request.client, frame_->request.request.request_id, code, why);
   frame_.reset();
 }

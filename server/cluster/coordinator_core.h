@@ -15,11 +15,12 @@
 //                kept with its brick costs; the last one assembles the frame, which the shell
 //                encodes off its loop (EncodeJob) and sends to the client. A worker that lost a transfer function body makes the
 //                frame be planned again with the bodies resent (at most kMaxAttempts times).
-// A costly frame (frame_samples_bound above slice_samples, or more than slice_pixels) is
-// rendered in strips of rows, one strip a turn: between its strips the other sessions' frames
-// are served, so one large snapshot cannot hold a small one for long. One such frame is in
-// strips at a time (it holds its 8-bit image between turns); others wait their turn. A request
-// past its timeout_ms is dropped, whether queued, between strips or in flight.
+// A frame may go in passes, one a turn: a costly one (frame_samples_bound above slice_samples,
+// or more than slice_pixels) in strips of rows, so that between its strips the other sessions'
+// frames are served and one large snapshot cannot hold a small one for long; one asked for with
+// `accumulate` N as N jittered frames, averaged. One frame is in passes at a time (it holds its
+// image between turns); others wait their turn. A request past its timeout_ms is dropped,
+// whether queued, between passes or in flight.
 #pragma once
 
 #include <cstdint>
@@ -78,7 +79,7 @@ struct CoordinatorOutbox {
 struct CoordinatorCounters {
   int64_t malformed = 0;  // requests and worker messages refused as malformed or inconsistent
   int64_t replans = 0;    // frames planned again (a lost worker, a lost transfer function)
-  int64_t frames = 0;     // frames planned (each strip of a frame in strips is one)
+  int64_t frames = 0;     // frames planned (each pass of a frame in passes is one)
   int64_t expired = 0;    // requests dropped past their timeout
 };
 
@@ -126,11 +127,14 @@ class CoordinatorCore {
     FrameRequest request;
     int attempts = 0;     // times it was planned again
     double deadline_ms = 0;  // on the core's clock; 0: none
-    int strip = -1;          // of a frame in strips: the next strip to render (strips_)
+    int pass = -1;           // of a frame in passes: the next pass to render (passes_)
   };
-  struct Strips {  // the frame rendered in strips, between its turns
-    std::vector<PixelRect> windows;
-    Image8 rgb;
+  struct Passes {  // the frame rendered in passes, between their turns
+    std::vector<PixelRect> windows;  // each pass's strip
+    std::vector<int> jitter;         // and its jitter
+    int accumulate = 1;              // frames averaged
+    Image8 rgb;     // one frame: its strips, as they come
+    ImageRGBA sum;  // frames averaged: the sum of their finished pixels
     FrameStats stats;
     ClusterStats cluster;
     double started_ms = 0;
@@ -142,7 +146,7 @@ class CoordinatorCore {
     FramePlan plan;
     TransferFunction tf;
     TransferFunctionCache::Key tf_key;  // as the workers know it: (id, serial)
-    RenderSettings settings;  // the request's, with the window of its strip
+    RenderSettings settings;  // the request's, with the window and jitter of its pass
     std::vector<std::vector<uint16_t>> regions;  // each worker's region, half precision
     std::vector<bool> received;
     ClusterStats cluster;
@@ -157,6 +161,7 @@ class CoordinatorCore {
   bool start_next(double now);
   bool waits(const Pending& p);
   int strips_for(const BrickedVolume& volume, const RenderSettings& s) const;
+  int passes_for(const BrickedVolume& volume, const FrameRequest& r) const;
   void start_frame(Pending p, DatasetState& d, const TransferFunction& tf,
                    TransferFunctionCache::Key tf_key, double now);
   std::vector<std::string> usable_workers(const DatasetState& d);
@@ -165,6 +170,7 @@ class CoordinatorCore {
   DatasetState* dataset(const std::string& id, std::string& why);
   void finish(double now);
   void regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb) const;
+  void add_regions(const InFlight& f, const DatasetState& d, ImageRGBA& sum) const;
   void answer(const Pending& p, Image8& rgb, FrameStats stats, ClusterStats cluster,
               double started_ms, double t0, double now);
   void fail_frame(ErrorCode code, const std::string& why);
@@ -180,7 +186,7 @@ class CoordinatorCore {
   std::map<std::string, uint64_t> served_;  // session -> turn it was last served
   uint64_t turns_ = 0;
   std::unique_ptr<InFlight> frame_;
-  std::unique_ptr<Strips> strips_;
+  std::unique_ptr<Passes> passes_;
   uint64_t registrations_ = 0;
   double last_beat_ = -1e300;
   Image8 rgb_;  // the 8-bit frame; its buffer comes back from the encoder, for the next frame

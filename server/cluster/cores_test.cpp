@@ -237,7 +237,7 @@ TEST(ClusterCores, AFramePricedAboveTheLimitIsRefused) {
   ASSERT_EQ(cluster.results.size(), 2u);
   ASSERT_TRUE(cluster.result(1).error);
   EXPECT_EQ(cluster.result(1).error->code, ErrorCode::too_large);
-  EXPECT_NE(cluster.result(1).error->message.find("4096x4096 rays at step 0.01"), std::string::npos);
+  EXPECT_NE(cluster.result(1).error->message.find("4096x4096 rays at step 0.01, 1 frames"), std::string::npos);
   expect_right(cluster.result(2), data.volume, c, small());
   EXPECT_EQ(cluster.coordinator.counters().frames, 1);
 }
@@ -412,6 +412,65 @@ TEST(ClusterCores, TransferFunctionsAreEachClientsOwn) {
   cluster.run(3);
   expect_right(cluster.result(3), data.volume, c, small());
   EXPECT_GT(max_channel_difference(picture(cluster.result(2)), picture(cluster.result(3))), 50);
+}
+
+// An accumulated frame is the mean of its jittered frames (1..N), in strips or not, composite or
+// MIP: the single-process renders averaged.
+TEST(ClusterCores, AnAccumulatedFrameIsTheMeanOfItsJitteredFrames) {
+  DataDir data("blobs:64");
+  for (int64_t slice_pixels : {int64_t(1) << 30, int64_t(96 * 24)}) {
+    CoordinatorCoreOptions o;
+    o.slice_pixels = slice_pixels;
+    Cluster cluster(data, 2, o);
+    const Camera c = cameras(data.volume, 1)[0];
+    for (Mode mode : {Mode::composite, Mode::mip}) {
+      RenderSettings s = small();
+      s.mode = mode;
+      FrameRequest r;
+      r.request_id = uint64_t(mode == Mode::mip) + 1;
+      r.dataset = "vol";
+      r.camera = c;
+      r.settings = s;
+      r.transfer_function = {"tf", 1, tf()};
+      r.format = ImageFormat::png;
+      r.accumulate = 4;
+      cluster.from_coordinator(cluster.coordinator.on_request("client", r, cluster.now));
+      cluster.run(r.request_id);
+      const FrameResult& got = cluster.result(r.request_id);
+      ASSERT_FALSE(got.error) << got.error->message;
+      BrickedVolume b(data.volume, 16);
+      Renderer one(b);
+      ImageRGBA mean, frame;
+      for (int k = 1; k <= 4; ++k) {
+        s.jitter = k;
+        ASSERT_TRUE(one.render(c, tf(), s, k == 1 ? mean : frame).ok());
+        if (k > 1)
+          for (size_t i = 0; i < mean.pixels.size(); ++i) {
+            Rgba& a = mean.pixels[i];
+            const Rgba& f = frame.pixels[i];
+            a = {a.r + f.r, a.g + f.g, a.b + f.b, a.a + f.a};
+          }
+      }
+      for (Rgba& a : mean.pixels) a = {a.r / 4, a.g / 4, a.b / 4, a.a / 4};
+      if (mode == Mode::mip) {  // coloured frame by frame, as the cluster's passes are
+        mean = {};
+        for (int k = 1; k <= 4; ++k) {
+          s.jitter = k;
+          ASSERT_TRUE(one.render(c, tf(), s, frame).ok());
+          if (k == 1) mean = frame, mean.pixels.assign(frame.pixels.size(), Rgba{0, 0, 0, 0});
+          for (size_t i = 0; i < mean.pixels.size(); ++i) {
+            Rgba& a = mean.pixels[i];
+            const Rgba& f = frame.pixels[i];
+            a = {a.r + f.r / 4, a.g + f.g / 4, a.b + f.b / 4, a.a + f.a / 4};
+          }
+        }
+      }
+      EXPECT_LE(max_channel_difference(to_rgb8(mean, {0, 0, 0}), picture(got)), 1)
+          << "mode " << int(mode) << ", slice " << slice_pixels;
+      s.jitter = 0;
+      EXPECT_GT(max_channel_difference(single_process(data.volume, c, s), picture(got)), 0);
+    }
+  }
 }
 
 }  // namespace

@@ -79,6 +79,7 @@ struct FrameRequest {
   int jpeg_quality = 0;  // 1..100; 0: the coordinator's default
   std::string session;
   double timeout_ms = 0;  // how long the client waits, from arrival; 0: no limit
+  int accumulate = 1;     // the mean of this many jittered frames (1..kMaxAccumulate; level 0)
 };
 
 // One worker's part of a cluster frame.

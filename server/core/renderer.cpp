@@ -65,6 +65,7 @@ Status validate(const RenderSettings& s) {
   if (s.tile_size < 1 || s.tile_size > 1024) return Status::error("tile size must be 1..1024");
   if (!finite(s.clip.normal) || !std::isfinite(s.clip.offset))
     return Status::error("clip plane normal and offset must be finite numbers");
+  if (s.jitter < 0) return Status::error("jitter must be 0 (none) or a frame number");
   if (s.window != PixelRect{} && (s.window.empty() || !contains({0, 0, s.width, s.height}, s.window)))
     return Status::error("the window must be a non-empty rectangle inside the " +
                          std::to_string(s.width) + "x" + std::to_string(s.height) + " image");
@@ -104,8 +105,21 @@ struct Renderer::Frame {
     view.ray(float(x), float(y), o, d);
     Ray r = make_ray(o, d, inv_spacing, view.near_t(d));
     if (s.clip.enabled()) clip(r, o, d, s.clip);
+    if (s.jitter > 0) jitter(r, x, y);
     return r;
   }
+
+  // Moves the ray's origin ahead by a fraction of the step, its near and far limits back by as
+  // much: its samples (whole steps from the origin, in every brick alike) are then that fraction
+  // of a step later along the same line.
+  void jitter(Ray& r, int x, int y) const {
+    const float ign = fract(52.9829189f * fract(0.06711056f * float(x) + 0.00583715f * float(y)));
+    const float shift = fract(ign + 0.618034f * float(s.jitter)) * k[0].step;
+    r.o = r.o + r.d * shift;
+    if (r.t_min < kFar) r.t_min -= shift;
+    if (r.t_max < kFar) r.t_max -= shift;
+  }
+  static float fract(float v) { return v - std::floor(v); }
 };
 
 // A ray from pixel to pixel of the image, crossing bricks in order along it (image partitions).

@@ -60,7 +60,15 @@ struct RenderSettings {
   // image. A cluster renders a costly frame as a sequence of windows, each a strip of rows, so
   // other requests take turns between them. The pixels inside are those of the whole frame.
   PixelRect window;
+  // Jittered sampling: n > 0 offsets each ray's samples by a fraction of the step that varies
+  // from pixel to pixel (interleaved gradient noise) and with n (the golden ratio's sequence), so
+  // the sampling's grain becomes fine noise, and the mean of frames 1..N converges to the picture
+  // of a finer step. 0: every ray samples at whole steps from the eye. The same n, the same picture.
+  int jitter = 0;
 };
+
+// Frames of an accumulation at most (the frames 1..N of RenderSettings::jitter, averaged).
+constexpr int kMaxAccumulate = 64;
 
 // What validate(RenderSettings) accepts; `rendasunder-render --print-defaults` tells the gateway
 // and the client, so nobody copies them.

@@ -690,5 +690,56 @@ TEST(Renderer, CancelledProjectionEnds) {
   EXPECT_NE(st.message().find("cancelled"), std::string::npos);
 }
 
+// Jittered frames: the same jitter gives the same picture in every partition and bricking (each
+// ray's samples move along it, in every brick alike), another jitter another picture, and the
+// mean of eight comes closer to a step of 1/8 than the frame without jitter.
+TEST(Renderer, JitterAgreesAcrossPartitionsAndAccumulatesTowardsAFinerStep) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  const TransferFunction tf = blob_tf();
+  const Camera c = random_cameras(3)[2];
+  RenderSettings s;
+  s.width = 72;
+  s.height = 56;
+  s.ert = 1;
+  s.threads = 2;
+  s.tile_size = 8;
+  s.jitter = 3;
+  Image8 first;
+  for (int edge : {64, 16, 8}) {
+    BrickedVolume b(*v, edge);
+    for (Partition p : kPartitions) {
+      s.partition = p;
+      Image8 im = test::render8(b, c, tf, s);
+      if (first.rgb.empty()) first = im;
+      ASSERT_LE(max_channel_difference(first, im), 1) << "edge " << edge << " " << partition_name(p);
+    }
+  }
+  BrickedVolume b(*v, 16);
+  s.partition = Partition::object_blocked;
+  s.jitter = 0;
+  const Image8 plain = test::render8(b, c, tf, s);
+  s.jitter = 4;
+  EXPECT_GT(max_channel_difference(first, test::render8(b, c, tf, s)), 0);
+  Renderer r(b);
+  ImageRGBA mean, frame;
+  for (int k = 1; k <= 8; ++k) {
+    s.jitter = k;
+    ASSERT_TRUE(r.render(c, tf, s, k == 1 ? mean : frame).ok());
+    if (k > 1)
+      for (size_t i = 0; i < mean.pixels.size(); ++i) {
+        Rgba& a = mean.pixels[i];
+        const Rgba& f = frame.pixels[i];
+        a = {a.r + f.r, a.g + f.g, a.b + f.b, a.a + f.a};
+      }
+  }
+  for (Rgba& a : mean.pixels) a = {a.r / 8, a.g / 8, a.b / 8, a.a / 8};
+  s.jitter = 0;
+  s.step = 0.125f;
+  const Image8 fine = test::render8(b, c, tf, s);
+  const double before = psnr(fine, plain), after = psnr(fine, to_rgb8(mean, {0, 0, 0}));
+  EXPECT_GT(after, before + 3) << before << " dB without jitter, " << after << " dB the mean of 8";
+}
+
 }  // namespace
 }  // namespace ra
