@@ -353,8 +353,8 @@ TEST(ClusterCores, ANewPlanStopsTheProjectionUnderWay) {
   Cluster cluster(data, 1, o);
   const Camera c = cameras(data.volume, 1)[0];
   RenderSettings costly = small();
-  costly.width = costly.height = 2048;
-  costly.step = 0.02f;  // some 10^10 samples: minutes on one thread
+  costly.width = costly.height = 1024;
+  costly.step = 0.01f;  // some 10^10 samples: minutes on one thread
   costly.ert = 1;
   cluster.request(1, c, costly, true, "a", /*timeout_ms=*/50);
   cluster.request(2, c, small(), true, "b");

@@ -3,6 +3,9 @@
 // the messages mean.
 #include "worker.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <map>
 #include <memory>
 
@@ -27,16 +30,34 @@ class Worker {
     peers_in_.set(zmq::sockopt::rcvhwm, 0);
     peers_in_.set(zmq::sockopt::maxmsgsize, int64_t(kMaxMessageBytes));  // no huge allocations
     peers_in_.bind("tcp://" + o.host + ":" + (o.tile_port > 0 ? std::to_string(o.tile_port) : "*"));
-    core_ = std::make_unique<WorkerCore>(o,
-                                         peers_in_.get(zmq::sockopt::last_endpoint));
+    if (pipe2(wake_, O_NONBLOCK | O_CLOEXEC) != 0) throw zmq::error_t();
+    WorkerCoreOptions core = o;
+    core.projected = [fd = wake_[1]] {
+      const char byte = 1;
+      (void)!write(fd, &byte, 1);
+    };
+    core_ = std::make_unique<WorkerCore>(core, peers_in_.get(zmq::sockopt::last_endpoint));
+  }
+  ~Worker() {
+    core_.reset();  // its projection ends before the pipe closes
+    close(wake_[0]);
+    close(wake_[1]);
   }
 
   int run() {
     connect();
     while (!stop_) {
+      // The projection's end wakes the loop through the pipe; the short interval while it runs
+      // covers the moment between that and its result being ready.
       zmq::pollitem_t items[] = {{coordinator_->handle(), 0, ZMQ_POLLIN, 0},
-                                 {peers_in_.handle(), 0, ZMQ_POLLIN, 0}};
-      ra::poll(items, 2, std::chrono::milliseconds(core_->projecting() ? 2 : o_.heartbeat_ms / 2));
+                                 {peers_in_.handle(), 0, ZMQ_POLLIN, 0},
+                                 {nullptr, wake_[0], ZMQ_POLLIN, 0}};
+      ra::poll(items, 3, std::chrono::milliseconds(core_->projecting() ? 2 : o_.heartbeat_ms / 2));
+      if (items[2].revents & ZMQ_POLLIN) {
+        char drain[64];
+        while (read(wake_[0], drain, sizeof drain) > 0) {
+        }
+      }
       zmq::message_t m;
       if (items[0].revents & ZMQ_POLLIN)
         while (coordinator_->recv(m, zmq::recv_flags::dontwait))
@@ -104,6 +125,7 @@ class Worker {
   std::unique_ptr<zmq::socket_t> coordinator_;
   zmq::socket_t peers_in_;
   std::map<std::string, std::unique_ptr<zmq::socket_t>> peers_;
+  int wake_[2] = {-1, -1};  // a pipe: the projection's thread writes a byte when it ends
   std::unique_ptr<WorkerCore> core_;  // last: its projection ends before the sockets close
 };
 

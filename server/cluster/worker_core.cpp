@@ -263,19 +263,25 @@ void WorkerCore::launch_if_ready(double now) {
   f.transfer_ms = now - f.started_ms;
   Renderer* r = f.dataset->renderer.get();
   BrickedVolume* v = f.dataset->volume.get();
-  f.projection = std::async(std::launch::async, [r, v, camera = f.plan.camera, tf = f.tf,
-                                                 s = f.settings, loads = std::move(f.loads),
-                                                 projects = f.plan.projects, tiles = &f.tiles,
-                                                 cancel = &f.cancel]() {
+  auto projection = [r, v, camera = f.plan.camera, tf = f.tf, s = f.settings,
+                     loads = std::move(f.loads), projects = f.plan.projects, tiles = &f.tiles,
+                     cancel = &f.cancel]() -> Result<FrameStats> {
     for (auto [level, b] : loads)
-      if (Status st = v->level(level).load(b); !st.ok()) return Result<FrameStats>(st);
+      if (Status st = v->level(level).load(b); !st.ok()) return st;
     return r->project(camera, tf, s, projects, *tiles, cancel);
+  };
+  f.projection = std::async(std::launch::async, [projection = std::move(projection),
+                                                 done = o_.projected]() {
+    Result<FrameStats> stats = projection();
+    if (done) done();
+    return stats;
   });
   f.launched = true;
 }
 
-// Every worker gets its pieces from us in batches of at most max_batch_bytes, the final one
-// (which may be empty) with the `last` mark.
+// Every other worker gets its pieces from us in batches of at most max_batch_bytes, the final
+// one (which may be empty) with the `last` mark; the pieces of this worker's own region are
+// kept at once.
 void WorkerCore::send_tiles(double now) {
   Frame& f = *frame_;
   auto stats = f.projection.get();
@@ -296,7 +302,7 @@ void WorkerCore::send_tiles(double now) {
       const int64_t size = int64_t(pieces[w].rgba.size() * 2);
       if (size == 0) continue;
       if (w != f.plan.worker) f.tile_bytes += size;
-      if (bytes[w] > 0 && bytes[w] + size > o_.max_batch_bytes) {
+      if (w != f.plan.worker && bytes[w] > 0 && bytes[w] + size > o_.max_batch_bytes) {
         out_.to_peers.emplace_back(f.plan.tile_endpoints[w], std::exchange(batches[w], {f.plan.frame_id, f.plan.worker, {}, false}));
         bytes[w] = 0;
       }
@@ -306,7 +312,8 @@ void WorkerCore::send_tiles(double now) {
   }
   for (int w = 0; w < n; ++w) {
     batches[w].last = true;
-    out_.to_peers.emplace_back(f.plan.tile_endpoints[w], std::move(batches[w]));
+    if (w == f.plan.worker) take(batches[w]);  // its own region's pieces stay in the process
+    else out_.to_peers.emplace_back(f.plan.tile_endpoints[w], std::move(batches[w]));
   }
 }
 

@@ -20,6 +20,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <future>
 #include <map>
 #include <memory>
@@ -45,6 +46,9 @@ struct WorkerCoreOptions {
   // Tile pieces for one worker go in batches of at most this many bytes (a piece larger than it
   // goes alone), well under kMaxMessageBytes, which a receiver refuses beyond.
   int64_t max_batch_bytes = int64_t(64) << 20;
+  // Called on the projection's own thread as it ends: the shell's wake-up (step() then sends the
+  // tiles), so no poll interval is added to a frame.
+  std::function<void()> projected;
 };
 
 // What one event asks the shell to send, in order.

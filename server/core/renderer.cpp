@@ -374,8 +374,8 @@ PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc
   // packets, and looks at as few pixels, as it has rays. Squares and blocks are aligned to the
   // screen, as the lattices are.
   const int bw = (f.s.width + 3) / 4;
-  for (int sy = r.y0 & ~15; sy < r.y1 && !f.cancelled(); sy += 16)
-    for (int sx = r.x0 & ~15; sx < r.x1; sx += 16) {
+  for (int sy = r.y0 & ~15; sy < r.y1; sy += 16)
+    for (int sx = r.x0 & ~15; sx < r.x1 && !f.cancelled(); sx += 16) {
       for (int block = 0; block < 16; ++block) {
         const int bx = sx + 4 * ((block & 1) | ((block >> 1) & 2));
         const int by = sy + 4 * (((block >> 1) & 1) | ((block >> 2) & 2));
