@@ -181,30 +181,15 @@ def real_datasets(ids):
 
 
 # sRGB to linear light for each 8-bit value, and back (by the sRGB transfer function).
-_LINEAR = np.array([c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
-                    for c in np.arange(256) / 255.0], np.float32)
-
-
-def _srgb(linear):
-    c = np.clip(linear, 0, 1)
-    c = np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, np.float32(1 / 2.4)) - 0.055)
-    return np.floor(c * 255 + 0.5).astype(np.uint8)
-
-
 def stretch(image, width, height):
-    """The image (h x w x 3 sRGB uint8) over a width x height viewport as the client draws it: an
-    sRGB texture with linear filtering (WebGL filters it in linear light), clamped at the edges,
-    texel centres at half-pixel offsets."""
-    out = _LINEAR[image]
-    for axis, n_out in ((1, width), (0, height)):
-        n_in = out.shape[axis]
-        pos = np.clip((np.arange(n_out) + 0.5) * n_in / n_out - 0.5, 0, n_in - 1)
-        lo = np.floor(pos).astype(int)
-        hi = np.minimum(lo + 1, n_in - 1)
-        t = (pos - lo).astype(np.float32).reshape([-1 if i == axis else 1 for i in range(3)])
-        below = np.take(out, lo, axis)
-        out = below + (np.take(out, hi, axis) - below) * t
-    return _srgb(out)
+    """The image (h x w x 3 sRGB uint8) over a width x height viewport as the client draws it:
+    Catmull-Rom on the bytes, clamped at the edges (tests/python/reconstruction.py, the CPU
+    reference of client-web/src/frame-plane.ts); the same size is drawn as it is."""
+    if image.shape[1] == width and image.shape[0] == height:
+        return image
+    sys.path.insert(0, str(ROOT / "tests" / "python"))
+    from reconstruction import catmull_rom
+    return catmull_rom(image, width, height)
 
 
 def decode_image(data):

@@ -9,7 +9,7 @@ ladder learning its costs) are left out. It keeps every frame that answers a cam
 echoes the update's client_time_ms) and reports fps, latency from update sent to frame received,
 the rungs used (image size and core level), and the footprint PSNR (`footprint_psnr`) of
 --samples frames against the REST snapshot of the frame's camera (same size and transfer
-function, PNG), the moving frame stretched to the viewport as the browser draws it.
+function, PNG), the moving frame stretched to the viewport as the browser draws it (Catmull-Rom).
 
 Time per moving frame by stage, from the frame's cluster statistics: plan; bricks in (waiting
 for moved bricks), project and composite, the slowest worker's each; assemble and encode (the

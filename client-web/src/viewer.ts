@@ -1,9 +1,11 @@
-// The view: the server's frame drawn over the whole canvas, three.js overlays drawn on top with
-// the camera the frame was rendered from (so they stay in step with the picture), and the
-// three.js camera the user steers, which is the one source of camera state.
+// The view: the server's frame drawn over the whole canvas (texel for texel, or upsampled when it
+// is smaller: frame-plane.ts), three.js overlays drawn on top with the camera the frame was
+// rendered from (so they stay in step with the picture), and the three.js camera the user steers,
+// which is the one source of camera state.
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { Box, Cam, centre, length, sub, V3 } from "./camera";
+import { FramePlane } from "./frame-plane";
 
 const MAX_PIXEL_RATIO = 2;
 
@@ -14,10 +16,8 @@ export class Viewer {
   // Orbit-control events, for the page: the user moved or stopped moving the camera.
   onChange = () => {};
   onEnd = () => {};
-  private readonly frameScene = new THREE.Scene();
-  private readonly frameCamera = new THREE.OrthographicCamera(-1, 1, 1, -1, 0, 1);
-  private readonly frameMaterial = new THREE.MeshBasicMaterial({ depthTest: false, depthWrite: false });
-  private frameTexture: THREE.Texture | null = null;
+  private readonly frame = new FramePlane();
+  private readonly drawingBuffer = new THREE.Vector2();
   private readonly overlay = new THREE.Scene();
   private readonly overlayCamera = new THREE.PerspectiveCamera(30, 1, 0.1, 1e6); // the frame's
   private readonly gizmoScene = new THREE.Scene();
@@ -35,8 +35,6 @@ export class Viewer {
     this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
     this.renderer.autoClear = false;
     element.appendChild(this.renderer.domElement);
-    this.frameScene.add(new THREE.Mesh(new THREE.PlaneGeometry(2, 2), this.frameMaterial));
-    this.frameMaterial.visible = false;
     this.controls = this.makeControls();
     this.gizmoScene.add(new THREE.AxesHelper(1));
     this.clipPlane.visible = false;
@@ -54,7 +52,8 @@ export class Viewer {
     return c;
   }
 
-  // The viewport in device pixels (pixel ratio capped): what the server renders at.
+  // The viewport in device pixels (pixel ratio capped): what the server renders at, and exactly the
+  // canvas's drawing buffer, so that a full frame is drawn texel for texel.
   resize(): { width: number; height: number } {
     const ratio = Math.min(window.devicePixelRatio || 1, MAX_PIXEL_RATIO);
     const w = this.element.clientWidth, h = this.element.clientHeight;
@@ -64,7 +63,8 @@ export class Viewer {
     this.camera.updateProjectionMatrix();
     this.overlayCamera.updateProjectionMatrix();
     this.dirty = true;
-    return { width: Math.max(1, Math.round(w * ratio)), height: Math.max(1, Math.round(h * ratio)) };
+    this.renderer.getDrawingBufferSize(this.drawingBuffer);
+    return { width: Math.max(1, this.drawingBuffer.x), height: Math.max(1, this.drawingBuffer.y) };
   }
 
   setVolume(box: Box): void {
@@ -121,21 +121,9 @@ export class Viewer {
     this.dirty = true;
   }
 
-  // A decoded frame and the camera it shows.
+  // A decoded frame (rows bottom up) and the camera it shows.
   showFrame(image: ImageBitmap, shown: Cam): void {
-    const texture = new THREE.Texture(image);
-    texture.colorSpace = THREE.SRGBColorSpace;
-    texture.minFilter = THREE.LinearFilter;
-    texture.magFilter = THREE.LinearFilter; // reduced frames are upsampled smoothly
-    texture.generateMipmaps = false;
-    texture.flipY = false; // flipped when decoded
-    texture.needsUpdate = true;
-    this.frameTexture?.dispose();
-    (this.frameTexture?.image as ImageBitmap | undefined)?.close?.();
-    this.frameTexture = texture;
-    this.frameMaterial.map = texture;
-    this.frameMaterial.visible = true;
-    this.frameMaterial.needsUpdate = true;
+    this.frame.show(image);
     this.overlayCamera.position.set(...shown.eye);
     this.overlayCamera.up.set(...shown.up);
     this.overlayCamera.fov = shown.fov;
@@ -149,7 +137,9 @@ export class Viewer {
     const r = this.renderer;
     r.setScissorTest(false);
     r.clear();
-    r.render(this.frameScene, this.frameCamera);
+    r.getDrawingBufferSize(this.drawingBuffer);
+    this.frame.fit({ width: this.drawingBuffer.x, height: this.drawingBuffer.y });
+    r.render(this.frame.scene, this.frame.camera);
     if ((this.showBox && this.box) || this.clipPlane.visible) {
       if (this.box) this.box.visible = this.showBox;
       r.render(this.overlay, this.overlayCamera);

@@ -48,11 +48,12 @@ def test_no_difference_and_no_volume_are_infinite():
     assert footprint_psnr(black, black) == math.inf
 
 
-def test_stretch_filters_in_linear_light_with_texel_centres():
+def test_stretch_is_the_clients_catmull_rom_with_texel_centres():
     row = np.array([[[0] * 3, [255] * 3]], np.uint8)  # 1 x 2, stretched to 1 x 4
-    # Pixel centres fall at texel positions -0.25 (clamped), 0.25, 0.75, 1.25 (clamped): linear
-    # light 0, 0.25, 0.75, 1, which sRGB encodes as 0, 137, 225, 255.
-    assert stretch(row, 4, 1)[0, :, 0].tolist() == [0, 137, 225, 255]
+    # Pixel centres fall at texel positions -0.25, 0.25, 0.75, 1.25. At 0.25 (t = 0.25 past texel
+    # 0) the taps on texels -1, 0, 1, 2 (clamped: 0, 0, 255, 255) weigh -0.0703, 0.8672, 0.2266,
+    # -0.0234: 0.2031 of 255 is 52; 0.75 is its mirror, 203; the ends clamp to 0 and 255.
+    assert stretch(row, 4, 1)[0, :, 0].tolist() == [0, 52, 203, 255]
 
 
 def test_stretch_to_the_same_size_changes_nothing():
