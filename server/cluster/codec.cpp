@@ -395,7 +395,7 @@ Status read_halves(const std::string& bytes, int64_t count, std::vector<uint16_t
     return Status::error(std::to_string(bytes.size()) + " bytes of pixels for a rectangle of " +
                          std::to_string(std::max<int64_t>(count, 0)) + " pixels");
   out.resize(bytes.size() / 2);
-  std::memcpy(out.data(), bytes.data(), bytes.size());
+  if (!bytes.empty()) std::memcpy(out.data(), bytes.data(), bytes.size());  // data() may be null
   return {};
 }
 

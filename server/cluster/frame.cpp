@@ -76,6 +76,7 @@ static_assert(sizeof(Rgba) == 4 * sizeof(float), "pixels are four packed floats"
 
 // Pixels in half precision; MIP's value goes as value and remainder (about 22 bits).
 void append_halves(const Rgba* c, size_t n, Mode mode, std::vector<uint16_t>& out) {
+  if (n == 0) return;  // an empty region's pixels may be a null pointer
   size_t at = out.size();
   out.resize(at + 4 * n);
   if (mode != Mode::mip) return to_halves(&c->r, 4 * n, out.data() + at);
@@ -87,6 +88,7 @@ void append_halves(const Rgba* c, size_t n, Mode mode, std::vector<uint16_t>& ou
 }
 
 void read_halves(const uint16_t* h, size_t n, Mode mode, Rgba* out) {
+  if (n == 0) return;
   from_halves(h, 4 * n, &out->r);
   if (mode == Mode::mip)
     for (size_t i = 0; i < n; ++i) out[i] = {out[i].r + out[i].g, 0, 0, out[i].a};
