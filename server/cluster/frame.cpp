@@ -208,16 +208,17 @@ BrickTile decode_piece(const TilePiece& p, Mode mode) {
   return t;
 }
 
-ImageRGBA composite_region(const std::vector<TilePiece>& pieces, const FramePlan& plan,
-                           int worker, Mode mode, int threads) {
-  std::vector<BrickTile> tiles;
-  tiles.reserve(pieces.size());
-  for (const TilePiece& p : pieces) tiles.push_back(decode_piece(p, mode));
-  std::sort(tiles.begin(), tiles.end(), [&](const BrickTile& a, const BrickTile& b) {
-    return plan.rank[a.brick] < plan.rank[b.brick];
-  });
+ImageRGBA composite_region(const std::vector<BrickTile>& own, const std::vector<TilePiece>& pieces,
+                           const FramePlan& plan, int worker, Mode mode, int threads) {
+  std::vector<BrickTile> received;
+  received.reserve(pieces.size());
+  for (const TilePiece& p : pieces) received.push_back(decode_piece(p, mode));
   std::vector<const BrickTile*> order;
-  for (const BrickTile& t : tiles) order.push_back(&t);
+  for (const BrickTile& t : own) order.push_back(&t);
+  for (const BrickTile& t : received) order.push_back(&t);
+  std::sort(order.begin(), order.end(), [&](const BrickTile* a, const BrickTile* b) {
+    return plan.rank[a->brick] < plan.rank[b->brick];
+  });
   const PixelRect& region = plan.regions[worker];
   ImageRGBA image;
   image.resize(region.width(), region.height());

@@ -72,9 +72,10 @@ BrickTile decode_piece(const TilePiece& piece, Mode mode);
 std::vector<uint16_t> encode_region(const ImageRGBA& image, Mode mode);
 Status decode_region(const std::vector<uint16_t>& halves, Mode mode, ImageRGBA& image);
 
-// A compositing worker's step: its region from the pieces it received, front to back by rank.
-ImageRGBA composite_region(const std::vector<TilePiece>& pieces, const FramePlan& plan,
-                           int worker, Mode mode, int threads = 0);
+// A compositing worker's step: its region from its own projected tiles, as they are, and the
+// pieces the others sent it, front to back by rank.
+ImageRGBA composite_region(const std::vector<BrickTile>& own, const std::vector<TilePiece>& pieces,
+                           const FramePlan& plan, int worker, Mode mode, int threads = 0);
 
 // The coordinator's last step: regions into one frame (then Renderer::finish).
 // The coordinator's fast path for a composite frame at full density (nothing left to finish):

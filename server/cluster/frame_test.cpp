@@ -48,7 +48,7 @@ struct Cluster {
       }
     }
     std::vector<ImageRGBA> regions;
-    for (int w = 0; w < n; ++w) regions.push_back(composite_region(inbox[w], plan, w, s.mode));
+    for (int w = 0; w < n; ++w) regions.push_back(composite_region({}, inbox[w], plan, w, s.mode));
     ImageRGBA image;
     image.resize(s.width, s.height);
     assemble(regions, plan.regions, image);
