@@ -49,9 +49,13 @@ void check_budgets(const std::string& data, int workers, long long budget) {
   }
 }
 
+// The processes share this host's cores: an OpenMP thread with nothing to do sleeps instead of
+// spinning for the next parallel region, which would take a core from a process with work
+// (200x150 frames took 1.7-2x as long). An OMP_WAIT_POLICY in the environment stays.
 pid_t spawn(const std::vector<std::string>& args) {
   pid_t pid = fork();
   if (pid == 0) {
+    setenv("OMP_WAIT_POLICY", "PASSIVE", 0);
     std::vector<char*> argv;
     for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
     argv.push_back(nullptr);

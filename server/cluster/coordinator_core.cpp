@@ -446,19 +446,15 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
 
 // The regions of the frame in flight into its 8-bit image (black background). Its buffer is
 // reused from frame to frame: a fresh one costs more in page faults than the JPEG encoding.
-void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb) const {
+void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb) {
   const RenderSettings& s = f.settings;
   rgb.width = s.width, rgb.height = s.height;
   rgb.rgb.resize(size_t(s.width) * s.height * 3);
   if (s.resolution_level > 0) {  // upsampling reads across regions: the whole frame at once
-    std::vector<ImageRGBA> images(f.regions.size());
-    for (size_t w = 0; w < f.regions.size(); ++w) {
-      images[w].resize(f.plan.regions[w].width(), f.plan.regions[w].height());
-      (void)decode_region(f.regions[w], s.mode, images[w]);  // sizes checked on arrival
-    }
-    ImageRGBA image;
-    image.resize(s.width, s.height);
-    assemble(images, f.plan.regions, image);
+    ImageRGBA& image = reduced_;
+    image.reshape(s.width, s.height);  // the regions cover it
+    for (size_t w = 0; w < f.regions.size(); ++w)
+      decode_region_into(f.regions[w], f.plan.regions[w], s.mode, image);  // sizes checked on arrival
     d.data.renderer->finish(f.tf, s, image);
     rgb = to_rgb8(image, {0, 0, 0});
     return;

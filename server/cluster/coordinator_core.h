@@ -169,7 +169,7 @@ class CoordinatorCore {
   void send_plans(const DatasetState& d, bool placed);
   DatasetState* dataset(const std::string& id, std::string& why);
   void finish(double now);
-  void regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb) const;
+  void regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb);
   void add_regions(const InFlight& f, const DatasetState& d, ImageRGBA& sum) const;
   void answer(const Pending& p, Image8& rgb, FrameStats stats, ClusterStats cluster,
               double started_ms, double t0, double now);
@@ -190,6 +190,7 @@ class CoordinatorCore {
   uint64_t registrations_ = 0;
   double last_beat_ = -1e300;
   Image8 rgb_;  // the 8-bit frame; its buffer comes back from the encoder, for the next frame
+  ImageRGBA reduced_;  // a reduced frame's regions, upsampled in place; reused
   int encoding_ = 0;  // EncodeJobs not yet done
   CoordinatorCounters counters_;
   CoordinatorOutbox out_;

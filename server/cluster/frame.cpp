@@ -110,6 +110,15 @@ Status decode_region(const std::vector<uint16_t>& halves, Mode mode, ImageRGBA& 
   return {};
 }
 
+void decode_region_into(const std::vector<uint16_t>& halves, const PixelRect& r, Mode mode,
+                        ImageRGBA& frame) {
+  RA_CHECK(halves.size() == size_t(r.width()) * r.height() * 4);
+  RA_CHECK(r.x0 >= 0 && r.y0 >= 0 && r.x1 <= frame.width && r.y1 <= frame.height);
+#pragma omp parallel for schedule(static)
+  for (int y = r.y0; y < r.y1; ++y)
+    read_halves(&halves[size_t(y - r.y0) * r.width() * 4], size_t(r.width()), mode, &frame.at(r.x0, y));
+}
+
 double frame_samples_bound(const BrickedVolume& volume, const RenderSettings& s) {
   const Vec3 sp = volume.spacing();
   const Dims& d = volume.dims();

@@ -71,6 +71,9 @@ BrickTile decode_piece(const TilePiece& piece, Mode mode);
 // the size against image, which must already have the region's size.
 std::vector<uint16_t> encode_region(const ImageRGBA& image, Mode mode);
 Status decode_region(const std::vector<uint16_t>& halves, Mode mode, ImageRGBA& image);
+// The same into `rect` of a larger frame, whose size the halves must match.
+void decode_region_into(const std::vector<uint16_t>& halves, const PixelRect& rect, Mode mode,
+                        ImageRGBA& frame);
 
 // A compositing worker's step: its region from its own projected tiles, as they are, and the
 // pieces the others sent it, front to back by rank.

@@ -672,6 +672,20 @@ std::vector<uint8_t> Renderer::levels(const Camera& camera, const RenderSettings
                 s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1);
 }
 
+// The ray mask of `s`'s size and level, per pixel and per 4x4 block, unless it is made already.
+void Renderer::make_ray_mask(const RenderSettings& s) {
+  const std::array<int, 3> key{s.width, s.height, s.resolution_level};
+  if (key == cast_key_) return;
+  build_ray_mask(s.width, s.height, s.resolution_level, cast_);
+  const int bw = (s.width + 3) / 4, bh = (s.height + 3) / 4;
+  block_cast_.assign(size_t(bw) * bh, 0);
+  for (int y = 0; y < s.height; ++y)
+    for (int x = 0; x < s.width; ++x)
+      if (cast_[size_t(y) * s.width + x])
+        block_cast_[size_t(y / 4) * bw + x / 4] |= uint16_t(1u << ((y & 3) * 4 + (x & 3)));
+  cast_key_ = key;
+}
+
 // Everything a frame needs before the first ray: settings checked, sample table, ray mask,
 // rays, which bricks the transfer function hides, and the screen footprints.
 Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
@@ -705,16 +719,7 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
       update_occupancy(l, f.table[l], s.skip_empty);
     }
   }
-  if (const std::array<int, 3> key{s.width, s.height, s.resolution_level}; key != cast_key_) {
-    build_ray_mask(s.width, s.height, s.resolution_level, cast_);
-    const int bw = (s.width + 3) / 4, bh = (s.height + 3) / 4;
-    block_cast_.assign(size_t(bw) * bh, 0);
-    for (int y = 0; y < s.height; ++y)
-      for (int x = 0; x < s.width; ++x)
-        if (cast_[size_t(y) * s.width + x])
-          block_cast_[size_t(y / 4) * bw + x / 4] |= uint16_t(1u << ((y & 3) * 4 + (x & 3)));
-    cast_key_ = key;
-  }
+  make_ray_mask(s);
   f.cast = cast_.data();
   f.block_cast = block_cast_.data();
   stats.threads = f.threads;
@@ -871,8 +876,7 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
   return stats;
 }
 
-void Renderer::finish(const TransferFunction& tf, const RenderSettings& s,
-                      ImageRGBA& image) const {
+void Renderer::finish(const TransferFunction& tf, const RenderSettings& s, ImageRGBA& image) {
   // Per frame on the coordinator: nothing to do for a full-resolution composite frame.
   if (s.mode != Mode::mip && s.resolution_level <= 0) return;
   Vec3 sp = volume_.spacing();
@@ -880,9 +884,8 @@ void Renderer::finish(const TransferFunction& tf, const RenderSettings& s,
   SampleTable table;
   if (s.mode == Mode::mip)
     table = build_sample_table(tf, volume_.bits(), volume_.value_max(), s.step * voxel, voxel);
-  std::vector<uint8_t> cast;
-  build_ray_mask(s.width, s.height, s.resolution_level, cast);
-  finish_image(s.mode, table, s.resolution_level, cast, image);
+  make_ray_mask(s);
+  finish_image(s.mode, table, s.resolution_level, cast_, image);
 }
 
 }  // namespace ra

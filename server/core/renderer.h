@@ -143,7 +143,7 @@ class Renderer {
                              std::vector<BrickTile>& tiles,
                              const std::atomic<bool>* cancel = nullptr);
   // The last step, on the assembled frame: MIP colouring and dynamic-resolution upsampling.
-  void finish(const TransferFunction& tf, const RenderSettings& s, ImageRGBA& image) const;
+  void finish(const TransferFunction& tf, const RenderSettings& s, ImageRGBA& image);
   // The level each brick is sampled from (all 0 without multiresolution): a cluster worker
   // loads these bricks of those levels before project().
   std::vector<uint8_t> levels(const Camera& camera, const RenderSettings& s) const;
@@ -168,6 +168,7 @@ class Renderer {
   PacketCount march_region(const Frame& f, int brick, PixelRect r, Rgba* acc, int stride) const;
   std::vector<uint8_t> levels(const View& view, int count) const;
   void find_footprints(const Frame& f);
+  void make_ray_mask(const RenderSettings& s);
   void update_occupancy(int level, const SampleTable& table, bool skip_empty);
   void sort_front_to_back(const Frame& f, std::vector<int>& order) const;
   void bisect(Rect r, int parts, std::vector<Rect>& out) const;
