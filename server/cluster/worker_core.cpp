@@ -264,7 +264,7 @@ void WorkerCore::launch_if_ready(double now) {
   Renderer* r = f.dataset->renderer.get();
   BrickedVolume* v = f.dataset->volume.get();
   auto projection = [r, v, camera = f.plan.camera, tf = f.tf, s = f.settings,
-                     loads = std::move(f.loads), projects = f.plan.projects, tiles = &tiles_,
+                     loads = std::move(f.loads), projects = f.plan.projects, tiles = &f.tiles,
                      cancel = &f.cancel]() -> Result<FrameStats> {
     for (auto [level, b] : loads)
       if (Status st = v->level(level).load(b); !st.ok()) return st;
@@ -297,7 +297,7 @@ void WorkerCore::send_tiles(double now) {
   for (int w = 0; w < n; ++w) batches[w] = {f.plan.frame_id, f.plan.worker, {}, false};
   std::vector<PixelRect> others = f.layout.regions;
   others[size_t(f.plan.worker)] = {};  // its own region is composited from the tiles as they are
-  for (const BrickTile& t : tiles_) {
+  for (const BrickTile& t : f.tiles) {
     std::vector<TilePiece> pieces = split_tile(t, others, f.settings.mode);
     for (int w = 0; w < n; ++w) {
       const int64_t size = int64_t(pieces[w].rgba.size() * 2);
@@ -321,14 +321,14 @@ void WorkerCore::send_tiles(double now) {
 void WorkerCore::send_region(double now) {
   Frame& f = *frame_;
   const double t0 = now_ms();
-  ImageRGBA region = composite_region(tiles_, f.pieces, f.layout, f.plan.worker, f.settings.mode,
+  ImageRGBA region = composite_region(f.tiles, f.pieces, f.layout, f.plan.worker, f.settings.mode,
                                       f.settings.threads);
   RegionResult r;
   r.frame_id = f.plan.frame_id;
   r.worker = f.plan.worker;
   r.rect = f.layout.regions[f.plan.worker];
   r.rgba = encode_region(region, f.settings.mode);
-  for (const BrickTile& t : tiles_) {
+  for (const BrickTile& t : f.tiles) {
     r.bricks.push_back(t.brick);
     r.brick_cost_ns.push_back(t.cost_ns);
   }
@@ -339,7 +339,7 @@ void WorkerCore::send_region(double now) {
   r.worker_stats.exchange_ms = now - f.projected_ms;
   r.worker_stats.composite_ms = now_ms() - t0;
   r.worker_stats.tile_bytes = f.tile_bytes;
-  r.worker_stats.bricks = int(tiles_.size());
+  r.worker_stats.bricks = int(f.tiles.size());
   out_.to_coordinator.push_back(std::move(r));
   frame_.reset();
 }

@@ -95,10 +95,10 @@ class WorkerCore {
     Dataset* dataset = nullptr;
     std::set<int> awaiting;                  // bricks to project that another worker is sending
     std::vector<std::pair<int, int>> loads;  // (level, brick) to read from the dataset's files
-    // The projection writes into the core's tiles_ and reads `cancel`, so `cancel` is declared
-    // first (and tiles_ before frame_): the future's destructor waits for the projection before
-    // they are freed. A frame that goes (failed, replaced by a new plan, the coordinator gone)
-    // tells its projection to stop first.
+    // The projection writes into `tiles` and reads `cancel`, so they are declared first: the
+    // future's destructor waits for the projection before they are freed. A frame that goes
+    // (failed, replaced by a new plan, the coordinator gone) tells its projection to stop first.
+    std::vector<BrickTile> tiles;
     std::atomic<bool> cancel{false};
     std::future<Result<FrameStats>> projection;
     ~Frame() { cancel = true; }
@@ -132,9 +132,6 @@ class WorkerCore {
   std::map<uint64_t, std::vector<PeerMessage>> early_;  // by frame id
   int64_t early_bytes_ = 0;  // their payloads
   uint64_t last_plan_ = 0;   // the newest plan's frame id
-  // The frame's projected tiles, premultiplied RGBA over each brick's footprint; their buffers
-  // are reused from frame to frame (fresh ones cost page faults on every pixel).
-  std::vector<BrickTile> tiles_;
   std::unique_ptr<Frame> frame_;
   std::optional<WorkerPlan> next_plan_;  // came while a projection ran
   int id_ = -1;

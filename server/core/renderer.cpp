@@ -860,18 +860,12 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
   f.cancel = cancel;
   with_kernel(f, [&]<class T, bool Shade, Mode M>() { project_queue<T, Shade, M>(f, bricks, stats); });
   if (f.cancelled()) return Status::error("the projection was cancelled");
-  // Buffers are swapped, not moved: the caller's last tiles come back to be written next frame.
-  size_t n = 0;
+  tiles.clear();
   for (int b : bricks)
     if (!footprints_[b].empty() && tiles_[b].samples > 0) {
-      if (n == tiles.size()) tiles.emplace_back();
-      BrickTile& t = tiles[n++];
-      std::swap(t.pixels, tiles_[b].pixels);
-      t.brick = b, t.rect = tiles_[b].rect, t.cost_ns = tiles_[b].cost_ns;
-      t.samples = tiles_[b].samples;
+      tiles.push_back(std::move(tiles_[b]));
       ++stats.bricks_rendered;
     }
-  tiles.resize(n);
   summarize(stats, ns_since(start) * 1e-6, 0, int(volume_.bricks().size()));
   return stats;
 }
