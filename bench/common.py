@@ -180,7 +180,6 @@ def real_datasets(ids):
     return metas or [ROOT / "data" / "invesalius_cranium_ct" / "meta.json"]
 
 
-# sRGB to linear light for each 8-bit value, and back (by the sRGB transfer function).
 def stretch(image, width, height):
     """The image (h x w x 3 sRGB uint8) over a width x height viewport as the client draws it:
     Catmull-Rom on the bytes, clamped at the edges (tests/python/reconstruction.py, the CPU

@@ -1,0 +1,87 @@
+"""What each rung of the moving ladder costs, in one process and through the cluster (issue 18):
+the same frame (size and dynamic-resolution level) of the same camera on the same two cores, by
+`rendasunder-render --meta` with 2 threads and through `rendasunder-cluster` with `make run`'s 2
+workers of 1 thread, and with 1 worker of 2 threads. Frames alternate between the three, after
+warm-up, and each figure is the median over the rounds (the coordinator's time for the cluster,
+which is what a client waits for less the sockets). Also the cluster frame's split by stage: the
+slowest worker's projection, tile exchange and composition, and the coordinator's assembly and
+encoding. Levels against level 0 at 800x600 show what a reduced frame costs.
+
+  bench/rungs.py [--rounds 7] [--dataset mricron_ch2better_t1]
+"""
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+
+from common import RENDER, command_text, local_cluster, real_datasets, write_csv, OUT
+
+RUNGS = [("800x600", 0), ("800x600", 3), ("400x300", 0), ("400x300", 3), ("200x150", 3)]
+SHAPES = {"2x1": (2, 1), "1x2": (1, 2)}  # workers x threads
+VIEW = ["--orbit", "30", "15", "2.5", "--tf", "grayscale"]
+
+
+def frame(source, size, level, repeat=1):
+    cmd = [str(RENDER), *source, *VIEW, "--size", size, "--resolution-level", str(level),
+           "--out", str(OUT / "rungs.jpg"), "--stats", "--repeat", str(repeat)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return cmd, [json.loads(line) for line in out.splitlines()][-1]
+
+
+def split(stats):
+    w = stats["workers"]
+    worst = lambda key: max(x[key] for x in w)
+    return {"project": worst("project_ms"), "exchange": worst("exchange_ms"),
+            "composite": worst("composite_ms"), "assemble": stats["assemble_ms"],
+            "encode": stats["encode_ms"]}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--rounds", type=int, default=7)
+    p.add_argument("--dataset", default="mricron_ch2better_t1")
+    a = p.parse_args()
+    meta = real_datasets([a.dataset])[0]
+    one = ["--meta", str(meta), "--threads", "2"]
+    with local_cluster(meta, *SHAPES["2x1"]) as (_, data, url2), \
+         local_cluster(meta, *SHAPES["1x2"]) as (_, _data, url1):
+        remote = {"2x1": ["--coordinator", url2, "--dataset", meta.parent.name, "--data", str(data)],
+                  "1x2": ["--coordinator", url1, "--dataset", meta.parent.name, "--data", str(data)]}
+        rows = []
+        for size, level in RUNGS:
+            for source in remote.values():
+                for _ in range(3):
+                    frame(source, size, level)  # warm: bricks in, costs learnt
+            times = {k: [] for k in ["one", *SHAPES]}
+            stages = []
+            for _ in range(a.rounds):
+                # One process: the fastest of 3 renders of a warm renderer, as a cluster frame is.
+                times["one"].append(frame(one, size, level, repeat=3)[1]["ms"])
+                for name, source in remote.items():
+                    cmd, stats = frame(source, size, level)
+                    times[name].append(stats["ms"])
+                    if name == "2x1":
+                        stages.append(split(stats))
+            row = {"size": size, "level": level, **{f"{k}_ms": statistics.median(v) for k, v in times.items()}}
+            row.update({f"{s}_ms": statistics.median(x[s] for x in stages) for s in stages[0]})
+            rows.append(row)
+    base = next(r for r in rows if r["size"] == "800x600" and r["level"] == 0)
+    print(f"\nRungs of {meta.parent.name}, median of {a.rounds} rounds (ms):")
+    print("| rung | one process | cluster 2x1 | ratio | cluster 1x2 | ratio | of L0 (one / 2x1) "
+          "| 2x1: project | exchange | composite | assemble | encode |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        of = (f"{r['one_ms'] / base['one_ms']:.0%} / {r['2x1_ms'] / base['2x1_ms']:.0%}"
+              if r["size"] == "800x600" else "")
+        print(f"| {r['size']} L{r['level']} | {r['one_ms']:.1f} | {r['2x1_ms']:.1f} | "
+              f"{r['2x1_ms'] / r['one_ms']:.2f}x | {r['1x2_ms']:.1f} | {r['1x2_ms'] / r['one_ms']:.2f}x | {of} | "
+              f"{r['project_ms']:.1f} | {r['exchange_ms']:.1f} | {r['composite_ms']:.1f} | "
+              f"{r['assemble_ms']:.1f} | {r['encode_ms']:.1f} |")
+    write_csv(OUT / "rungs.csv", rows, list(rows[0]))
+    print(f"\nreproduce: bench/rungs.py --rounds {a.rounds} --dataset {a.dataset}")
+    print(f"one process: {command_text([str(RENDER), *one, *VIEW, '--size', 'WxH', '--resolution-level', 'L', '--repeat', '3', '--stats'])}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
