@@ -31,7 +31,7 @@ class Config:
     max_width: int = 4096                           # RENDASUNDER_MAX_SIZE=WxH
     max_height: int = 4096
     frame_timeout_s: float = 10.0                   # a frame not back by then: cluster unavailable
-    target_fps: float = 20.0                        # RENDASUNDER_TARGET_FPS: held while moving
+    target_fps: float = 25.0                        # RENDASUNDER_TARGET_FPS: held while moving
     still_after_s: float = 0.25                     # no camera update for this long: refine
     job_share: float = 0.25                         # RENDASUNDER_JOB_SHARE: of the cluster, with live sessions
     max_message_bytes: int = 64 * 1024              # WebSocket messages from clients

@@ -24,8 +24,10 @@ class CoreDefaults:
     transfer_function_points: int  # the most points a transfer function may have per curve
     width: int
     height: int
+    default_step: float  # voxels: what a frame without a step of its own samples at
     orbit: Orbit
     ray_share: tuple[float, ...]  # of a full frame's rays, cast at each resolution level
+    accumulate: int = 64  # the most jittered frames a still frame may average
 
     @classmethod
     def parse(cls, doc: dict) -> "CoreDefaults":
@@ -34,8 +36,10 @@ class CoreDefaults:
         return cls(step=(float(limits["step"][0]), float(limits["step"][1])),
                    transfer_function_points=int(limits["transfer_function_points"]),
                    width=int(defaults["width"]), height=int(defaults["height"]),
+                   default_step=float(defaults["step"]),
                    orbit=Orbit(float(o["azimuth"]), float(o["elevation"]), float(o["distance"])),
-                   ray_share=tuple(float(s) for s in doc["ray_share"]))
+                   ray_share=tuple(float(s) for s in doc["ray_share"]),
+                   accumulate=int(limits["accumulate"]))
 
     @classmethod
     def ask(cls, render_binary: Path) -> "CoreDefaults":

@@ -40,9 +40,10 @@ class FakeCluster:
 
     async def render(self, dataset: str, camera: render.Camera, settings: render.RenderSettings,
                      tf: TransferFunction, *, png: bool = False, quality: int = 0,
-                     session: str = "", timeout_s: float | None = None) -> Frame:
+                     session: str = "", timeout_s: float | None = None, accumulate: int = 1) -> Frame:
         self.requests.append({"dataset": dataset, "camera": camera, "settings": settings, "tf": tf,
-                              "png": png, "quality": quality, "session": session})
+                              "png": png, "quality": quality, "session": session,
+                              "accumulate": accumulate})
         digest = hashlib.sha256(b"".join([dataset.encode(), camera.SerializeToString(),
                                           settings.SerializeToString(), tf.id.encode(),
                                           str((tf.version, png, quality)).encode()])).digest()

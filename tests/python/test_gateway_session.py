@@ -1,11 +1,12 @@
-"""A live session's logic without sockets: the resolution ladder's choice, the flood guard, what
-the planner asks for next, and flight-path controls; the core's defaults as the gateway reads
+"""A live session's logic without sockets: the flood guard, what the planner asks for next, and
+flight-path controls (the resolution ladder's choice: test_ladder.py); the core's defaults as the gateway reads
 them; and the bounds on what the gateway remembers across sessions."""
 from __future__ import annotations
 
 import asyncio
 import math
 import sys
+import time
 from types import SimpleNamespace
 
 import pytest
@@ -17,18 +18,17 @@ sys.path.insert(0, str(ROOT / "server"))
 from gateway.cameras import make  # noqa: E402
 from gateway.cluster import Cluster  # noqa: E402
 from gateway.core_defaults import CoreDefaults  # noqa: E402
-from gateway.domain import TransferFunction  # noqa: E402
+from gateway.domain import Frame, TransferFunction  # noqa: E402
 from gateway.errors import ApiError  # noqa: E402
 from gateway.protocol import render, session as spb  # noqa: E402
 from gateway.service import Service  # noqa: E402
 from gateway.session.flood import FloodGuard  # noqa: E402
-from gateway.session.ladder import RUNGS, Ladder, unknown_costs  # noqa: E402
+from gateway.session.ladder import CHEAPEST, RUNGS, RungCosts  # noqa: E402
 from gateway.session.planner import MOVING_QUALITY, REFINING_QUALITY, Planner  # noqa: E402
 from gateway.session.playback import control  # noqa: E402
 from gateway.session.scene import Scene  # noqa: E402
 
 RAY_SHARE = (1.0, 0.671875, 0.35546875, 0.109375)
-CHEAPEST = len(RUNGS) - 1
 
 
 def test_the_core_defaults_come_from_the_render_binary():
@@ -37,55 +37,7 @@ def test_the_core_defaults_come_from_the_render_binary():
     assert (core.width, core.height) == (800, 600)
     assert (core.orbit.azimuth, core.orbit.elevation, core.orbit.distance) == (30, 20, 3)
     assert core.ray_share == pytest.approx(RAY_SHARE)
-    assert len(core.ray_share) == 1 + max(level for _, level in RUNGS)
-
-
-# -- the ladder ---------------------------------------------------------------------------------
-
-def test_with_nothing_learnt_the_ladder_starts_at_the_cheapest_rung():
-    assert Ladder(RAY_SHARE).choose(unknown_costs(), budget_ms=50, now=0) == CHEAPEST
-
-
-def test_the_ladder_takes_the_best_rung_that_fits_the_budget():
-    costs = [80.0, 60.0, 40.0, 20.0, 12.0, 6.0, 2.0]
-    ladder = Ladder(RAY_SHARE)
-    assert ladder.choose(costs, budget_ms=100, now=0) == 0
-    assert ladder.choose(costs, budget_ms=45, now=0) == 2
-    assert ladder.choose(costs, budget_ms=12, now=0) == 4
-    assert ladder.choose(costs, budget_ms=1, now=0) == CHEAPEST  # nothing fits: the cheapest
-
-
-def test_unlearnt_rungs_are_predicted_from_the_rays_they_cast():
-    ladder = Ladder(RAY_SHARE)
-    work = [s * s * RAY_SHARE[level] for s, level in RUNGS]
-    costs = unknown_costs()
-    costs[0], costs[CHEAPEST] = 100.0, 10.0
-    # Between two learnt rungs: linear in the rays.
-    w = work[3]
-    assert ladder.predicted_ms(costs, 3) == pytest.approx(10 + 90 * (w - work[-1]) / (work[0] - work[-1]))
-    # Beyond them: half the nearest's cost fixed, half in proportion to the rays.
-    only = unknown_costs()
-    only[CHEAPEST] = 10.0
-    assert ladder.predicted_ms(only, 0) == pytest.approx(10 * (0.5 + 0.5 * work[0] / work[-1]))
-    assert ladder.predicted_ms(only, CHEAPEST) == 10
-
-
-def test_the_ladder_tries_a_guessed_better_rung_once_a_second():
-    costs = unknown_costs()
-    costs[CHEAPEST] = 10.0  # rung 5 casts 4 times the rays: guessed at 10 * (0.5 + 0.5 * 4) = 25
-    ladder = Ladder(RAY_SHARE)
-    assert ladder.choose(costs, budget_ms=20, now=100.0) == CHEAPEST - 1  # within twice the budget
-    assert ladder.choose(costs, budget_ms=20, now=100.5) == CHEAPEST
-    assert ladder.choose(costs, budget_ms=20, now=101.2) == CHEAPEST - 1
-    assert ladder.choose(costs, budget_ms=12, now=200.0) == CHEAPEST  # 25 > 2 * 12: not tried
-
-
-def test_a_rung_cost_is_learnt_as_a_moving_average():
-    costs = unknown_costs()
-    Ladder.learn(costs, 2, 40.0)
-    assert costs[2] == 40
-    Ladder.learn(costs, 2, 80.0)
-    assert costs[2] == pytest.approx(0.7 * 40 + 0.3 * 80)
+    assert all(r.level < len(core.ray_share) for r in RUNGS)
 
 
 # -- the flood guard ----------------------------------------------------------------------------
@@ -111,7 +63,7 @@ def test_three_flooded_seconds_in_a_row_close_the_session():
 
 def planner(moving_sessions=1):
     costs: dict = {}
-    service = SimpleNamespace(core=SimpleNamespace(ray_share=RAY_SHARE), rung_costs=costs,
+    service = SimpleNamespace(core=SimpleNamespace(ray_share=RAY_SHARE, step=(0.01, 100.0), default_step=1.0), rung_costs=costs,
                               config=SimpleNamespace(target_fps=20.0),
                               moving_sessions=lambda: moving_sessions)
     scene = Scene(service, "s", on_change=lambda: None)
@@ -138,8 +90,8 @@ def test_moving_frames_come_from_the_ladder_then_refine_in_steps():
     first = p.next(in_flight=0, playback=None)
     assert (first.rung, first.final, first.quality) == (CHEAPEST, False, MOVING_QUALITY)
     assert p.next(in_flight=1, playback=None) is None  # this version is already asked for
-    p.learn(first, 5.0)
-    assert p.service.rung_costs[scene.kind()][CHEAPEST] == 5
+    p.learn(first, Frame(b"", render.IMAGE_FORMAT_JPEG, 80, 60, render.FrameStats(ms=5.0), 6.0), 7.0)
+    assert p.service.rung_costs[scene.kind()].measured() == [5.0]
     scene.moving = False
     assert p.next(in_flight=1, playback=None) is None  # refining waits for what is out
     step = p.next(in_flight=0, playback=None)
@@ -150,9 +102,11 @@ def test_moving_frames_come_from_the_ladder_then_refine_in_steps():
 
 
 def test_the_frame_budget_is_shared_by_the_moving_sessions():
-    for sessions, rung in ((1, 0), (4, 3)):
+    for sessions, rung in ((1, 3), (4, 7)):
         p, scene = planner(moving_sessions=sessions)
-        p.service.rung_costs[scene.kind()] = [40.0, 30.0, 20.0, 12.0, 8.0, 5.0, 2.0]
+        costs = p.service.rung_costs[scene.kind()] = RungCosts(RAY_SHARE)
+        for r, at in enumerate(RUNGS):  # 100, 66.7, 56.2, 37.5, ...; 25, 16.7, 12.5, ...
+            costs.learn(r, 100 * at.scale ** 2 / at.step, 0, time.perf_counter())
         scene.set_camera(make((0, 0, 12), (0, 0, 0), (0, 1, 0)), moving=True)
         assert p.next(in_flight=0, playback=None).rung == rung  # 50 ms, or 12.5 ms each
 
@@ -188,11 +142,11 @@ def test_rung_costs_are_kept_for_the_256_kinds_of_frame_used_last(tmp_path):
     planner = Planner(service, scene)
     for width in range(1, 301):
         scene.width = width
-        planner.costs()[0] = float(width)
+        planner.costs().learn(0, float(width), 0, now=0)
         scene.width = 1
         planner.costs()  # in use all along: kept
     assert len(service.rung_costs) == 256
-    kept = {w: service.rung_costs[("ct", w, 8, None, False, "composite")][0]
+    kept = {w: service.rung_costs[("ct", w, 8, None, False, "composite")].ms[0]
             for w in (1, 45, 46, 300) if ("ct", w, 8, None, False, "composite") in service.rung_costs}
     assert kept == {1: 1.0, 46: 46.0, 300: 300.0}  # the 44 used longest ago are forgotten
     service.store.close()

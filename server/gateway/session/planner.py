@@ -1,7 +1,8 @@
 """What a live session asks the cluster for next. While the user moves, every frame comes from the
-ladder's best rung for the frame budget (ladder.py); once still, the session refines in steps to
-a full-resolution, high-quality frame; during frame-exact playback, every frame is that final
-frame. A scene version is asked for once per rung, so a stale camera is never queued."""
+ladder's best rung for the frame budget (ladder.py), and every frame's time teaches the ladder;
+once still, the session refines in steps to a full-resolution, high-quality frame; during
+frame-exact playback, every frame is that final frame. A scene version is asked for once per
+rung, so a stale camera is never queued."""
 from __future__ import annotations
 
 import time
@@ -9,14 +10,17 @@ from dataclasses import dataclass
 
 from .. import cameras
 from ..domain import Camera, Frame
-from ..protocol import session as spb
+from ..protocol import render, session as spb
 from ..service import Service
-from .ladder import RUNGS, Ladder, unknown_costs
+from .ladder import RUNGS, Ladder, RungCosts
 from .playback import Playback
 from .scene import Scene
 
-MOVING_QUALITY = 60
-REFINING_QUALITY = 75  # the steps of a still scene before its final frame
+# JPEG quality while moving: at 60, reduced frames lost 3-8 dB to JPEG's blocks once stretched
+# over the viewport (CT head at half size: lossless 44.1 dB, q90 39.1, q60 35.9), for 17 against
+# 30 KB a 960x540 frame at q90.
+MOVING_QUALITY = 85
+REFINING_QUALITY = 85  # the steps of a still scene before its final frame
 
 
 @dataclass(frozen=True)
@@ -30,14 +34,14 @@ class FrameOrder:
     camera_sequence: int
     client_time_ms: float
     playback: spb.PlaybackState | None
-    costs: list[float]  # the learnt costs of this kind of frame, which its time adds to
+    costs: RungCosts  # of this kind of frame, which its time teaches
 
     def message(self, frame: Frame, sequence: int) -> spb.Frame:
         """The Frame message for the client, from what the cluster rendered."""
-        scale, level = RUNGS[self.rung]
+        rung = RUNGS[self.rung]
         out = spb.Frame(sequence=sequence, image=frame.image, format=frame.format,
-                        width=frame.width, height=frame.height, resolution_level=level,
-                        scale=scale, quality=self.quality, refined=self.final,
+                        width=frame.width, height=frame.height, resolution_level=rung.level,
+                        scale=rung.scale, quality=self.quality, refined=self.final,
                         camera=cameras.to_proto(self.camera), camera_sequence=self.camera_sequence,
                         client_time_ms=self.client_time_ms, render_ms=frame.render_ms)
         out.stats.CopyFrom(frame.stats)
@@ -49,23 +53,26 @@ class FrameOrder:
 class Planner:
     def __init__(self, service: Service, scene: Scene):
         self.service, self.scene = service, scene
-        self.ladder = Ladder(service.core.ray_share)
+        self.ladder = Ladder()
         self.requested = (-1, -1)    # (version, rung) last asked for
         self.refine: list[int] = []  # rungs still to render for a still scene, final last
         self.finalised = -1          # version whose final frame was asked for
         self.rung = 0                # the last moving frame's
         self.unavailable = False     # the cluster is down: nothing is asked until a retry
 
-    def costs(self) -> list[float]:
-        """Learnt render time per rung, shared by every session that renders the same kind of
-        frame (a new session starts from what the others learnt)."""
-        return self.service.rung_costs.setdefault(self.scene.kind(), unknown_costs())
+    def costs(self) -> RungCosts:
+        """What each rung costs, shared by every session that renders the same kind of frame (a
+        new session starts from what the others learnt)."""
+        kind, known = self.scene.kind(), self.service.rung_costs
+        if kind not in known:
+            known[kind] = RungCosts(self.service.core.ray_share)
+        return known[kind]
 
     def choose_rung(self) -> int:
         # The cluster renders one frame at a time for all sessions in turn: to hold its frame
         # rate, each moving session's frame must fit its share of the frame interval.
-        budget = 1000 / self.scene.target_fps / max(1, self.service.moving_sessions())
-        return self.ladder.choose(self.costs(), budget, time.perf_counter())
+        interval = 1000 / self.scene.target_fps / max(1, self.service.moving_sessions())
+        return self.ladder.choose(self.costs(), interval, time.perf_counter())
 
     def next(self, in_flight: int, playback: Playback | None) -> FrameOrder | None:
         scene = self.scene
@@ -99,9 +106,24 @@ class Planner:
         return FrameOrder(s.version, rung, quality, final, s.camera, s.camera_sequence,
                           s.client_time_ms, playback.state() if playback else None, self.costs())
 
+    def settings(self, order: FrameOrder) -> render.RenderSettings:
+        """What the cluster renders for `order`: the scene at its rung."""
+        s, rung = self.scene, RUNGS[order.rung]
+        w, h = max(1, round(s.width * rung.scale)), max(1, round(s.height * rung.scale))
+        # Frames in motion sample far bricks from coarser levels where the dataset has them
+        # (a brick store); the refined frame at rest is exact.
+        settings = s.render_settings(w, h, rung.level, multiresolution=not order.final)
+        if rung.step != 1:
+            settings.step = min(self.service.core.step[1], (s.step or self.service.core.default_step) * rung.step)
+        return settings
+
     @staticmethod
-    def learn(order: FrameOrder, ms: float) -> None:
-        Ladder.learn(order.costs, order.rung, ms)
+    def learn(order: FrameOrder, frame: Frame, round_trip_ms: float) -> None:
+        """`frame` came back for `order`, `round_trip_ms` after it was asked for. The cluster's
+        own time on it is the rung's cost (queueing behind other frames is not); the rest of the
+        round trip is overhead."""
+        ms = frame.stats.ms or frame.render_ms
+        order.costs.learn(order.rung, ms, round_trip_ms - ms, time.perf_counter())
 
     def pause(self) -> None:
         """The cluster is unavailable: nothing is asked until resume(), then the scene again."""

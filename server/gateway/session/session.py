@@ -21,7 +21,6 @@ from ..errors import ApiError, invalid
 from ..protocol import render, session as spb
 from ..service import Service
 from .flood import FloodGuard
-from .ladder import RUNGS
 from .planner import FrameOrder, Planner
 from .playback import Playback, control
 from .scene import Scene
@@ -176,13 +175,9 @@ class Session:
 
     async def _render_order(self, order: FrameOrder) -> None:
         t0 = time.perf_counter()
-        scale, level = RUNGS[order.rung]
         scene = self.scene
-        w, h = max(1, round(scene.width * scale)), max(1, round(scene.height * scale))
         try:
-            # Frames in motion sample far bricks from coarser levels where the dataset has them
-            # (a brick store); the refined frame at rest is exact.
-            settings = scene.render_settings(w, h, level, multiresolution=not order.final)
+            settings = self.planner.settings(order)
             frame = await self.service.render(scene.dataset, order.camera, settings, scene.tf,
                                               png=order.quality == 0, quality=order.quality,
                                               session=self.id, kind="live")
@@ -197,9 +192,7 @@ class Session:
             return
         t1 = time.perf_counter()
         self.planner.resume()
-        # The cluster's own time on the frame, not the round trip: queueing behind other frames
-        # is not a cost of the rung.
-        self.planner.learn(order, frame.stats.ms or frame.render_ms)
+        self.planner.learn(order, frame, (t1 - t0) * 1e3)
         if order.version < self.sent_version:
             return  # a newer picture is already on screen
         self.sent_version = order.version
