@@ -12,7 +12,7 @@ import numpy as np
 
 from .domain import Camera, Keyframe
 from .errors import invalid
-from .protocol import render, session as spb
+from .protocol import finite_float, render, session as spb
 
 
 def make(eye, center, up, fov=30.0, ortho_height=0.0, near=0.0) -> Camera:
@@ -25,9 +25,10 @@ def validate(c: Camera) -> Camera:
     """The core's validate(Camera): the camera itself, or an ApiError naming the problem."""
     eye, center, up = np.array(c.eye), np.array(c.center), np.array(c.up)
     fov, ortho, near = c.fov, c.ortho_height, c.near
-    if not (np.isfinite(eye).all() and np.isfinite(center).all() and np.isfinite(up).all()):
-        raise invalid("camera eye, center and up must be finite numbers (got NaN or infinity)")
-    if not all(math.isfinite(v) for v in (fov, ortho, near)):
+    if not all(finite_float(v) for v in (*c.eye, *c.center, *c.up)):
+        raise invalid("camera eye, center and up must be finite numbers (got NaN or infinity, "
+                      "or beyond the 32-bit floats the cluster takes)")
+    if not all(finite_float(v) for v in (fov, ortho, near)):
         raise invalid("camera fov, ortho height and near must be finite numbers")
     f = center - eye
     if np.linalg.norm(f) <= 0:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import os
 import logging
+import math
 import time
 
 import zmq
@@ -26,6 +27,15 @@ from .protocol import render
 log = logging.getLogger("rendasunder.gateway")
 
 SENT_TRANSFER_FUNCTIONS = 1024  # as many as the coordinator keeps (TransferFunctionCache)
+# The codes the coordinator answers a frame with (server/cluster/messages.h); the others are the
+# gateway's own, for its clients.
+CLUSTER_ERRORS = frozenset({
+    render.ERROR_CODE_INVALID_REQUEST, render.ERROR_CODE_UNKNOWN_DATASET,
+    render.ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION, render.ERROR_CODE_OVERLOADED,
+    render.ERROR_CODE_UNAVAILABLE, render.ERROR_CODE_INTERNAL, render.ERROR_CODE_TOO_LARGE,
+    render.ERROR_CODE_DEADLINE_EXCEEDED})
+MAGIC = {render.IMAGE_FORMAT_JPEG: b"\xff\xd8\xff", render.IMAGE_FORMAT_PNG: b"\x89PNG\r\n\x1a\n"}
+MAX_ERROR_MESSAGE = 1000  # characters of the coordinator's error message passed on
 
 
 def load_curve_key(path: str) -> tuple[bytes, bytes]:
@@ -93,7 +103,7 @@ class Cluster:
 
     async def render(self, dataset: str, camera: render.Camera, settings: render.RenderSettings,
                      tf: TransferFunction, *, png: bool = False, quality: int = 0,
-                     session: str = "", timeout_s: float | None = None) -> Frame:
+                     session: str = "", timeout_s: float | None = None, accumulate: int = 1) -> Frame:
         """One frame from the cluster, or an ApiError (UNAVAILABLE when the cluster is down)."""
         timeout_s = timeout_s or self.timeout_s
         for attempt in range(2):
@@ -102,17 +112,25 @@ class Cluster:
             request = render.FrameRequest(
                 request_id=self._new_id(), dataset=dataset, camera=camera, settings=settings,
                 format=render.IMAGE_FORMAT_PNG if png else render.IMAGE_FORMAT_JPEG,
-                jpeg_quality=quality, session=session, timeout_ms=timeout_s * 1e3)
+                jpeg_quality=quality, session=session, timeout_ms=timeout_s * 1e3,
+                accumulate=accumulate)
             request.transfer_function.id = tf.id
             request.transfer_function.version = tf.version
             if key not in self._sent_tfs:
                 request.transfer_function.body.CopyFrom(tf.body)
             result, ms = await self._exchange(request, timeout_s)
+            problem = malformed(request, result)
+            if problem:
+                log.warning("refused the coordinator's reply to request %d: %s", request.request_id, problem)
+                raise ApiError(render.ERROR_CODE_UNAVAILABLE,
+                               f"the render cluster sent a malformed reply ({problem})")
             if result.HasField("error"):
                 if (result.error.code == render.ERROR_CODE_UNKNOWN_TRANSFER_FUNCTION and attempt == 0):
                     self._sent_tfs.pop(key)
                     continue
-                raise ApiError(result.error.code, result.error.message)
+                code = result.error.code
+                raise ApiError(code, result.error.message[:MAX_ERROR_MESSAGE] or
+                               f"the render cluster refused the frame ({render.ErrorCode.Name(code)})")
             self._sent_tfs[key] = True
             return Frame(result.image, result.format, result.width, result.height, result.stats, ms)
         raise AssertionError("unreachable")
@@ -174,3 +192,22 @@ class Cluster:
                     if not future.done():
                         future.set_exception(ApiError(render.ERROR_CODE_UNAVAILABLE,
                                                       "the render cluster went away mid-frame"))
+
+
+def malformed(request: render.FrameRequest, result: render.FrameResult) -> str | None:
+    """Why a reply cannot answer `request`, or None. Whoever reaches the coordinator's address
+    can answer in its place (without CURVE), so what the gateway passes on to its clients or
+    computes with is checked: an error code the cluster sends, an image in the format and size
+    asked for, and figures that are finite and not negative."""
+    if result.HasField("error"):
+        code = result.error.code
+        return None if code in CLUSTER_ERRORS else f"error code {code}, which the cluster does not send"
+    if result.format != request.format or not result.image.startswith(MAGIC[request.format]):
+        return f"not the {render.ImageFormat.Name(request.format)} image asked for"
+    size, asked = (result.width, result.height), (request.settings.width, request.settings.height)
+    if size != asked:
+        return f"a {size[0]}x{size[1]} image for a {asked[0]}x{asked[1]} frame"
+    s = result.stats
+    if not (math.isfinite(s.ms) and s.ms >= 0) or s.tile_bytes < 0 or s.brick_bytes < 0:
+        return "frame statistics that are not finite, non-negative figures"
+    return None

@@ -31,6 +31,9 @@ class ApiError(Exception):
     """A failure a client can act on: a code from ErrorCode and a message naming the problem."""
 
     def __init__(self, code: int, message: str):
+        # A message may quote what a client sent, and JSON's escapes let a client send lone
+        # surrogates, which no answer can encode: they are written as escapes.
+        message = message.encode("utf-8", "backslashreplace").decode("utf-8")
         super().__init__(message)
         self.code = code
         self.message = message

@@ -23,6 +23,7 @@ class SnapshotBody(BaseModel):
     shading: bool = False
     mode: Literal["composite", "mip"] = "composite"
     clip: Clip | None = None
+    accumulate: int = Field(1, description="the mean of this many jittered frames: no sampling grain")
 
 
 class KeyframeDoc(BaseModel):

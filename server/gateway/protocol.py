@@ -4,6 +4,7 @@ The build writes them to <build>/python (proto/CMakeLists.txt); nothing generate
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -19,4 +20,16 @@ try:
 except ImportError as e:  # pragma: no cover - a build step missing
     raise ImportError(f"generated protobuf code not found in {_python}: run `make build` ({e})")
 
-__all__ = ["render", "session"]
+__all__ = ["render", "session", "FLOAT_MAX", "finite_float"]
+
+FLOAT_MAX = 3.4028234663852886e38  # the largest finite value of a protobuf `float` (32 bits)
+
+
+def finite_float(x: int | float) -> bool:
+    """Whether a number stays finite in a protobuf `float` field. What JSON brings is a 64-bit
+    float or an integer of any length; beyond FLOAT_MAX it would reach the cluster as infinity,
+    which the cluster refuses (today without an answer: the request waits out its timeout)."""
+    try:
+        return math.isfinite(x) and abs(x) <= FLOAT_MAX
+    except OverflowError:  # an integer beyond any float
+        return False

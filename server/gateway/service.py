@@ -19,7 +19,7 @@ from .errors import ApiError, invalid
 from .flightpaths import FlightPaths
 from .lru import LruDict
 from .metrics import Metrics
-from .protocol import render
+from .protocol import finite_float, render
 from .store import Store
 from .transfer_functions import Presets, named, to_proto, validate_json
 
@@ -30,7 +30,7 @@ RUNG_COST_KINDS = 256  # kinds of frame whose rung costs are kept
 
 
 def check_clip(clip: Clip) -> Clip:
-    if not all(math.isfinite(v) for v in [*clip.normal, clip.offset]):
+    if not all(finite_float(v) for v in [*clip.normal, clip.offset]):
         raise invalid("clip plane normal and offset must be finite numbers")
     return clip
 
@@ -113,6 +113,12 @@ class Service:
                            f"{self.config.max_width}x{self.config.max_height}")
         return width, height
 
+    def check_accumulate(self, accumulate) -> int:
+        limit = self.core.accumulate
+        if not isinstance(accumulate, int) or isinstance(accumulate, bool) or not 1 <= accumulate <= limit:
+            raise invalid(f"accumulate must be an integer from 1 to {limit}, not {accumulate!r}")
+        return accumulate
+
     @staticmethod
     def check_quality(quality) -> int:
         if not isinstance(quality, int) or isinstance(quality, bool) or not 1 <= quality <= 100:
@@ -153,11 +159,12 @@ class Service:
 
     async def render(self, ds: Dataset, camera: Camera, settings: render.RenderSettings,
                      tf: TransferFunction, *, png=False, quality=0, session="", kind="snapshot",
-                     timeout_s=None) -> Frame:
+                     timeout_s=None, accumulate=1) -> Frame:
         t0 = time.perf_counter()
         try:
             frame = await self.cluster.render(ds.id, cameras.to_proto(camera), settings, tf, png=png,
-                                              quality=quality, session=session, timeout_s=timeout_s)
+                                              quality=quality, session=session, timeout_s=timeout_s,
+                                              accumulate=accumulate)
         except ApiError as e:
             self.metrics.errors.labels(render.ErrorCode.Name(e.code)).inc()
             raise

@@ -45,6 +45,10 @@ _UNFINISHED = "('queued', 'running')"  # the statuses of a job that the runner s
 def check_name(name) -> str:
     if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME:
         raise invalid(f"a name must be a non-empty string of at most {MAX_NAME} characters")
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:  # a lone surrogate, which JSON's escapes allow: not text to keep
+        raise invalid("a name must be valid Unicode text (it has a lone surrogate)")
     return name.strip()
 
 

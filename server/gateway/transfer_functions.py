@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import subprocess
 from pathlib import Path
 
 from .domain import TransferFunction
 from .errors import ApiError, invalid
-from .protocol import render
+from .protocol import finite_float, render
 
 
 def validate_json(doc, max_points: int) -> dict:
@@ -33,7 +32,7 @@ def validate_json(doc, max_points: int) -> dict:
             if (not isinstance(row, list) or len(row) != n or
                     not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in row)):
                 raise invalid(f"{key} points must be [{what}]")
-            if not all(math.isfinite(x) for x in row):
+            if not all(finite_float(x) for x in row):
                 raise invalid(f"transfer function {key} must be finite numbers")
             if not all(0 <= x <= 1 for x in row[1:]):
                 raise invalid(f"transfer function {key} components must be within [0, 1]")
@@ -43,7 +42,7 @@ def validate_json(doc, max_points: int) -> dict:
         return out
     result = {"opacity": rows("opacity", 2, "value, alpha"), "color": rows("color", 4, "value, r, g, b")}
     unit = doc.get("unit_distance", 0)
-    if not isinstance(unit, (int, float)) or isinstance(unit, bool) or not math.isfinite(unit):
+    if not isinstance(unit, (int, float)) or isinstance(unit, bool) or not finite_float(unit):
         raise invalid("unit_distance must be a finite number")
     if unit > 0:
         result["unit_distance"] = float(unit)

@@ -614,6 +614,30 @@ def test_a_small_snapshot_is_served_between_the_strips_of_a_costly_one(stack):
     assert [(who, status) for who, status, _ in done] == [("small", 200), ("costly", 200)], done
 
 
+def test_an_accumulated_snapshot_converges_to_a_finer_step(stack):
+    # The mean of jittered frames: the CT head's sampling grain averaged away, closer to a step of
+    # 1/8 than one frame at step 1 (issue 18, item 7).
+    _, gw = stack
+    view = {"width": 200, "height": 150, "tf": "bone"}
+
+    def snap(**extra):
+        r = gw.get("/api/v1/datasets/ct/snapshot", params={**view, **extra})
+        assert r.status_code == 200, r.text
+        return png_pixels(r.content)[2]
+
+    fine, one, mean = snap(step=0.125), snap(), snap(accumulate=8)
+
+    def footprint_psnr(a, b):
+        lit = [i for i in range(0, len(a), 3) if any(a[i:i + 3]) or any(b[i:i + 3])]
+        mse = sum((a[i + c] - b[i + c]) ** 2 for i in lit for c in range(3)) / (3 * len(lit))
+        return 10 * math.log10(255 ** 2 / mse)
+
+    assert footprint_psnr(fine, mean) > footprint_psnr(fine, one) + 2
+    for bad in (0, 65, "x"):
+        r = gw.get("/api/v1/datasets/ct/snapshot", params={**view, "accumulate": bad})
+        assert r.status_code in (400, 422) and "accumulate" in r.text, r.text
+
+
 def test_a_request_for_another_host_name_is_refused(stack):
     # DNS rebinding: a page at evil.example whose name comes to resolve to 127.0.0.1 reaches a
     # loopback gateway under its own name. Before: it was answered like any other request.

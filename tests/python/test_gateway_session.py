@@ -159,7 +159,7 @@ def test_the_cluster_connection_remembers_the_last_1024_transfer_functions_it_se
 
     async def exchange(request, timeout_s):
         bodies.append(request.transfer_function.HasField("body"))
-        return render.FrameResult(request_id=request.request_id), 1.0
+        return render.FrameResult(request_id=request.request_id, format=request.format, image=b"\xff\xd8\xff"), 1.0
 
     cluster._exchange = exchange
     body = render.TransferFunction()

@@ -22,16 +22,18 @@ IMAGE_RESPONSES = {200: {"content": {t: {} for t in IMAGE_TYPES.values()}}}
 async def snapshot(service: Service, dataset_id: str, camera: Camera, tf: TransferFunctionField,
                    width: int | None, height: int | None, fmt: str, quality: int,
                    step: float | None = None, shading: bool = False, mode: str = "composite",
-                   clip: Clip | None = None) -> Response:
+                   clip: Clip | None = None, accumulate: int = 1) -> Response:
     ds = service.datasets.get(dataset_id)
     camera = cameras.validate(camera)
     if fmt not in IMAGE_TYPES:
         raise invalid(f"format must be png or jpeg, not '{str(fmt)[:16]}'")
     service.check_quality(quality)
+    service.check_accumulate(accumulate)
     width, height = service.size(width, height)
     settings = service.settings(width, height, step=step, shading=shading, mode=mode, clip=clip)
     frame = await service.render(ds, camera, settings, service.transfer_function(tf, ds),
-                                 png=fmt == "png", quality=quality, session="rest")
+                                 png=fmt == "png", quality=quality, session="rest",
+                                 accumulate=accumulate)
     return Response(frame.image, media_type=IMAGE_TYPES[fmt],
                     headers={"X-Render-Ms": f"{frame.stats.ms:.2f}"})
 
@@ -41,10 +43,11 @@ async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | No
                        elevation: float | None = None, distance: float | None = None,
                        fov: float = 30, width: int | None = None, height: int | None = None,
                        format: str = "png", quality: int = 90, tf: str = "grayscale",
-                       shading: bool = False, mode: str = "composite", step: float | None = None):
+                       shading: bool = False, mode: str = "composite", step: float | None = None,
+                       accumulate: int = 1):
     """An orbit view: azimuth about +Y from +Z, elevation towards +Y, distance in half
     diagonals of the volume (the CLI's --orbit); the core's first view and image size where
-    not given."""
+    not given. `accumulate` N: the mean of N jittered frames, without sampling grain."""
     o = service.core.orbit
     azimuth = o.azimuth if azimuth is None else azimuth
     elevation = o.elevation if elevation is None else elevation
@@ -55,11 +58,13 @@ async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | No
         raise invalid("distance must be positive")
     ds = service.datasets.get(dataset_id)
     return await snapshot(service, ds.id, cameras.orbit(ds.box(), azimuth, elevation, distance, fov),
-                          tf, width, height, format, quality, step, shading, mode)
+                          tf, width, height, format, quality, step, shading, mode,
+                          accumulate=accumulate)
 
 
 @router.post("/{dataset_id}/snapshot", response_class=Response, responses=IMAGE_RESPONSES)
 async def snapshot_post(dataset_id: str, body: SnapshotBody, service: ServiceDep):
     """A full camera (world units, the CLI's --eye/--center/--up/--fov) and transfer function."""
     return await snapshot(service, dataset_id, body.camera, body.tf, body.width, body.height,
-                          body.format, body.quality, body.step, body.shading, body.mode, body.clip)
+                          body.format, body.quality, body.step, body.shading, body.mode, body.clip,
+                          body.accumulate)
