@@ -361,6 +361,11 @@ Result<FrameRequest> decode_frame_request(std::string_view bytes) {
   return r;
 }
 
+uint64_t frame_request_id(std::string_view bytes) {
+  pb::FrameRequest msg;
+  return parse(bytes, msg, kMaxFrameRequestBytes).ok() ? msg.request_id() : 0;
+}
+
 // --- Errors and frame results --------------------------------------------------------------
 
 std::string error_code_name(ErrorCode code) {

@@ -55,6 +55,9 @@ std::string encode(const FrameRequest& r);
 // numbers, a bad dataset or transfer function id, an invalid transfer function body and a JPEG
 // quality outside 0..100 each give an error naming the problem.
 Result<FrameRequest> decode_frame_request(std::string_view bytes);
+// The request_id of bytes that decode_frame_request refused, for the error's reply to name (the
+// client waits for that id); 0 where even the id cannot be read.
+uint64_t frame_request_id(std::string_view bytes);
 
 std::string encode(const FrameResult& r);
 Result<FrameResult> decode_frame_result(std::string_view bytes);

@@ -397,6 +397,17 @@ TEST(CodecDecode, SettingsOutOfRange) {
                  "settings.window");
 }
 
+// A refused request's id is still read, so its error reply reaches the client that waits for it.
+TEST(Codec, ARefusedRequestStillHasItsId) {
+  const std::string bytes = with([](pb::FrameRequest& m) {
+    m.set_request_id(4242);
+    m.mutable_transfer_function()->mutable_body()->mutable_opacity(0)->set_alpha(std::nanf(""));
+  });
+  EXPECT_FALSE(decode_frame_request(bytes).ok());
+  EXPECT_EQ(frame_request_id(bytes), 4242u);
+  EXPECT_EQ(frame_request_id("junk"), 0u);
+}
+
 TEST(Codec, FrameRequestTimeoutJitterAndAccumulation) {
   auto r = decode_frame_request(with([](pb::FrameRequest& m) {
     m.set_timeout_ms(2500);

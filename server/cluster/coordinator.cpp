@@ -116,8 +116,11 @@ class Coordinator {
       std::string id;
       zmq::message_t payload;
       if (items[0].revents & ZMQ_POLLIN)
-        while (receive_routed(clients_, id, payload))
-          send(core_.on_request(id, decode_frame_request(view(payload)), now_ms()));
+        while (receive_routed(clients_, id, payload)) {
+          auto request = decode_frame_request(view(payload));
+          const uint64_t refused = request.ok() ? 0 : frame_request_id(view(payload));
+          send(core_.on_request(id, std::move(request), now_ms(), refused));
+        }
       if (items[1].revents & ZMQ_POLLIN)
         while (receive_routed(workers_, id, payload))
           send(core_.on_worker(id, decode_worker_message(view(payload)), now_ms()));

@@ -33,10 +33,11 @@ void CoordinatorCore::reply_error(const std::string& client, uint64_t request_id
 }
 
 CoordinatorOutbox CoordinatorCore::on_request(const std::string& client,
-                                              Result<FrameRequest> request, double now) {
+                                              Result<FrameRequest> request, double now,
+                                              uint64_t refused_id) {
   if (!request.ok()) {
     ++counters_.malformed;
-    reply_error(client, 0, ErrorCode::invalid_request, request.message());
+    reply_error(client, refused_id, ErrorCode::invalid_request, request.message());
     return take();
   }
   const std::string session = client + "/" + request->session;

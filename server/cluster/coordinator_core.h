@@ -88,8 +88,10 @@ class CoordinatorCore {
   explicit CoordinatorCore(CoordinatorCoreOptions options);
   ~CoordinatorCore();
 
-  // `request` as decode_frame_request returned it: an error is answered INVALID_REQUEST.
-  CoordinatorOutbox on_request(const std::string& client, Result<FrameRequest> request, double now);
+  // `request` as decode_frame_request returned it: an error is answered INVALID_REQUEST, for
+  // `refused_id` (frame_request_id of the bytes).
+  CoordinatorOutbox on_request(const std::string& client, Result<FrameRequest> request, double now,
+                               uint64_t refused_id = 0);
   // `message` as decode_worker_message returned it from the worker with routing id `worker`.
   CoordinatorOutbox on_worker(const std::string& worker, Result<WorkerMessage> message, double now);
   // Call at least every heartbeat_ms / 2.

@@ -362,6 +362,27 @@ def test_garbage_on_every_socket_is_dropped(cluster, tmp_path):
     cluster.render(tmp_path / "after.ppm", "--orbit", 10, 10, 2, "--size", "64x48")
 
 
+def test_a_refused_request_is_answered_under_its_own_id(cluster):
+    # Before: a request the coordinator refused (here a NaN opacity) was answered under id 0, so
+    # the client waiting for its own id heard nothing until its timeout.
+    sys.path.insert(0, str(ROOT / "build" / "python"))
+    from rendasunder.v1 import render_pb2 as rpb
+    r = rpb.FrameRequest(request_id=77, dataset="ct")
+    r.camera.eye.z, r.camera.up.y, r.camera.fov_deg = 500, 1, 30
+    r.transfer_function.id, r.transfer_function.version = "t", 1
+    r.transfer_function.body.opacity.add(value=0, alpha=float("nan"))
+    r.transfer_function.body.color.add(value=0, r=1, g=1, b=1)
+    s = zmq.Context.instance().socket(zmq.DEALER)
+    s.linger = 0
+    s.connect(cluster.url)
+    s.send(r.SerializeToString())
+    assert s.poll(5000), "no answer"
+    reply = rpb.FrameResult.FromString(s.recv())
+    s.close()
+    assert reply.request_id == 77
+    assert reply.error.code == rpb.ERROR_CODE_INVALID_REQUEST and "opacity" in reply.error.message
+
+
 def test_bad_requests_get_errors(cluster, tmp_path):
     r = subprocess.run([str(BIN / "rendasunder-render"), "--coordinator", cluster.url, "--dataset",
                         "nope", "--data", str(cluster.data), "--out", str(tmp_path / "x.png")],
