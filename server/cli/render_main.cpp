@@ -444,30 +444,6 @@ int render_through_cluster(const Options& o) {
   return 0;
 }
 
-// The mean of n jittered frames (jitter 1..n): the still frame's sampling grain averaged away.
-ra::Result<ra::FrameStats> accumulate(ra::Renderer& renderer, const ra::Camera& camera,
-                                      const ra::TransferFunction& tf, ra::RenderSettings s, int n,
-                                      ra::ImageRGBA& image) {
-  ra::ImageRGBA frame;
-  ra::FrameStats total;
-  for (int k = 1; k <= n; ++k) {
-    s.jitter = k;
-    auto stats = renderer.render(camera, tf, s, k == 1 ? image : frame);
-    if (!stats.ok()) return stats;
-    if (k > 1)
-      for (size_t p = 0; p < image.pixels.size(); ++p) {
-        ra::Rgba& a = image.pixels[p];
-        const ra::Rgba& b = frame.pixels[p];
-        a = {a.r + b.r, a.g + b.g, a.b + b.b, a.a + b.a};
-      }
-    total.ms += stats->ms, total.rays += stats->rays, total.samples += stats->samples;
-    total.samples_skipped += stats->samples_skipped, total.threads = stats->threads;
-  }
-  for (ra::Rgba& a : image.pixels) a = {a.r / n, a.g / n, a.b / n, a.a / n};
-  total.ns_per_sample = total.samples ? total.ms * 1e6 * total.threads / double(total.samples) : 0;
-  return total;
-}
-
 int main(int argc, char** argv) {
   Options o = parse(argc, argv);
   if (ra::Status s = ra::validate(o.render); !s.ok()) fail(s.message(), 2);
@@ -483,8 +459,7 @@ int main(int argc, char** argv) {
   ra::ImageRGBA image;
   for (size_t i = 0; i < cams.size(); ++i) {
     for (int r = 0; r < o.repeat; ++r) {
-      auto stats = o.accumulate > 1 ? accumulate(renderer, cams[i], tf, o.render, o.accumulate, image)
-                                    : renderer.render(cams[i], tf, o.render, image);
+      auto stats = renderer.render_accumulated(cams[i], tf, o.render, o.accumulate, image);
       if (!stats.ok()) fail(stats.message());
       if (o.stats) {
         nlohmann::json j = stats_json(i + 1, *stats);

@@ -440,31 +440,8 @@ TEST(ClusterCores, AnAccumulatedFrameIsTheMeanOfItsJitteredFrames) {
       ASSERT_FALSE(got.error) << got.error->message;
       BrickedVolume b(data.volume, 16);
       Renderer one(b);
-      ImageRGBA mean, frame;
-      for (int k = 1; k <= 4; ++k) {
-        s.jitter = k;
-        ASSERT_TRUE(one.render(c, tf(), s, k == 1 ? mean : frame).ok());
-        if (k > 1)
-          for (size_t i = 0; i < mean.pixels.size(); ++i) {
-            Rgba& a = mean.pixels[i];
-            const Rgba& f = frame.pixels[i];
-            a = {a.r + f.r, a.g + f.g, a.b + f.b, a.a + f.a};
-          }
-      }
-      for (Rgba& a : mean.pixels) a = {a.r / 4, a.g / 4, a.b / 4, a.a / 4};
-      if (mode == Mode::mip) {  // coloured frame by frame, as the cluster's passes are
-        mean = {};
-        for (int k = 1; k <= 4; ++k) {
-          s.jitter = k;
-          ASSERT_TRUE(one.render(c, tf(), s, frame).ok());
-          if (k == 1) mean = frame, mean.pixels.assign(frame.pixels.size(), Rgba{0, 0, 0, 0});
-          for (size_t i = 0; i < mean.pixels.size(); ++i) {
-            Rgba& a = mean.pixels[i];
-            const Rgba& f = frame.pixels[i];
-            a = {a.r + f.r / 4, a.g + f.g / 4, a.b + f.b / 4, a.a + f.a / 4};
-          }
-        }
-      }
+      ImageRGBA mean;  // the frames coloured one by one (MIP), as the cluster's passes are
+      ASSERT_TRUE(one.render_accumulated(c, tf(), s, 4, mean).ok());
       EXPECT_LE(max_channel_difference(to_rgb8(mean, {0, 0, 0}), picture(got)), 1)
           << "mode " << int(mode) << ", slice " << slice_pixels;
       s.jitter = 0;

@@ -827,6 +827,32 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
   return stats;
 }
 
+Result<FrameStats> Renderer::render_accumulated(const Camera& camera, const TransferFunction& tf,
+                                                RenderSettings s, int frames, ImageRGBA& image) {
+  if (frames <= 1) return render(camera, tf, s, image);
+  if (frames > kMaxAccumulate)
+    return Status::error("at most " + std::to_string(kMaxAccumulate) + " frames accumulate");
+  ImageRGBA frame;
+  FrameStats total;
+  for (int k = 1; k <= frames; ++k) {
+    s.jitter = k;
+    auto stats = render(camera, tf, s, k == 1 ? image : frame);
+    if (!stats.ok()) return stats;
+    if (k > 1)
+      for (size_t p = 0; p < image.pixels.size(); ++p) {
+        Rgba& a = image.pixels[p];
+        const Rgba& b = frame.pixels[p];
+        a = {a.r + b.r, a.g + b.g, a.b + b.b, a.a + b.a};
+      }
+    total.ms += stats->ms, total.rays += stats->rays, total.samples += stats->samples;
+    total.samples_skipped += stats->samples_skipped, total.threads = stats->threads;
+  }
+  const float scale = 1.f / float(frames);
+  for (Rgba& a : image.pixels) a = {a.r * scale, a.g * scale, a.b * scale, a.a * scale};
+  total.ns_per_sample = total.samples ? total.ms * 1e6 * total.threads / double(total.samples) : 0;
+  return total;
+}
+
 Result<Renderer::Footprints> Renderer::footprints(const Camera& camera,
                                                   const TransferFunction& tf,
                                                   const RenderSettings& s) {

@@ -122,6 +122,10 @@ class Renderer {
   // an error naming the problem.
   Result<FrameStats> render(const Camera& camera, const TransferFunction& tf, const RenderSettings& s,
                     ImageRGBA& image);
+  // The mean of `frames` jittered frames (jitter 1..frames; one frame: render() as it is): a still
+  // frame without the sampling's grain. Its statistics are the frames' sums.
+  Result<FrameStats> render_accumulated(const Camera& camera, const TransferFunction& tf,
+                                        RenderSettings s, int frames, ImageRGBA& image);
 
   const BrickedVolume& volume() const { return volume_; }
 

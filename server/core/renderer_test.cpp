@@ -722,18 +722,8 @@ TEST(Renderer, JitterAgreesAcrossPartitionsAndAccumulatesTowardsAFinerStep) {
   s.jitter = 4;
   EXPECT_GT(max_channel_difference(first, test::render8(b, c, tf, s)), 0);
   Renderer r(b);
-  ImageRGBA mean, frame;
-  for (int k = 1; k <= 8; ++k) {
-    s.jitter = k;
-    ASSERT_TRUE(r.render(c, tf, s, k == 1 ? mean : frame).ok());
-    if (k > 1)
-      for (size_t i = 0; i < mean.pixels.size(); ++i) {
-        Rgba& a = mean.pixels[i];
-        const Rgba& f = frame.pixels[i];
-        a = {a.r + f.r, a.g + f.g, a.b + f.b, a.a + f.a};
-      }
-  }
-  for (Rgba& a : mean.pixels) a = {a.r / 8, a.g / 8, a.b / 8, a.a / 8};
+  ImageRGBA mean;
+  ASSERT_TRUE(r.render_accumulated(c, tf, s, 8, mean).ok());
   s.jitter = 0;
   s.step = 0.125f;
   const Image8 fine = test::render8(b, c, tf, s);
