@@ -292,9 +292,9 @@ void WorkerCore::send_tiles(double now) {
   f.projected_ms = now;
   f.stats = *stats;
   const int n = int(f.plan.regions.size());
-  std::vector<TileBatch> batches(static_cast<size_t>(n));
+  const TileBatch empty{f.plan.frame_id, f.plan.worker, {}, false};
+  std::vector<TileBatch> batches(static_cast<size_t>(n), empty);
   std::vector<int64_t> bytes(static_cast<size_t>(n), 0);
-  for (int w = 0; w < n; ++w) batches[w] = {f.plan.frame_id, f.plan.worker, {}, false};
   std::vector<PixelRect> others = f.layout.regions;
   others[size_t(f.plan.worker)] = {};  // its own region is composited from the tiles as they are
   for (const BrickTile& t : f.tiles) {
@@ -304,7 +304,7 @@ void WorkerCore::send_tiles(double now) {
       if (size == 0) continue;
       f.tile_bytes += size;
       if (bytes[w] > 0 && bytes[w] + size > o_.max_batch_bytes) {
-        out_.to_peers.emplace_back(f.plan.tile_endpoints[w], std::exchange(batches[w], {f.plan.frame_id, f.plan.worker, {}, false}));
+        out_.to_peers.emplace_back(f.plan.tile_endpoints[w], std::exchange(batches[w], empty));
         bytes[w] = 0;
       }
       bytes[w] += size;
