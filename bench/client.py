@@ -40,6 +40,20 @@ def drag(page, width, height, seconds):
     page.mouse.up()
 
 
+def open_client(pw, gw, dataset, width, height):
+    """The real client in a fresh headless Chromium at width x height, its first frame drawn and
+    its samples cleared: (context, page)."""
+    ctx = pw.chromium.launch_persistent_context(
+        tempfile.mkdtemp(prefix="rendasunder-chromium-"), executable_path="/usr/bin/chromium",
+        headless=True, args=ARGS, viewport={"width": width, "height": height}, device_scale_factor=1)
+    page = ctx.new_page()
+    page.goto(f"{gw.url}/?dataset={dataset}")
+    page.wait_for_function("window.rendasunder && window.rendasunder.frames > 0", timeout=30000)
+    time.sleep(1)
+    page.evaluate("window.rendasunder.samples.length = 0")
+    return ctx, page
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=10)
@@ -55,14 +69,7 @@ def main():
             with sync_playwright() as pw:
                 for size in a.sizes.split(","):
                     w, h = map(int, size.split("x"))
-                    ctx = pw.chromium.launch_persistent_context(
-                        tempfile.mkdtemp(prefix="rendasunder-chromium-"), executable_path="/usr/bin/chromium",
-                        headless=True, args=ARGS, viewport={"width": w, "height": h}, device_scale_factor=1)
-                    page = ctx.new_page()
-                    page.goto(f"{gw.url}/?dataset={dataset}")
-                    page.wait_for_function("window.rendasunder && window.rendasunder.frames > 0", timeout=30000)
-                    time.sleep(1)
-                    page.evaluate("window.rendasunder.samples.length = 0")
+                    ctx, page = open_client(pw, gw, dataset, w, h)
                     t0 = time.time()
                     drag(page, w, h, a.seconds)
                     elapsed = time.time() - t0

@@ -27,7 +27,6 @@ import asyncio
 import math
 import statistics
 import sys
-import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -205,18 +204,11 @@ def run(gw, dataset, preset, width, height, sessions, a):
 
 def browser(gw, dataset, size, seconds):
     """Decode and draw per frame in the real client (Chromium): the client's own samples."""
-    from client import ARGS, drag as drag_mouse  # bench/client.py
+    from client import drag as drag_mouse, open_client  # bench/client.py
     from playwright.sync_api import sync_playwright
     w, h = map(int, size.split("x"))
     with sync_playwright() as pw:
-        ctx = pw.chromium.launch_persistent_context(
-            tempfile.mkdtemp(prefix="rendasunder-chromium-"), executable_path="/usr/bin/chromium",
-            headless=True, args=ARGS, viewport={"width": w, "height": h}, device_scale_factor=1)
-        page = ctx.new_page()
-        page.goto(f"{gw.url}/?dataset={dataset}")
-        page.wait_for_function("window.rendasunder && window.rendasunder.frames > 0", timeout=30000)
-        time.sleep(1)
-        page.evaluate("window.rendasunder.samples.length = 0")
+        ctx, page = open_client(pw, gw, dataset, w, h)
         drag_mouse(page, w, h, seconds)
         s = page.evaluate("window.rendasunder.samples")
         ctx.close()

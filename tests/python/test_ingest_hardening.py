@@ -23,7 +23,7 @@ import pytest
 
 from gateway_harness import Gateway, free_port
 from gateway_inprocess import gateway, write_datasets
-from test_ingest import ENV, write_dicom_series
+from test_ingest import ENV, wait_for, write_dicom_series
 
 INGESTIONS = "/api/v1/ingestions"
 
@@ -162,17 +162,6 @@ def gw(tmp_path_factory):
 
 
 RAW = {"inputs": ["incoming/v.raw"], "dims": [8, 8, 8], "dtype": "uint8"}
-
-
-def wait_for(gw, location: str, timeout=60) -> dict:
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        r = gw.get(location)
-        assert r.status_code == 200, r.text
-        if r.json()["state"] != "running":
-            return r.json()
-        time.sleep(0.05)
-    raise TimeoutError(f"{location} still running")
 
 
 def wait_all(gw) -> list[dict]:
