@@ -445,6 +445,18 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
   if (std::all_of(f.received.begin(), f.received.end(), [](bool b) { return b; })) finish(now);
 }
 
+// Worker w's region of the frame in flight, finished alone (at full density each pixel is).
+ImageRGBA CoordinatorCore::finished_region(const InFlight& f, const DatasetState& d, size_t w) {
+  const PixelRect& r = f.plan.regions[w];
+  ImageRGBA image;
+  image.resize(r.width(), r.height());
+  (void)decode_region(f.regions[w], f.settings.mode, image);  // sizes checked on arrival
+  RenderSettings alone = f.settings;
+  alone.width = r.width(), alone.height = r.height(), alone.window = {};
+  d.data.renderer->finish(f.tf, alone, image);
+  return image;
+}
+
 // The regions of the frame in flight into its 8-bit image (black background). Its buffer is
 // reused from frame to frame: a fresh one costs more in page faults than the JPEG encoding.
 void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb) {
@@ -468,13 +480,7 @@ void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, 
       halves_to_rgb8(f.regions[w], r, rgb);
       continue;
     }
-    ImageRGBA image;
-    image.resize(r.width(), r.height());
-    (void)decode_region(f.regions[w], s.mode, image);
-    RenderSettings alone = s;
-    alone.width = r.width(), alone.height = r.height(), alone.window = {};
-    d.data.renderer->finish(f.tf, alone, image);
-    const Image8 part = to_rgb8(image, {0, 0, 0});
+    const Image8 part = to_rgb8(finished_region(f, d, w), {0, 0, 0});
     for (int y = 0; y < r.height(); ++y)
       std::memcpy(&rgb.rgb[(size_t(r.y0 + y) * s.width + r.x0) * 3],
                   &part.rgb[size_t(y) * r.width() * 3], size_t(r.width()) * 3);
@@ -540,12 +546,7 @@ void CoordinatorCore::add_regions(const InFlight& f, const DatasetState& d, Imag
   if (sum.width != s.width || sum.height != s.height) sum.resize(s.width, s.height);
   for (size_t w = 0; w < f.regions.size(); ++w) {
     const PixelRect& r = f.plan.regions[w];
-    ImageRGBA image;
-    image.resize(r.width(), r.height());
-    (void)decode_region(f.regions[w], s.mode, image);  // sizes checked on arrival
-    RenderSettings alone = s;
-    alone.width = r.width(), alone.height = r.height(), alone.window = {};
-    d.data.renderer->finish(f.tf, alone, image);
+    const ImageRGBA image = finished_region(f, d, w);
     for (int y = 0; y < r.height(); ++y)
       for (int x = 0; x < r.width(); ++x) {
         Rgba& a = sum.at(r.x0 + x, r.y0 + y);

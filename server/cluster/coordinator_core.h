@@ -173,6 +173,7 @@ class CoordinatorCore {
   void finish(double now);
   void regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb);
   void add_regions(const InFlight& f, const DatasetState& d, ImageRGBA& sum) const;
+  static ImageRGBA finished_region(const InFlight& f, const DatasetState& d, size_t w);
   void answer(const Pending& p, Image8& rgb, FrameStats stats, ClusterStats cluster,
               double started_ms, double t0, double now);
   void fail_frame(ErrorCode code, const std::string& why);
