@@ -3,25 +3,20 @@ real gateway and cluster. Screenshots of every step go to build/test-output/clie
 from __future__ import annotations
 
 import math
-import shutil
 import struct
-import tempfile
 import time
 from pathlib import Path
 
 import pytest
 
-from gateway_harness import BUILD, ROOT, Gateway
+from browser_harness import DIST, available, browser_context
+from gateway_harness import BUILD, Gateway
 from test_cluster import Cluster
 
 playwright = pytest.importorskip("playwright.sync_api", reason="pip playwright is in requirements.txt")
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-DIST = ROOT / "client-web" / "dist"
 SHOTS = BUILD / "test-output" / "client"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run"]
 
-if not Path(CHROMIUM).exists() or not (DIST / "index.html").exists():
+if not available():
     pytest.skip("needs /usr/bin/chromium and a built client (make build)", allow_module_level=True)
 
 # A small grey picture of the drawn canvas, to compare pictures without decoding screenshots.
@@ -52,16 +47,9 @@ def stack(tmp_path_factory):
 
 @pytest.fixture
 def browser():
-    with playwright.sync_playwright() as p:
-        profile = tempfile.mkdtemp(prefix="rendasunder-chromium-")
-        ctx = p.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM, headless=True, args=ARGS,
-            viewport={"width": 1000, "height": 640}, accept_downloads=True)
-        try:
-            yield ctx
-        finally:
-            ctx.close()
-            shutil.rmtree(profile, ignore_errors=True)
+    with playwright.sync_playwright() as p, browser_context(
+            p, viewport={"width": 1000, "height": 640}, accept_downloads=True) as ctx:
+        yield ctx
 
 
 class Page:

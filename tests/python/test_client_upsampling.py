@@ -10,15 +10,14 @@ from __future__ import annotations
 import base64
 import logging
 import re
-import shutil
 import sys
-import tempfile
 import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from browser_harness import DIST, available, browser_context
 from gateway_harness import ROOT, Gateway, rpb, spb
 from reconstruction import bilinear_in_linear_light, catmull_rom
 from test_cluster import Cluster
@@ -27,10 +26,6 @@ sys.path.insert(0, str(ROOT / "server"))
 from gateway.session.planner import MOVING_QUALITY  # noqa: E402  the moving frames' JPEG quality
 
 playwright = pytest.importorskip("playwright.sync_api", reason="pip playwright is in requirements.txt")
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-DIST = ROOT / "client-web" / "dist"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run"]
 WIDTH, HEIGHT = 1920, 1080  # device pixels of the canvas
 VIEW = {"azimuth": 30, "elevation": 20, "tf": "bone"}  # one orbit camera of the CT head
 SHADER_TOLERANCE = 2  # max channel difference of the shader from its CPU reference
@@ -38,7 +33,7 @@ BACKGROUND_TOLERANCE = 4  # bench/motion.py's: JPEG noise on black is background
 OUT = ROOT / "build" / "test-output" / "upsampling"
 log = logging.getLogger(__name__)
 
-if not Path(CHROMIUM).exists() or not (DIST / "index.html").exists():
+if not available():
     pytest.skip("needs /usr/bin/chromium and a built client (make build)", allow_module_level=True)
 
 
@@ -169,18 +164,11 @@ def frames(stack):
 @pytest.fixture(scope="module", params=[1, 2], ids=["dpr1", "dpr2"])
 def screen(request, stack):
     scale = request.param
-    with playwright.sync_playwright() as p:
-        profile = tempfile.mkdtemp(prefix="rendasunder-chromium-")
-        ctx = p.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM, headless=True, args=ARGS, device_scale_factor=scale,
-            viewport={"width": WIDTH // scale, "height": HEIGHT // scale})
-        try:
-            s = Screen(ctx, stack, scale)
-            yield s
-            assert not s.errors, s.errors
-        finally:
-            ctx.close()
-            shutil.rmtree(profile, ignore_errors=True)
+    with playwright.sync_playwright() as p, browser_context(
+            p, device_scale_factor=scale, viewport={"width": WIDTH // scale, "height": HEIGHT // scale}) as ctx:
+        s = Screen(ctx, stack, scale)
+        yield s
+        assert not s.errors, s.errors
 
 
 def differs(shown: np.ndarray, expected: np.ndarray, free: np.ndarray, name: str,
