@@ -26,14 +26,20 @@ const char* kUsage = R"(usage: rendasunder-render INPUT [CAMERA] [OPTIONS] (--ou
 
 input (one of):
   --meta PATH/meta.json              a dataset: raw (the ../shared/data format) or a brick store
-  --coordinator tcp://HOST:PORT --dataset ID [--data DIR] [--timeout S] [--curve-key FILE]
-                                     through a running cluster (DIR/ID/meta.json gives the
-                                     volume's size for --orbit and suites; default DIR: data)
+  --coordinator tcp://HOST:PORT --dataset ID [--timeout S] [--curve-key FILE]
+                                     through a running cluster, which describes the dataset
+                                     (no local copy needed); --timeout: per answer (60)
+  --coordinator tcp://HOST:PORT --list-datasets
+                                     print the datasets the cluster serves, one a line:
+                                     id, dims, bits, name (tab-separated)
   --raw FILE --dims X Y Z [--bits 8|16] [--spacing SX SY SZ]
   --synthetic KIND:N|KIND:XxYxZ      blobs, sphere, cube, ramp, empty (deterministic)
 camera (world units; voxel (i,j,k) is at (i*sx, j*sy, k*sz)):
   --eye X Y Z --center X Y Z --up X Y Z [--fov DEG]
   --orbit AZIMUTH ELEVATION DISTANCE around the volume centre, DISTANCE in half diagonals
+  --orientation RAS|LPS|...          the volume's anatomical axes (meta.json's orientation.axes):
+                                     --orbit turns about superior from anterior towards left, and
+                                     without it the first view is the anterior one, superior up
   --ortho HEIGHT                     orthographic, HEIGHT world units tall
   --near D                           near clipping plane distance (default 0)
 rendering:
@@ -47,6 +53,7 @@ rendering:
                                      than voxels); the bricks' edge must be even
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)
   --clip NX NY NZ OFFSET             keep only the world points p with dot(N, p) <= OFFSET
+  --clip-box X0 Y0 Z0 X1 Y1 Z1       keep only the world points inside the box (with --clip too)
   --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm (grayscale)
   --print-presets BITS               print every preset for BITS-bit data as one JSON object
   --print-defaults                   print the limits and defaults other programs share, as JSON
@@ -62,7 +69,8 @@ output:
 
 struct Options {
   std::string meta, raw, synthetic;
-  std::string coordinator, dataset, data_dir = "data";  // rendering through a cluster
+  std::string coordinator, dataset;  // rendering through a cluster
+  bool list_datasets = false;
   int timeout_s = 60;
   std::string curve_key;  // the cluster key, when the cluster uses CURVE
   ra::Dims dims{0, 0, 0};
@@ -70,6 +78,7 @@ struct Options {
   ra::Vec3 spacing{1, 1, 1};
   std::optional<ra::Vec3> eye, center, up;
   std::optional<std::array<float, 3>> orbit;
+  std::optional<std::string> orientation;  // anatomical axes code; none: the volume's own
   float fov = 30, ortho = 0, near = 0;
   ra::RenderSettings render;
   std::string bricks = "auto";
@@ -179,7 +188,12 @@ Options parse(int argc, char** argv) {
     if (f == "--meta") o.meta = a.value(f);
     else if (f == "--coordinator") o.coordinator = a.value(f);
     else if (f == "--dataset") o.dataset = a.value(f);
-    else if (f == "--data") o.data_dir = a.value(f);
+    else if (f == "--list-datasets") o.list_datasets = true;
+    else if (f == "--data") {  // older scripts pass it
+      (void)a.value(f);
+      std::fputs("rendasunder-render: note: --data is not needed: the coordinator describes the "
+                 "dataset\n", stderr);
+    }
     else if (f == "--timeout") o.timeout_s = a.integer(f);
     else if (f == "--curve-key") o.curve_key = a.value(f);
     else if (f == "--raw") o.raw = a.value(f);
@@ -196,6 +210,7 @@ Options parse(int argc, char** argv) {
       if (!(o.ortho > 0)) fail("--ortho height must be a positive number", 2);
     } else if (f == "--near") o.near = a.number(f);
     else if (f == "--orbit") o.orbit = {a.number(f), a.number(f), a.number(f)};
+    else if (f == "--orientation") o.orientation = a.value(f);
     else if (f == "--size") {
       std::string v = a.value(f);
       int w = 0, h = 0;
@@ -217,6 +232,11 @@ Options parse(int argc, char** argv) {
       ra::Vec3 n = a.vec3(f);
       o.render.clip = {n, a.number(f)};
       if (!o.render.clip.enabled()) fail("--clip needs a non-zero normal", 2);
+    }
+    else if (f == "--clip-box") {
+      ra::Vec3 lo = a.vec3(f), hi = a.vec3(f);
+      o.render.clip_box = {true, lo, hi};
+      if (ra::Status s = ra::validate(o.render.clip_box); !s.ok()) fail("--clip-box: " + s.message(), 2);
     }
     else if (f == "--resolution-level") o.render.resolution_level = a.integer(f);
     else if (f == "--partition") {
@@ -247,10 +267,14 @@ Options parse(int argc, char** argv) {
   }
   int inputs = !o.meta.empty() + !o.raw.empty() + !o.synthetic.empty() + !o.coordinator.empty();
   if (inputs != 1) fail("give exactly one input: --meta, --raw, --synthetic or --coordinator", 2);
-  if (!o.coordinator.empty() && o.dataset.empty()) fail("--coordinator needs --dataset ID", 2);
+  if (o.list_datasets && o.coordinator.empty())
+    fail("--list-datasets asks a cluster: give --coordinator tcp://HOST:PORT", 2);
+  if (!o.coordinator.empty() && o.dataset.empty() && !o.list_datasets)
+    fail("--coordinator needs --dataset ID (or --list-datasets)", 2);
   if (o.timeout_s < 1) fail("--timeout must be at least 1 second", 2);
   if (!o.raw.empty() && o.dims[0] == 0) fail("--raw needs --dims X Y Z", 2);
-  if (o.suite.empty() && o.out.empty()) fail("nothing to do: give --out FILE or --suite NAME", 2);
+  if (o.suite.empty() && o.out.empty() && !o.list_datasets)
+    fail("nothing to do: give --out FILE or --suite NAME", 2);
   if (!o.suite.empty() && !o.out.empty() && o.out.find('%') == std::string::npos)
     fail("with --suite, --out must be a pattern with a frame number, e.g. frame%03d.png", 2);
   if (o.frames < 0) fail("--frames must not be negative", 2);
@@ -261,6 +285,7 @@ Options parse(int argc, char** argv) {
   bool look = o.eye || o.center || o.up;
   if (look && !(o.eye && o.center && o.up)) fail("--eye, --center and --up go together", 2);
   if (look && o.orbit) fail("give either --eye/--center/--up or --orbit, not both", 2);
+  if (look && o.orientation) fail("--orientation goes with --orbit, not with --eye/--center/--up", 2);
   return o;
 }
 
@@ -295,6 +320,24 @@ ra::TransferFunction transfer_function(const Options& o, int value_max) {
   return *tf;
 }
 
+// The unit axis of the volume frame towards anatomical direction `letter` (one of LRPAIS) by an
+// orientation code: for +x, +y, +z, one letter of each of L/R, P/A, I/S (server/ingest/FORMAT.md).
+ra::Vec3 toward(const std::string& code, char letter) {
+  static const std::string pairs[] = {"LR", "PA", "IS"};
+  bool seen[3] = {false, false, false};
+  ra::Vec3 v{0, 0, 0};
+  for (size_t axis = 0; axis < 3 && code.size() == 3; ++axis)
+    for (int p = 0; p < 3; ++p)
+      if (pairs[p].find(code[axis]) != std::string::npos) {
+        seen[p] = true;
+        if (pairs[p].find(letter) != std::string::npos) v[int(axis)] = code[axis] == letter ? 1 : -1;
+      }
+  if (!(seen[0] && seen[1] && seen[2]))
+    fail("--orientation must be 3 letters, one of each of L/R, P/A, I/S (such as RAS), not '" +
+         code + "'", 2);
+  return v;
+}
+
 std::vector<ra::Camera> cameras(const Options& o, const ra::VolumeBox& box) {
   if (!o.suite.empty()) {
     bool file = o.suite.find('/') != std::string::npos || o.suite.find(".json") != std::string::npos;
@@ -321,8 +364,15 @@ std::vector<ra::Camera> cameras(const Options& o, const ra::VolumeBox& box) {
     c.fov_deg = o.fov;
   } else {
     const ra::Orbit first;
-    auto [az, el, dist] = o.orbit.value_or(std::array<float, 3>{first.azimuth, first.elevation, first.distance});
-    c = ra::orbit_camera(box, az, el, dist, o.fov);
+    if (!o.orientation) {
+      auto [az, el, dist] = o.orbit.value_or(std::array<float, 3>{first.azimuth, first.elevation, first.distance});
+      c = ra::orbit_camera(box, az, el, dist, o.fov);
+    } else {  // the gateway's first view of an oriented dataset: the anterior one
+      auto [az, el, dist] = o.orbit.value_or(std::array<float, 3>{0, 0, first.distance});
+      const std::string& code = *o.orientation;
+      c = ra::orbit_camera(box, az, el, dist, o.fov, toward(code, 'A'), toward(code, 'S'),
+                           toward(code, 'L'));
+    }
   }
   c.ortho_height = o.ortho;
   c.near = o.near;
@@ -348,6 +398,7 @@ nlohmann::json stats_json(size_t frame, const ra::FrameStats& s) {
           {"ns_per_sample", s.ns_per_sample},
           {"bricks_rendered", s.bricks_rendered},
           {"bricks_skipped", s.bricks_skipped},
+          {"bricks_clipped", s.bricks_clipped},
           {"bricks_culled", s.bricks_culled},
           {"load_balance", s.load_balance},
           {"threads", s.threads},
@@ -359,22 +410,83 @@ bool ends_with(const std::string& s, const char* tail) {
   return s.size() >= t.size() && s.compare(s.size() - t.size(), t.size(), t) == 0;
 }
 
-// The same frames through a cluster: one FrameRequest per camera, the encoded frame back.
-int render_through_cluster(const Options& o) {
-  auto meta = ra::read_meta(o.data_dir + "/" + o.dataset + "/meta.json");
-  if (!meta.ok()) fail("dataset '" + o.dataset + "': " + meta.message());
-  ra::VolumeBox box = ra::volume_box(meta->dims, meta->spacing);
-  std::vector<ra::Camera> cams = cameras(o, box);
-  ra::TransferFunction tf = transfer_function(o, meta->bits == 8 ? 255 : 65535);
-  zmq::context_t ctx;
-  zmq::socket_t socket(ctx, zmq::socket_type::dealer);
-  socket.set(zmq::sockopt::linger, 0);
-  if (!o.curve_key.empty()) {
-    auto keys = ra::load_curve_keys(o.curve_key);
-    if (!keys.ok()) fail(keys.message(), 2);
-    ra::curve_client(socket, *keys);
+// The cluster's client socket: a request out, its answer back within --timeout, else an error.
+class ClusterLink {
+ public:
+  explicit ClusterLink(const Options& o) : o_(o), socket_(ctx_, zmq::socket_type::dealer) {
+    socket_.set(zmq::sockopt::linger, 0);
+    if (!o.curve_key.empty()) {
+      auto keys = ra::load_curve_keys(o.curve_key);
+      if (!keys.ok()) fail(keys.message(), 2);
+      ra::curve_client(socket_, *keys);
+    }
+    socket_.connect(o.coordinator);
   }
-  socket.connect(o.coordinator);
+  zmq::message_t ask(const std::string& bytes) {
+    (void)socket_.send(zmq::buffer(bytes), zmq::send_flags::none);
+    zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+    if (zmq::poll(&item, 1, std::chrono::seconds(o_.timeout_s)) == 0)
+      fail("no answer from the cluster at " + o_.coordinator + " within " +
+           std::to_string(o_.timeout_s) + " s" +
+           (o_.curve_key.empty() ? " (if it uses CURVE, pass its key with --curve-key FILE)"
+                                 : " (is --curve-key the cluster's key?)"));
+    zmq::message_t reply;
+    (void)socket_.recv(reply, zmq::recv_flags::none);
+    return reply;
+  }
+
+ private:
+  const Options& o_;
+  zmq::context_t ctx_;
+  zmq::socket_t socket_;
+};
+
+// The cluster's answer to a DatasetQuery for `dataset` (empty: all it serves).
+ra::DatasetReply ask_datasets(ClusterLink& link, const std::string& dataset) {
+  constexpr uint64_t kQueryId = 1;
+  zmq::message_t bytes = link.ask(ra::encode(ra::DatasetQuery{kQueryId, dataset}));
+  auto reply = ra::decode_dataset_reply(
+      std::string_view(static_cast<const char*>(bytes.data()), bytes.size()));
+  if (!reply.ok()) fail("the cluster sent a malformed reply: " + reply.message());
+  if (reply->error) {
+    // A coordinator older than queries reads one as a FrameRequest without an id.
+    const char* hint = reply->error->code == ra::ErrorCode::unknown_dataset
+                           ? " (--list-datasets shows what it serves)"
+                       : reply->request_id != kQueryId
+                           ? " (the coordinator does not know dataset queries: is it older?)"
+                           : "";
+    fail((dataset.empty() ? "" : "dataset '" + dataset + "': ") + "cluster: " +
+         ra::error_code_name(reply->error->code) + ": " + reply->error->message + hint);
+  }
+  return std::move(*reply);
+}
+
+// --list-datasets: one line a dataset, tab-separated: id, dims, bits, name.
+int list_datasets(const Options& o) {
+  ClusterLink link(o);
+  ra::DatasetReply reply = ask_datasets(link, "");
+  for (const ra::ServedDataset& d : reply.datasets)
+    std::printf("%s\t%dx%dx%d\t%d\t%s\n", d.id.c_str(), d.dims[0], d.dims[1], d.dims[2], d.bits,
+                d.name.c_str());
+  if (reply.truncated)
+    std::fprintf(stderr, "rendasunder-render: the cluster serves more datasets than one answer "
+                         "holds: these are the first %zu\n", reply.datasets.size());
+  return 0;
+}
+
+// The same frames through a cluster: one FrameRequest per camera, the encoded frame back. The
+// cluster describes the dataset: its box places the camera, its values span the presets as the
+// local render's do.
+int render_through_cluster(const Options& o) {
+  ClusterLink link(o);
+  ra::DatasetReply described = ask_datasets(link, o.dataset);
+  if (described.datasets.size() != 1 || described.datasets[0].id != o.dataset ||
+      !described.datasets[0].values)
+    fail("the cluster's answer does not describe dataset '" + o.dataset + "'");
+  const ra::ServedDataset& served = described.datasets[0];
+  ra::VolumeBox box = ra::volume_box(served.dims, served.spacing);
+  std::vector<ra::Camera> cams = cameras(o, box);
+  ra::TransferFunction tf = transfer_function(o, served.bits == 8 ? 255 : served.values->max);
   for (size_t i = 0; i < cams.size(); ++i) {
     ra::FrameRequest req;
     req.request_id = i + 1;
@@ -389,15 +501,7 @@ int render_through_cluster(const Options& o) {
     req.format = ends_with(o.out, ".png") || ends_with(o.out, ".ppm") ? ra::ImageFormat::png
                                                                       : ra::ImageFormat::jpeg;
     req.jpeg_quality = o.quality;
-    (void)socket.send(zmq::buffer(ra::encode(req)), zmq::send_flags::none);
-    zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
-    if (zmq::poll(&item, 1, std::chrono::seconds(o.timeout_s)) == 0)
-      fail("no answer from the cluster at " + o.coordinator + " within " +
-           std::to_string(o.timeout_s) + " s" +
-           (o.curve_key.empty() ? " (if it uses CURVE, pass its key with --curve-key FILE)"
-                                : " (is --curve-key the cluster's key?)"));
-    zmq::message_t reply;
-    (void)socket.recv(reply, zmq::recv_flags::none);
+    zmq::message_t reply = link.ask(ra::encode(req));
     auto result = ra::decode_frame_result(
         std::string_view(static_cast<const char*>(reply.data()), reply.size()));
     if (!result.ok()) fail("the cluster sent a malformed reply: " + result.message());
@@ -447,6 +551,7 @@ int render_through_cluster(const Options& o) {
 int main(int argc, char** argv) {
   Options o = parse(argc, argv);
   if (ra::Status s = ra::validate(o.render); !s.ok()) fail(s.message(), 2);
+  if (o.list_datasets) return list_datasets(o);
   if (!o.coordinator.empty()) return render_through_cluster(o);
   ra::Volume volume = load_volume(o);
   ra::VolumeBox box = ra::volume_box(volume.dims, volume.spacing);

@@ -79,7 +79,7 @@ pid_t spawn(const std::vector<std::string>& args) {
 
 int main(int argc, char** argv) {
   int workers = 0, port = 7000;
-  std::string threads = "0", replication = "1", threshold = "0.8", budget = "0", data, key;
+  std::string threads = "0", replication, threshold = "0.8", budget = "0", data, key;
   std::vector<std::string> coordinator_extra;  // passed through as they are
   for (int i = 1; i < argc; ++i) {
     std::string f = argv[i];
@@ -99,6 +99,7 @@ int main(int argc, char** argv) {
   if (workers < 1 || workers > 256) usage("--workers must be between 1 and 256");
   if (data.empty() || !std::filesystem::is_directory(data)) usage("--data must name a directory");
   if (port < 1 || port > 65534) usage("--port must be between 1 and 65534");
+  if (replication.empty()) replication = workers > 1 ? "2" : "1";  // the coordinator's default
   if (std::atof(replication.c_str()) > workers) usage("--replication must not exceed --workers");
   check_budgets(data, workers, std::atoll(budget.c_str()));
   const auto bin = std::filesystem::read_symlink("/proc/self/exe").parent_path();

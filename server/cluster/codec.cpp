@@ -6,6 +6,14 @@
 
 namespace ra {
 
+bool is_plain_id(const std::string& id) {
+  return !id.empty() && id.size() <= kMaxIdLength && id[0] != '.' &&
+         std::all_of(id.begin(), id.end(), [](char ch) {
+           return (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z') ||
+                  (ch >= '0' && ch <= '9') || ch == '_' || ch == '-' || ch == '.';
+         });
+}
+
 namespace {
 
 // Dataset ids are folder names under the data directory: no separators, no "..", no hidden files.
@@ -15,11 +23,7 @@ Status check_id(const std::string& id, const char* what, bool required) {
   if (id.size() > kMaxIdLength)
     return Status::error(std::string(what) + " is longer than " + std::to_string(kMaxIdLength) +
                          " characters");
-  bool plain = std::all_of(id.begin(), id.end(), [](char ch) {
-    return (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z') || (ch >= '0' && ch <= '9') ||
-           ch == '_' || ch == '-' || ch == '.';
-  });
-  if (!plain || id[0] == '.')
+  if (!is_plain_id(id))
     return Status::error(std::string(what) + " '" + id +
                          "' may only hold letters, digits, '_', '-' and '.' (not first)");
   return {};
@@ -123,6 +127,11 @@ void to_proto(const TransferFunction& tf, pb::TransferFunction* out) {
     q->set_b(p.b);
   }
   out->set_unit_distance(tf.unit_distance);
+  for (const auto& p : tf.gradient_opacity) {
+    auto* x = out->add_gradient_opacity();
+    x->set_magnitude(p.magnitude);
+    x->set_factor(p.factor);
+  }
 }
 TransferFunction from_proto(const pb::TransferFunction& tf) {
   TransferFunction out;
@@ -131,6 +140,8 @@ TransferFunction from_proto(const pb::TransferFunction& tf) {
   out.color.reserve(size_t(tf.color_size()));
   for (const auto& p : tf.color()) out.color.push_back({p.value(), p.r(), p.g(), p.b()});
   out.unit_distance = tf.unit_distance();
+  out.gradient_opacity.reserve(size_t(tf.gradient_opacity_size()));
+  for (const auto& p : tf.gradient_opacity()) out.gradient_opacity.push_back({p.magnitude(), p.factor()});
   return out;
 }
 
@@ -176,6 +187,10 @@ void to_proto(const RenderSettings& s, pb::RenderSettings* out) {
   }
   if (s.window != PixelRect{}) to_proto(s.window, out->mutable_window());
   out->set_jitter(s.jitter);
+  if (s.clip_box.enabled) {
+    to_proto(s.clip_box.min, out->mutable_clip_box()->mutable_min());
+    to_proto(s.clip_box.max, out->mutable_clip_box()->mutable_max());
+  }
 }
 Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
   RenderSettings out;  // the defaults for absent fields
@@ -206,6 +221,8 @@ Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
   if (s.has_clip()) out.clip = {from_proto(s.clip().normal()), s.clip().offset()};
   if (s.has_window()) out.window = from_proto(s.window());
   out.jitter = s.jitter();
+  if (s.has_clip_box())
+    out.clip_box = {true, from_proto(s.clip_box().min()), from_proto(s.clip_box().max())};
   return out;
 }
 
@@ -446,6 +463,120 @@ Result<FrameResult> decode_frame_result(std::string_view bytes) {
   r.height = msg.height();
   r.stats = frame_stats_from_proto(msg.stats());
   r.cluster = cluster_stats_from_proto(msg.stats());
+  return r;
+}
+
+// --- Dataset queries ---------------------------------------------------------------------------
+
+std::string encode(const DatasetQuery& q) {
+  pb::ClientRequest msg;
+  msg.mutable_dataset_query()->set_request_id(q.request_id);
+  msg.mutable_dataset_query()->set_dataset(q.dataset);
+  return msg.SerializeAsString();
+}
+
+bool is_dataset_query(std::string_view bytes) {
+  pb::ClientRequest msg;
+  return parse(bytes, msg, kMaxFrameRequestBytes).ok() && msg.has_dataset_query();
+}
+
+Result<DatasetQuery> decode_dataset_query(std::string_view bytes) {
+  auto fail = [](const std::string& what) { return Status::error("dataset query: " + what); };
+  pb::ClientRequest msg;
+  if (Status st = parse(bytes, msg, kMaxFrameRequestBytes); !st.ok()) return fail(st.message());
+  if (!msg.has_dataset_query()) return fail("dataset_query is missing");
+  DatasetQuery q{msg.dataset_query().request_id(), msg.dataset_query().dataset()};
+  if (Status st = check_id(q.dataset, "dataset id", false); !st.ok()) return fail(st.message());
+  return q;
+}
+
+uint64_t dataset_query_id(std::string_view bytes) {
+  pb::ClientRequest msg;
+  return parse(bytes, msg, kMaxFrameRequestBytes).ok() ? msg.dataset_query().request_id() : 0;
+}
+
+namespace {
+
+void put_dataset(const ServedDataset& d, pb::ServedDataset* out) {
+  out->set_id(d.id);
+  out->set_name(d.name);
+  out->mutable_dims()->Assign(d.dims.begin(), d.dims.end());
+  to_proto(d.spacing, out->mutable_spacing());
+  out->set_bits(d.bits);
+  if (d.values) {
+    out->mutable_values()->set_min(d.values->min);
+    out->mutable_values()->set_max(d.values->max);
+  }
+}
+
+Result<ServedDataset> get_dataset(const pb::ServedDataset& msg) {
+  ServedDataset d;
+  d.id = msg.id();
+  if (Status st = check_id(d.id, "dataset id", true); !st.ok()) return st;
+  auto fail = [&](const std::string& what) {
+    return Status::error("dataset '" + d.id + "': " + what);
+  };
+  d.name = msg.name();
+  if (d.name.size() > kMaxDatasetNameBytes)
+    return fail("a name of " + std::to_string(d.name.size()) + " bytes is longer than " +
+                std::to_string(kMaxDatasetNameBytes));
+  if (std::any_of(d.name.begin(), d.name.end(),
+                  [](char ch) { return (unsigned char)ch < 0x20 || ch == 0x7f; }))
+    return fail("its name holds control characters");
+  if (msg.dims_size() != 3) return fail(std::to_string(msg.dims_size()) + " dims, not 3");
+  d.dims = {msg.dims(0), msg.dims(1), msg.dims(2)};
+  d.bits = msg.bits();
+  if (Status st = validate_dims(d.dims, d.bits); !st.ok()) return fail(st.message());
+  if (!msg.has_spacing()) return fail("spacing is missing");
+  d.spacing = from_proto(msg.spacing());
+  for (int a = 0; a < 3; ++a)
+    if (!(std::isfinite(d.spacing[a]) && d.spacing[a] > 0))
+      return fail("spacing must be 3 positive numbers");
+  if (msg.has_values()) {
+    const int lo = msg.values().min(), hi = msg.values().max(), top = (1 << d.bits) - 1;
+    if (lo < 0 || lo > hi || hi > top)
+      return fail("values " + std::to_string(lo) + ".." + std::to_string(hi) +
+                  " are not within 0.." + std::to_string(top));
+    d.values = ValueRange{uint16_t(lo), uint16_t(hi)};
+  }
+  return d;
+}
+
+}  // namespace
+
+std::string encode(const DatasetReply& r) {
+  pb::DatasetReply msg;
+  msg.set_request_id(r.request_id);
+  if (r.error) {
+    put_error(*r.error, msg.mutable_error());
+  } else {
+    for (const ServedDataset& d : r.datasets) put_dataset(d, msg.add_datasets());
+    msg.set_truncated(r.truncated);
+  }
+  return msg.SerializeAsString();
+}
+
+Result<DatasetReply> decode_dataset_reply(std::string_view bytes) {
+  auto fail = [](const std::string& what) { return Status::error("dataset reply: " + what); };
+  pb::DatasetReply msg;
+  if (Status st = parse(bytes, msg, kMaxDatasetReplyBytes); !st.ok()) return fail(st.message());
+  DatasetReply r;
+  r.request_id = msg.request_id();
+  if (msg.has_error()) {
+    auto e = get_error(msg.error());
+    if (!e.ok()) return fail(e.message());
+    r.error = *e;
+    return r;
+  }
+  if (size_t(msg.datasets_size()) > kMaxDatasetsListed)
+    return fail(std::to_string(msg.datasets_size()) + " datasets, more than " +
+                std::to_string(kMaxDatasetsListed));
+  for (const pb::ServedDataset& d : msg.datasets()) {
+    auto got = get_dataset(d);
+    if (!got.ok()) return fail(got.message());
+    r.datasets.push_back(std::move(*got));
+  }
+  r.truncated = msg.truncated();
   return r;
 }
 

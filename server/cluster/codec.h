@@ -62,6 +62,20 @@ uint64_t frame_request_id(std::string_view bytes);
 std::string encode(const FrameResult& r);
 Result<FrameResult> decode_frame_result(std::string_view bytes);
 
+// Dataset queries share the client socket with FrameRequests: a query goes as a ClientRequest with
+// its dataset_query set, and bytes without one are a FrameRequest (render.proto).
+std::string encode(const DatasetQuery& q);
+bool is_dataset_query(std::string_view bytes);  // else decode them as a FrameRequest
+// A dataset id, when given, must be plain (is_plain_id).
+Result<DatasetQuery> decode_dataset_query(std::string_view bytes);
+// The request_id of bytes that decode_dataset_query refused; 0 where it cannot be read.
+uint64_t dataset_query_id(std::string_view bytes);
+std::string encode(const DatasetReply& r);
+// At most kMaxDatasetsListed datasets, each with a plain id, a name of at most
+// kMaxDatasetNameBytes without control characters, valid dims and bits (validate_dims), positive
+// finite spacing, and values (if any) within the bits; at most kMaxDatasetReplyBytes in all.
+Result<DatasetReply> decode_dataset_reply(std::string_view bytes);
+
 // Between the coordinator and its workers, and between workers. Plans: a valid camera, settings
 // and transfer function, regions inside the image, one tile endpoint a region, the recipient and
 // every transfer's workers among them. Regions and tile pieces: pixels for exactly their

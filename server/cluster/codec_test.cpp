@@ -667,5 +667,134 @@ TEST(CodecMessages, TileEndpointsAreTcpHostPort) {
                "is not tcp://HOST:PORT");
 }
 
+// --- Dataset queries ---------------------------------------------------------------------------
+
+TEST(CodecDatasets, QueriesAreToldFromFrameRequests) {
+  const std::string one = encode(DatasetQuery{42, "ct_head"});
+  ASSERT_TRUE(is_dataset_query(one));
+  auto q = decode_dataset_query(one);
+  ASSERT_TRUE(q.ok()) << q.message();
+  EXPECT_EQ(q->request_id, 42u);
+  EXPECT_EQ(q->dataset, "ct_head");
+  // The listing's query carries no field of its own but is still a query.
+  const std::string all = encode(DatasetQuery{});
+  ASSERT_TRUE(is_dataset_query(all));
+  ASSERT_TRUE(decode_dataset_query(all).ok());
+  EXPECT_TRUE(decode_dataset_query(all)->dataset.empty());
+  // Frame requests, garbage and nothing are not queries (the frame request's decoder says why).
+  EXPECT_FALSE(is_dataset_query(encode(test_request())));
+  EXPECT_FALSE(is_dataset_query(""));
+  EXPECT_FALSE(is_dataset_query("\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff"));
+  expect_error(decode_dataset_query(encode(test_request())).status(), "dataset_query is missing");
+  // A query read as a frame request (by a coordinator older than queries) is refused there.
+  expect_refused(one, "dataset id is missing");
+}
+
+TEST(CodecDatasets, QueriesWithBadIdsAreRefusedAndKeepTheirId) {
+  for (const char* bad : {"../etc", ".hidden", "a/b", "a b"}) {
+    const std::string bytes = encode(DatasetQuery{7, bad});
+    ASSERT_TRUE(is_dataset_query(bytes));
+    expect_error(decode_dataset_query(bytes).status(), "dataset id");
+    EXPECT_EQ(dataset_query_id(bytes), 7u);
+  }
+  expect_error(decode_dataset_query(encode(DatasetQuery{1, std::string(kMaxIdLength + 1, 'a')}))
+                   .status(), "longer than");
+  const std::string huge = encode(DatasetQuery{1, std::string(kMaxFrameRequestBytes, 'a')});
+  EXPECT_FALSE(is_dataset_query(huge));
+  expect_error(decode_dataset_query(huge).status(), "more than the limit");
+}
+
+DatasetReply test_reply() {
+  DatasetReply r;
+  r.request_id = 9;
+  r.datasets = {{"ct", "CT head", {256, 256, 113}, {0.5f, 0.5f, 1.25f}, 8, std::nullopt},
+                {"mri-2", "IRM \xc3\xa9t\xc3\xa9", {64, 32, 16}, {1, 2, 3}, 16,
+                 ValueRange{3, 4000}}};
+  r.truncated = true;
+  return r;
+}
+
+TEST(CodecDatasets, ReplyRoundTrip) {
+  const DatasetReply r = test_reply();
+  auto back = decode_dataset_reply(encode(r));
+  ASSERT_TRUE(back.ok()) << back.message();
+  EXPECT_EQ(back->request_id, 9u);
+  EXPECT_TRUE(back->truncated);
+  EXPECT_FALSE(back->error);
+  ASSERT_EQ(back->datasets.size(), 2u);
+  for (size_t i = 0; i < 2; ++i) {
+    const ServedDataset &a = back->datasets[i], &b = r.datasets[i];
+    EXPECT_EQ(a.id, b.id);
+    EXPECT_EQ(a.name, b.name);
+    EXPECT_EQ(a.dims, b.dims);
+    expect_eq(a.spacing, b.spacing);
+    EXPECT_EQ(a.bits, b.bits);
+    ASSERT_EQ(a.values.has_value(), b.values.has_value());
+    if (a.values) {
+      EXPECT_EQ(a.values->min, b.values->min);
+      EXPECT_EQ(a.values->max, b.values->max);
+    }
+  }
+  DatasetReply e;
+  e.request_id = 5;
+  e.error = Error{ErrorCode::unknown_dataset, "unknown dataset 'x'"};
+  back = decode_dataset_reply(encode(e));
+  ASSERT_TRUE(back.ok() && back->error);
+  EXPECT_EQ(back->request_id, 5u);
+  EXPECT_EQ(back->error->code, ErrorCode::unknown_dataset);
+  EXPECT_EQ(back->error->message, "unknown dataset 'x'");
+  EXPECT_TRUE(back->datasets.empty());
+  // A FrameResult's error (what a coordinator older than queries answers) reads the same.
+  FrameResult old;
+  old.error = Error{ErrorCode::invalid_request, "frame request: dataset id is missing"};
+  back = decode_dataset_reply(encode(old));
+  ASSERT_TRUE(back.ok() && back->error);
+  EXPECT_EQ(back->error->message, old.error->message);
+}
+
+std::string reply_with(const std::function<void(pb::DatasetReply&)>& edit) {
+  pb::DatasetReply msg;
+  RA_CHECK(msg.ParseFromString(encode(test_reply())));
+  edit(msg);
+  return msg.SerializeAsString();
+}
+
+TEST(CodecDatasets, RepliesBeyondTheirBoundsAreRefused) {
+  auto refused = [](const std::function<void(pb::DatasetReply&)>& edit, const std::string& needle) {
+    expect_error(decode_dataset_reply(reply_with(edit)).status(), needle);
+  };
+  auto first = [](pb::DatasetReply& m) { return m.mutable_datasets(0); };
+  auto second = [](pb::DatasetReply& m) { return m.mutable_datasets(1); };
+  refused([&](pb::DatasetReply& m) {
+    for (size_t i = 0; i < kMaxDatasetsListed; ++i) *m.add_datasets() = m.datasets(0);
+  }, "more than 256");
+  refused([&](pb::DatasetReply& m) { first(m)->set_id("../x"); }, "dataset id");
+  refused([&](pb::DatasetReply& m) { first(m)->clear_id(); }, "dataset id is missing");
+  refused([&](pb::DatasetReply& m) {
+    first(m)->set_name(std::string(kMaxDatasetNameBytes + 1, 'n'));
+  }, "longer than 256");
+  refused([&](pb::DatasetReply& m) { first(m)->set_name("a\x1b[2Jb"); }, "control characters");
+  refused([&](pb::DatasetReply& m) { first(m)->mutable_dims()->RemoveLast(); }, "2 dims, not 3");
+  refused([&](pb::DatasetReply& m) { first(m)->set_dims(0, 1); }, "each must be between 2");
+  refused([&](pb::DatasetReply& m) { first(m)->set_bits(12); }, "bits must be 8 or 16");
+  refused([&](pb::DatasetReply& m) { first(m)->clear_spacing(); }, "spacing is missing");
+  for (float bad : {0.0f, -1.0f, std::numeric_limits<float>::quiet_NaN(),
+                    std::numeric_limits<float>::infinity()})
+    refused([&](pb::DatasetReply& m) { first(m)->mutable_spacing()->set_y(bad); }, "spacing");
+  refused([&](pb::DatasetReply& m) { second(m)->mutable_values()->set_max(65536); },
+          "not within 0..65535");
+  refused([&](pb::DatasetReply& m) { second(m)->mutable_values()->set_min(4001); }, "not within");
+  refused([&](pb::DatasetReply& m) { second(m)->mutable_values()->set_min(-1); }, "not within");
+  refused([&](pb::DatasetReply& m) {
+    second(m)->set_bits(8);  // values up to 4000 for 8-bit data
+  }, "not within 0..255");
+  refused([&](pb::DatasetReply& m) { m.mutable_error()->set_code(pb::ErrorCode(99)); },
+          "error code");
+  expect_error(decode_dataset_reply(std::string(kMaxDatasetReplyBytes + 1, '\0')).status(),
+               "more than the limit");
+  expect_error(decode_dataset_reply("\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff").status(),
+               "malformed");
+}
+
 }  // namespace
 }  // namespace ra

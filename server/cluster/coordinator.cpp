@@ -117,6 +117,12 @@ class Coordinator {
       zmq::message_t payload;
       if (items[0].revents & ZMQ_POLLIN)
         while (receive_routed(clients_, id, payload)) {
+          if (is_dataset_query(view(payload))) {  // answered at once, beside the frames
+            auto query = decode_dataset_query(view(payload));
+            const uint64_t refused = query.ok() ? 0 : dataset_query_id(view(payload));
+            send_routed(clients_, id, encode(core_.on_query(std::move(query), now_ms(), refused)));
+            continue;
+          }
           auto request = decode_frame_request(view(payload));
           const uint64_t refused = request.ok() ? 0 : frame_request_id(view(payload));
           send(core_.on_request(id, std::move(request), now_ms(), refused));

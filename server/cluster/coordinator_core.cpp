@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 
 #include "log.h"
 
@@ -611,6 +612,92 @@ void CoordinatorCore::fail_frame(ErrorCode code, const std::string& why) {
   if (frame_->request.pass >= 0) passes_.reset();
   reply_error(frame_->request.client, frame_->request.request.request_id, code, why);
   frame_.reset();
+}
+
+// --- Dataset queries ---------------------------------------------------------------------------
+
+namespace {
+
+// meta.json's name as a reply carries it: control characters as spaces, cut to
+// kMaxDatasetNameBytes on a character's boundary (names are UTF-8, as JSON is).
+std::string reply_name(std::string name) {
+  for (char& ch : name)
+    if ((unsigned char)ch < 0x20 || ch == 0x7f) ch = ' ';
+  if (name.size() > kMaxDatasetNameBytes) {
+    size_t n = kMaxDatasetNameBytes;
+    while (n > 0 && (static_cast<unsigned char>(name[n]) & 0xc0) == 0x80) --n;  // a continuation
+    name.resize(n);
+  }
+  return name;
+}
+
+ServedDataset served(const std::string& id, const DatasetMeta& meta) {
+  return {id, reply_name(meta.name), meta.dims, meta.spacing, meta.bits, std::nullopt};
+}
+
+}  // namespace
+
+DatasetReply CoordinatorCore::on_query(Result<DatasetQuery> query, double now,
+                                       uint64_t refused_id) {
+  DatasetReply reply;
+  if (!query.ok()) {
+    ++counters_.malformed;
+    reply.request_id = refused_id;
+    reply.error = Error{ErrorCode::invalid_request, query.message()};
+    return reply;
+  }
+  reply.request_id = query->request_id;
+  const std::string& id = query->dataset;
+  if (id.empty()) {
+    const Listing& l = listing(now);
+    reply.datasets = l.datasets;
+    reply.truncated = l.truncated;
+    return reply;
+  }
+  auto meta = read_meta(o_.data_dir + "/" + id + "/meta.json");
+  std::string why = meta.ok() ? "" : "unknown dataset '" + id + "': " + meta.message();
+  const DatasetState* d = meta.ok() ? dataset(id, why) : nullptr;
+  if (!d) {
+    reply.error = Error{ErrorCode::unknown_dataset, why};
+    return reply;
+  }
+  const BrickedVolume& v = *d->data.volume;
+  int lowest = v.value_max();
+  for (const Brick& b : v.bricks()) lowest = std::min(lowest, b.min);
+  ServedDataset s = served(id, *meta);
+  s.values = ValueRange{uint16_t(lowest), uint16_t(v.value_max())};
+  reply.datasets.push_back(std::move(s));
+  return reply;
+}
+
+const CoordinatorCore::Listing& CoordinatorCore::listing(double now) {
+  if (listing_ && now - listing_->scanned_ms < kListingMs) return *listing_;
+  Listing l;
+  l.scanned_ms = now;
+  std::vector<std::string> ids;
+  std::error_code ec;
+  int seen = 0;
+  for (std::filesystem::directory_iterator it(o_.data_dir, ec), end; !ec && it != end;
+       it.increment(ec)) {
+    if (++seen > kMaxListingEntries) {
+      l.truncated = true;
+      break;
+    }
+    std::string name = it->path().filename().string();
+    if (is_plain_id(name)) ids.push_back(std::move(name));
+  }
+  std::sort(ids.begin(), ids.end());
+  for (const std::string& id : ids) {
+    auto meta = read_meta(o_.data_dir + "/" + id + "/meta.json");
+    if (!meta.ok()) continue;  // not a dataset, or a broken one (its frames say why)
+    if (l.datasets.size() == kMaxDatasetsListed) {
+      l.truncated = true;
+      break;
+    }
+    l.datasets.push_back(served(id, *meta));
+  }
+  listing_ = std::move(l);
+  return *listing_;
 }
 
 }  // namespace ra

@@ -15,6 +15,8 @@
 //                kept with its brick costs; the last one assembles the frame, which the shell
 //                encodes off its loop (EncodeJob) and sends to the client. A worker that lost a transfer function body makes the
 //                frame be planned again with the bodies resent (at most kMaxAttempts times).
+//   on_query     a DatasetQuery is answered at once, beside the frames: the dataset asked about
+//                (opened as for its frames), or the listing of the data directory
 // A frame may go in passes, one a turn: a costly one (frame_samples_bound above slice_samples,
 // or more than slice_pixels) in strips of rows, so that between its strips the other sessions'
 // frames are served and one large snapshot cannot hold a small one for long; one asked for with
@@ -27,6 +29,7 @@
 #include <deque>
 #include <map>
 #include <memory>
+#include <optional>
 #include <set>
 #include <string>
 #include <utility>
@@ -41,7 +44,10 @@ namespace ra {
 struct CoordinatorCoreOptions {
   std::string data_dir = "data";
   int brick_edge = 0;  // 0: auto_brick_edge, from this machine's L2
-  double replication = 1;
+  // Copies of each brick among the workers (§6.2), at most one a worker and what the memory
+  // budgets hold. Two let the balancer even out the work without moving bricks: on the MRI with
+  // 2 workers, estimated balance 0.85 -> 0.99 and no transfers, where 1 moved 6 bricks a frame.
+  double replication = 2;
   double lb_threshold = 0.8;
   int jpeg_quality = 90;
   int heartbeat_ms = 250;
@@ -96,6 +102,15 @@ class CoordinatorCore {
   CoordinatorOutbox on_worker(const std::string& worker, Result<WorkerMessage> message, double now);
   // Call at least every heartbeat_ms / 2.
   CoordinatorOutbox tick(double now);
+  // `query` as decode_dataset_query returned it: an error is answered INVALID_REQUEST, for
+  // `refused_id` (dataset_query_id of the bytes). One dataset's answer has its values (it is
+  // opened, as for its frames); an unknown one is UNKNOWN_DATASET. A listing is of the data
+  // directory's folders with a readable meta.json, scanned at most once every kListingMs and
+  // over at most kMaxListingEntries entries (beyond them, or kMaxDatasetsListed datasets, it is
+  // truncated).
+  DatasetReply on_query(Result<DatasetQuery> query, double now, uint64_t refused_id = 0);
+  static constexpr double kListingMs = 1000;
+  static constexpr int kMaxListingEntries = 1024;
   // An EncodeJob is done; its image buffer comes back for the next frame.
   void on_encoded(Image8 rgb);
 
@@ -156,6 +171,13 @@ class CoordinatorCore {
     double started_ms = 0;
   };
 
+  struct Listing {  // the data directory's datasets, as a DatasetReply lists them
+    std::vector<ServedDataset> datasets;
+    bool truncated = false;
+    double scanned_ms = 0;
+  };
+  const Listing& listing(double now);
+
   void on_registration(const std::string& id, const Registration& r, double now);
   void on_region(const std::string& id, RegionResult r, double now);
   void reap(double now);
@@ -197,6 +219,7 @@ class CoordinatorCore {
   int encoding_ = 0;  // EncodeJobs not yet done
   CoordinatorCounters counters_;
   CoordinatorOutbox out_;
+  std::optional<Listing> listing_;
 };
 
 }  // namespace ra

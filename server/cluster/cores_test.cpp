@@ -69,6 +69,7 @@ TEST(ClusterCores, AForgottenTransferFunctionIsResent) {
 TEST(ClusterCores, BricksThatNeverArriveAreReadFromTheFile) {
   DataDir data("blobs:64");
   CoordinatorCoreOptions o;
+  o.replication = 1;      // one copy of each brick: balancing moves them
   o.lb_threshold = 0.95;  // the planner moves bricks at almost any imbalance
   Cluster cluster(data, 3, o);
   int dropped = 0;
@@ -85,6 +86,33 @@ TEST(ClusterCores, BricksThatNeverArriveAreReadFromTheFile) {
   }
   EXPECT_GT(moved, 0);
   EXPECT_GT(dropped, 0);  // some of the moved bricks had been read, so they were sent
+}
+
+// A brick the plan moves from a worker that has never read it (it holds it, but no frame of its
+// has projected it) is not sent, since the receiver reads the file as fast: the sender says so at
+// once, and the receiver does not wait out kAwaitMs for it.
+TEST(ClusterCores, ABrickItsSenderNeverReadIsNotAwaited) {
+  DataDir data("blobs:64");
+  CoordinatorCoreOptions o;
+  o.replication = 1;      // one copy of each brick: balancing moves them
+  o.lb_threshold = 0.95;  // the planner moves bricks at almost any imbalance
+  Cluster cluster(data, 3, o);
+  int declined = 0, moved = 0;
+  cluster.drop_peer = [&](const PeerMessage& m) {
+    const auto* t = std::get_if<BrickTransfer>(&m);
+    declined += t && t->voxels.empty();
+    return false;
+  };
+  uint64_t id = 0;
+  for (const Camera& c : cameras(data.volume, 8, 9)) {
+    Image8 got = cluster.frame(++id, c, small());
+    moved += cluster.results.back().cluster.bricks_moved;
+    for (const WorkerStats& w : cluster.results.back().cluster.workers)
+      EXPECT_LT(w.transfer_ms, WorkerCore::kAwaitMs) << "frame " << id << ", worker " << w.worker;
+    ASSERT_LE(max_channel_difference(single_process(data.volume, c, small()), got), 1);
+  }
+  EXPECT_GT(moved, 0);
+  EXPECT_GT(declined, 0);
 }
 
 // Only the worker a plan gave a region answers for it: a region claiming another's index is
@@ -448,6 +476,163 @@ TEST(ClusterCores, AnAccumulatedFrameIsTheMeanOfItsJitteredFrames) {
       EXPECT_GT(max_channel_difference(single_process(data.volume, c, s), picture(got)), 0);
     }
   }
+}
+
+// Gradient opacity (in the transfer function) and a clip box (in the settings) reach every
+// worker: each frame equals the single-process render, and the box keeps bricks out of the plans.
+TEST(ClusterCores, GradientOpacityAndClipBoxFramesEqualTheSingleProcessRender) {
+  DataDir data("blobs:64");
+  TransferFunction faded = tf();
+  faded.gradient_opacity = {{0, 0.05f}, {5, 0.2f}, {20, 1}};
+  RenderSettings boxed = small();
+  boxed.clip_box = {true, {10.3f, 0, 5}, {40, 63, 50.5f}};
+  boxed.clip = {{1, 1, 0}, 80};
+  for (int n : {1, 3}) {
+    Cluster cluster(data, n);
+    uint64_t id = 0;
+    for (const Camera& c : cameras(data.volume, 3))
+      for (int feature : {0, 1}) {
+        const RenderSettings s = feature ? boxed : small();
+        const TransferFunction& t = feature ? tf() : faded;
+        FrameRequest r;
+        r.request_id = ++id;
+        r.dataset = "vol";
+        r.camera = c;
+        r.settings = s;
+        r.transfer_function = {feature ? "tf" : "faded", 1, t};
+        r.format = ImageFormat::png;
+        cluster.from_coordinator(cluster.coordinator.on_request("client", r, cluster.now));
+        cluster.run(id);
+        const FrameResult& got = cluster.result(id);
+        ASSERT_FALSE(got.error) << got.error->message;
+        BrickedVolume b(data.volume, 16);
+        Renderer one(b);
+        ImageRGBA expected;
+        auto stats = one.render(c, t, s, expected);
+        ASSERT_TRUE(stats.ok());
+        EXPECT_LE(max_channel_difference(to_rgb8(expected, {0, 0, 0}), picture(got)), 1)
+            << n << " workers, " << (feature ? "clip box" : "gradient opacity");
+        EXPECT_GT(max_channel_difference(single_process(data.volume, c, small()), picture(got)), 8)
+            << "the feature changes the picture";
+        if (feature) {
+          EXPECT_GT(stats->bricks_clipped, 0);
+          // No worker projects a brick outside the box.
+          EXPECT_LE(got.stats.bricks_rendered, int(b.bricks().size()) - stats->bricks_clipped);
+        }
+      }
+  }
+}
+
+// --- Dataset queries, through the codec as the coordinator's shell passes them ------------------
+
+DatasetReply ask(CoordinatorCore& core, const DatasetQuery& q, double now) {
+  const std::string bytes = encode(q);
+  RA_CHECK(is_dataset_query(bytes));
+  auto query = decode_dataset_query(bytes);
+  const uint64_t refused = query.ok() ? 0 : dataset_query_id(bytes);
+  auto reply = decode_dataset_reply(encode(core.on_query(std::move(query), now, refused)));
+  if (!reply.ok()) {
+    ADD_FAILURE() << "the client refuses the coordinator's reply: " << reply.message();
+    return {q.request_id, Error{ErrorCode::internal, reply.message()}, {}, false};
+  }
+  return std::move(*reply);
+}
+
+// DIR/ID/meta.json of a plain raw dataset; the listing reads no voxels.
+void write_meta(const fs::path& dir, const std::string& id, const std::string& json_name) {
+  fs::create_directories(dir / id);
+  std::ofstream(dir / id / "meta.json")
+      << "{\"name\": \"" << json_name << "\", \"raw_file\": \"v.raw\", \"dtype\": \"uint16\", "
+      << "\"dims\": [4, 5, 6], \"spacing_mm\": [0.5, 1, 2]}";
+}
+
+TEST(ClusterCores, ADatasetQueryDescribesTheDataset) {
+  DataDir data("blobs:32");
+  Cluster cluster(data, 2);
+  DatasetReply r = ask(cluster.coordinator, {11, "vol"}, cluster.now);
+  ASSERT_FALSE(r.error) << r.error->message;
+  EXPECT_EQ(r.request_id, 11u);
+  ASSERT_EQ(r.datasets.size(), 1u);
+  const ServedDataset& d = r.datasets[0];
+  EXPECT_EQ(d.id, "vol");
+  EXPECT_EQ(d.name, "vol");
+  EXPECT_EQ(d.dims, data.volume.dims);
+  EXPECT_EQ(d.bits, 8);
+  EXPECT_EQ(d.spacing.x, 1);
+  ASSERT_TRUE(d.values);
+  const auto [lo, hi] = std::minmax_element(data.volume.bytes.begin(), data.volume.bytes.end());
+  EXPECT_EQ(d.values->min, *lo);
+  EXPECT_EQ(d.values->max, *hi);
+  // The dataset it opened serves the frames that follow.
+  const Camera c = cameras(data.volume, 1)[0];
+  cluster.request(12, c, small());
+  cluster.run(1);
+  expect_right(cluster.result(12), data.volume, c, small());
+  // An unknown dataset is UNKNOWN_DATASET, named; a bad id is refused for its request's id.
+  r = ask(cluster.coordinator, {13, "nope"}, cluster.now);
+  ASSERT_TRUE(r.error);
+  EXPECT_EQ(r.error->code, ErrorCode::unknown_dataset);
+  EXPECT_NE(r.error->message.find("unknown dataset 'nope'"), std::string::npos) << r.error->message;
+  EXPECT_EQ(r.request_id, 13u);
+  r = ask(cluster.coordinator, {14, "../vol"}, cluster.now);
+  ASSERT_TRUE(r.error);
+  EXPECT_EQ(r.error->code, ErrorCode::invalid_request);
+  EXPECT_EQ(r.request_id, 14u);
+  EXPECT_EQ(cluster.coordinator.counters().malformed, 1);
+}
+
+TEST(ClusterCores, TheListingIsOfTheDatasetsServed) {
+  DataDir data("blobs:32");
+  CoordinatorCoreOptions o;
+  o.data_dir = data.dir.string();
+  CoordinatorCore core(o);
+  write_meta(data.dir, "ab", "A \\u001b[2J name");  // a control character, as JSON escapes it
+  write_meta(data.dir, ".hidden", "hidden");
+  write_meta(data.dir, "has space", "spaced");  // no client can ask for it
+  fs::create_directories(data.dir / "empty");   // no meta.json
+  fs::create_directories(data.dir / "broken");
+  std::ofstream(data.dir / "broken" / "meta.json") << "{not json";
+  std::ofstream(data.dir / "file.txt") << "x";
+  DatasetReply r = ask(core, {1, ""}, 0);
+  ASSERT_FALSE(r.error);
+  EXPECT_FALSE(r.truncated);
+  ASSERT_EQ(r.datasets.size(), 2u);
+  EXPECT_EQ(r.datasets[0].id, "ab");  // sorted by id
+  EXPECT_EQ(r.datasets[0].name, "A  [2J name");
+  EXPECT_EQ(r.datasets[0].dims, (Dims{4, 5, 6}));
+  EXPECT_EQ(r.datasets[0].bits, 16);
+  EXPECT_EQ(r.datasets[0].spacing.z, 2);
+  EXPECT_FALSE(r.datasets[0].values);  // a listing opens no dataset
+  EXPECT_EQ(r.datasets[1].id, "vol");
+  // The directory is scanned again only after kListingMs.
+  write_meta(data.dir, "new", "new");
+  EXPECT_EQ(ask(core, {2, ""}, CoordinatorCore::kListingMs - 1).datasets.size(), 2u);
+  EXPECT_EQ(ask(core, {3, ""}, CoordinatorCore::kListingMs).datasets.size(), 3u);
+}
+
+TEST(ClusterCores, TheListingIsBounded) {
+  DataDir data("blobs:32");
+  CoordinatorCoreOptions o;
+  o.data_dir = data.dir.string();
+  CoordinatorCore core(o);
+  std::string long_name;
+  for (int i = 0; i < 150; ++i) long_name += "\xe2\x82\xac";  // 450 bytes of UTF-8
+  for (int i = 0; i < 300; ++i) write_meta(data.dir, "d" + std::to_string(1000 + i), long_name);
+  DatasetReply r = ask(core, {1, ""}, 0);  // decoded: the names were cut on a character's boundary
+  ASSERT_FALSE(r.error) << r.error->message;
+  EXPECT_TRUE(r.truncated);
+  ASSERT_EQ(r.datasets.size(), kMaxDatasetsListed);
+  EXPECT_EQ(r.datasets.front().id, "d1000");
+  EXPECT_EQ(r.datasets.front().name, long_name.substr(0, 255));  // 85 characters of 3 bytes
+  // Past kMaxListingEntries of the directory the scan stops.
+  for (int i = 0; i < 300; ++i) fs::remove_all(data.dir / ("d" + std::to_string(1000 + i)));
+  for (int i = 1; i < CoordinatorCore::kMaxListingEntries; ++i)  // and "vol"
+    fs::create_directories(data.dir / ("x" + std::to_string(i)));
+  r = ask(core, {2, ""}, CoordinatorCore::kListingMs);
+  EXPECT_FALSE(r.truncated);
+  EXPECT_EQ(r.datasets.size(), 1u);
+  fs::create_directories(data.dir / "x0");
+  EXPECT_TRUE(ask(core, {3, ""}, 2 * CoordinatorCore::kListingMs).truncated);
 }
 
 }  // namespace

@@ -1,7 +1,8 @@
 // Fuzzing every decoder that reads a cluster socket (issue 16): the coordinator's client port
-// (FrameRequest) and worker port (WorkerMessage), a worker's coordinator link (CoordinatorMessage)
-// and tile port (PeerMessage), and the clients' FrameResult. The seeds are the real traffic of the
-// in-process cluster (cluster_harness.h) over a few frames of every kind; a seeded mutator flips,
+// (FrameRequest, DatasetQuery) and worker port (WorkerMessage), a worker's coordinator link
+// (CoordinatorMessage) and tile port (PeerMessage), and the clients' FrameResult and DatasetReply.
+// The seeds are the real traffic of the in-process cluster (cluster_harness.h) over a few frames
+// of every kind and the dataset queries of each kind; a seeded mutator flips,
 // overwrites, cuts, repeats and splices them. Every mutant must decode to a message or to an error,
 // never crash (this runs under ASan and UBSan too), and a message that decodes must survive its
 // own round trip. Then mutants that decode are delivered to a cluster in the middle of its frames,
@@ -66,12 +67,34 @@ std::map<Channel, std::vector<std::string>> capture(const DataDir& data) {
   return seeds;
 }
 
+// The dataset queries of each kind (a listing, a dataset, an unknown one, a refused id) and the
+// coordinator's replies, as its shell passes them.
+struct QueryTraffic {
+  std::vector<std::string> queries, replies;
+};
+QueryTraffic capture_queries(const DataDir& data) {
+  QueryTraffic t;
+  Cluster cluster(data, 1);
+  for (const DatasetQuery& q : {DatasetQuery{1, ""}, DatasetQuery{2, "vol"},
+                                DatasetQuery{3, "nope"}, DatasetQuery{4, "../vol"}}) {
+    const std::string bytes = encode(q);
+    t.queries.push_back(bytes);
+    t.replies.push_back(encode(cluster.coordinator.on_query(decode_dataset_query(bytes),
+                                                            cluster.now, dataset_query_id(bytes))));
+  }
+  return t;
+}
+
 const DataDir& data() {
   static const DataDir d("blobs:32");
   return d;
 }
 const std::map<Channel, std::vector<std::string>>& seeds() {
   static const auto s = capture(data());
+  return s;
+}
+const QueryTraffic& query_seeds() {
+  static const auto s = capture_queries(data());
   return s;
 }
 
@@ -126,9 +149,9 @@ std::string mutate(std::string s, const std::vector<std::string>& pool, std::mt1
 // Mutants of one channel's seeds through its decoder: each is an error or a message whose
 // encoding decodes again to the same encoding.
 template <class Decode>
-void fuzz_decoder(Channel channel, Decode decode, const char* what) {
-  const std::vector<std::string>& pool = seeds().at(channel);
-  std::mt19937_64 rng(kSeed + uint64_t(channel));
+void fuzz_decoder(const std::vector<std::string>& pool, uint64_t stream, Decode decode,
+                  const char* what) {
+  std::mt19937_64 rng(kSeed + stream);
   int64_t decoded = 0;
   for (int64_t i = 0; i < kIterations; ++i) {
     const std::string mutant = mutate(pool[size_t(rng() % pool.size())], pool, rng);
@@ -150,6 +173,10 @@ void fuzz_decoder(Channel channel, Decode decode, const char* what) {
   EXPECT_GT(decoded, 0) << what;
   EXPECT_LT(decoded, kIterations) << what;
 }
+template <class Decode>
+void fuzz_decoder(Channel channel, Decode decode, const char* what) {
+  fuzz_decoder(seeds().at(channel), uint64_t(channel), decode, what);
+}
 
 TEST(Fuzz, FrameRequests) {
   fuzz_decoder(Channel::request, decode_frame_request, "decode_frame_request");
@@ -166,8 +193,15 @@ TEST(Fuzz, PeerMessages) {
 TEST(Fuzz, FrameResults) {
   fuzz_decoder(Channel::result, decode_frame_result, "decode_frame_result");
 }
+TEST(Fuzz, DatasetQueries) {
+  fuzz_decoder(query_seeds().queries, 100, decode_dataset_query, "decode_dataset_query");
+}
+TEST(Fuzz, DatasetReplies) {
+  fuzz_decoder(query_seeds().replies, 101, decode_dataset_reply, "decode_dataset_reply");
+}
 
-// Mutants that decode, delivered mid-frame: requests to the coordinator's client port, worker
+// Mutants that decode, delivered mid-frame: requests and dataset queries (whose every answer the
+// client's decoder takes) to the coordinator's client port, worker
 // messages to its worker port (as a registered worker, and as a stranger), peer messages to a
 // worker's tile port. Afterwards every frame is still the single-process render.
 TEST(Fuzz, TheClusterSurvivesMutantsMidFrame) {
@@ -207,6 +241,13 @@ TEST(Fuzz, TheClusterSurvivesMutantsMidFrame) {
         cluster.from_worker(w, cluster.workers[w]->on_peer(std::move(m), cluster.now));
       }
     }
+    const auto& queries = query_seeds().queries;
+    const std::string query = mutate(queries[size_t(rng() % queries.size())], queries, rng);
+    auto q = decode_dataset_query(query);
+    delivered += q.ok();
+    const DatasetReply reply =
+        cluster.coordinator.on_query(std::move(q), cluster.now, dataset_query_id(query));
+    ASSERT_TRUE(decode_dataset_reply(encode(reply)).ok()) << describe();
     cluster.run(cluster.results.size() + 1);  // the clean frame, or a mutant's answer, or both
   }
   EXPECT_GT(delivered, 0);

@@ -3,6 +3,7 @@
 // one place that converts). The coordinator's and worker's cores take and return only these.
 //
 //   client -> coordinator   FrameRequest                 coordinator -> client   FrameResult
+//                           DatasetQuery                                         DatasetReply
 //   worker -> coordinator   Registration, Heartbeat, RegionResult
 //   coordinator -> worker   Welcome, Heartbeat, WorkerPlan
 //   worker -> worker        TileBatch, BrickTransfer
@@ -29,6 +30,13 @@ namespace ra {
 constexpr size_t kMaxFrameRequestBytes = 1 << 20;
 constexpr size_t kMaxMessageBytes = size_t(256) << 20;  // a 4K frame of half-float tiles fits
 constexpr size_t kMaxIdLength = 128;  // dataset, transfer function and session ids
+// Whether `id` may name a dataset, transfer function or session: 1..kMaxIdLength letters, digits,
+// '_', '-' and '.', not '.' first (dataset ids are folder names: no separators, no "..").
+bool is_plain_id(const std::string& id);
+// A DatasetReply: the datasets it lists, and the bytes of each one's name.
+constexpr size_t kMaxDatasetsListed = 256;
+constexpr size_t kMaxDatasetNameBytes = 256;
+constexpr size_t kMaxDatasetReplyBytes = 1 << 20;  // 256 datasets of 128 + 256 bytes fit
 
 // How long a frame (or one strip of a frame rendered in strips) may take, at the coordinator
 // and at each worker, before it is given up; a request's own timeout_ms is at most an hour.
@@ -119,6 +127,32 @@ struct FrameResult {
   ClusterStats cluster;
 };
 
+// What a client asks the coordinator about the datasets it serves: one, or (dataset empty) all.
+struct DatasetQuery {
+  uint64_t request_id = 0;
+  std::string dataset;
+};
+
+// A dataset the coordinator serves, as a client sets up views of it: the camera from its box
+// (dims, spacing), transfer-function presets from its bits and values.
+struct ServedDataset {
+  std::string id;
+  std::string name;  // at most kMaxDatasetNameBytes, no control characters
+  Dims dims{0, 0, 0};
+  Vec3 spacing{1, 1, 1};
+  int bits = 8;
+  std::optional<ValueRange> values;  // the values present: in the answer about one dataset only
+};
+
+// The coordinator's answer to a DatasetQuery: the dataset asked about, or every one it serves
+// (sorted by id, at most kMaxDatasetsListed), or an error (UNKNOWN_DATASET for an unknown id).
+struct DatasetReply {
+  uint64_t request_id = 0;
+  std::optional<Error> error;
+  std::vector<ServedDataset> datasets;
+  bool truncated = false;  // the listing stopped at a bound: the coordinator serves more
+};
+
 // A worker introduces itself; the coordinator answers with a Welcome.
 struct Registration {
   int threads = 1;
@@ -184,7 +218,9 @@ struct BrickTransfer {
   std::string dataset;
   int brick = 0;
   int from_worker = 0;
-  std::string voxels;  // little-endian, X fastest, 1 or 2 bytes a voxel as the dataset's bits
+  // Little-endian, X fastest, 1 or 2 bytes a voxel as the dataset's bits; empty: the sender has
+  // not read the brick, and the receiver reads it from the dataset file.
+  std::string voxels;
 };
 
 using WorkerMessage = std::variant<Registration, Heartbeat, RegionResult>;

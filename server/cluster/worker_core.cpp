@@ -29,7 +29,7 @@ WorkerOutbox WorkerCore::take_outbox(double now) {
 }
 
 WorkerOutbox WorkerCore::on_connect(double now) {
-  frame_.reset();  // waits for a projection in flight
+  end_frame();
   next_plan_.reset();
   last_plan_ = 0;  // a new coordinator numbers its frames from 1
   heard_ms_ = now;
@@ -87,7 +87,7 @@ WorkerOutbox WorkerCore::step(double now) {
     // reads bricks the new plan may evict.
     if (frame_ && frame_->launched && !frame_->projected && !ready(frame_->projection))
       return take_outbox(now);
-    frame_.reset();
+    end_frame();
     WorkerPlan plan = std::move(*next_plan_);
     next_plan_.reset();
     start_frame(std::move(plan), now);
@@ -126,8 +126,13 @@ void WorkerCore::drop_oldest_early() {
   early_.erase(early_.begin());
 }
 
+void WorkerCore::end_frame() {
+  if (frame_ && frame_->projected) spare_tiles_ = std::move(frame_->tiles);
+  frame_.reset();  // waits for a projection in flight
+}
+
 void WorkerCore::start_frame(WorkerPlan plan, double now) {
-  frame_.reset();
+  end_frame();
   last_plan_ = plan.frame_id;
   const TransferFunctionCache::Key key{plan.transfer_function.id, plan.transfer_function.version};
   if (plan.transfer_function.body) tfs_.put(key, *plan.transfer_function.body);
@@ -152,6 +157,7 @@ void WorkerCore::start_frame(WorkerPlan plan, double now) {
         return;
       }
   auto f = std::make_unique<Frame>();
+  f->tiles = std::move(spare_tiles_);
   f->started_ms = now;
   f->tf = tf->body;
   f->settings = plan.settings;
@@ -211,19 +217,25 @@ void WorkerCore::prepare_bricks(Frame& f) {
 
 void WorkerCore::send_brick(const Frame& f, const Transfer& t) {
   const BrickedVolume& v = *f.dataset->volume;
-  // A brick this worker holds but has never read stays unsent: the receiver reads it from the
-  // dataset file itself, as fast as this worker would, and this thread stays free.
-  if (!v.resident(t.brick)) return;
-  const Brick& brick = v.bricks()[t.brick];
-  BrickTransfer m{f.plan.frame_id, f.plan.dataset, t.brick, f.plan.worker,
-                  std::string(reinterpret_cast<const char*>(v.voxels<uint8_t>(brick)),
-                              v.brick_bytes(brick))};
+  BrickTransfer m{f.plan.frame_id, f.plan.dataset, t.brick, f.plan.worker, {}};
+  // A brick this worker holds but has never read goes without its voxels: the receiver reads it
+  // from the dataset file itself, as fast as this worker would, at once, and this thread stays
+  // free.
+  if (v.resident(t.brick)) {
+    const Brick& brick = v.bricks()[t.brick];
+    m.voxels.assign(reinterpret_cast<const char*>(v.voxels<uint8_t>(brick)), v.brick_bytes(brick));
+  }
   out_.to_peers.emplace_back(f.plan.tile_endpoints[t.to], std::move(m));
 }
 
 void WorkerCore::receive_brick(BrickTransfer& b) {
   Frame& f = *frame_;
   if (!f.awaiting.count(b.brick) || b.dataset != f.plan.dataset) return;
+  if (b.voxels.empty()) {  // the sender has not read it either
+    f.loads.push_back({0, b.brick});
+    f.awaiting.erase(b.brick);
+    return;
+  }
   Status st = f.dataset->volume->install(b.brick, reinterpret_cast<const uint8_t*>(b.voxels.data()),
                                          b.voxels.size());
   if (!st.ok()) {
@@ -341,7 +353,7 @@ void WorkerCore::send_region(double now) {
   r.worker_stats.tile_bytes = f.tile_bytes;
   r.worker_stats.bricks = int(f.tiles.size());
   out_.to_coordinator.push_back(std::move(r));
-  frame_.reset();
+  end_frame();
 }
 
 void WorkerCore::fail(const WorkerPlan& plan, const std::string& why, ErrorCode code) {
@@ -351,7 +363,7 @@ void WorkerCore::fail(const WorkerPlan& plan, const std::string& why, ErrorCode 
   r.worker = plan.worker;
   r.error = Error{code, why};
   out_.to_coordinator.push_back(std::move(r));
-  frame_.reset();
+  end_frame();
 }
 
 }  // namespace ra

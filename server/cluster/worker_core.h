@@ -111,6 +111,7 @@ class WorkerCore {
   };
 
   void start_frame(WorkerPlan plan, double now);
+  void end_frame();  // frame_ goes; a projection in flight is waited for
   void prepare_bricks(Frame& f);
   void launch_if_ready(double now);
   void send_tiles(double now);
@@ -133,6 +134,7 @@ class WorkerCore {
   int64_t early_bytes_ = 0;  // their payloads
   uint64_t last_plan_ = 0;   // the newest plan's frame id
   std::unique_ptr<Frame> frame_;
+  std::vector<BrickTile> spare_tiles_;  // the last projection's, whose buffers the next reuses
   std::optional<WorkerPlan> next_plan_;  // came while a projection ran
   int id_ = -1;
   double heard_ms_ = 0, heartbeat_sent_ms_ = -1e300;

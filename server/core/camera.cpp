@@ -23,6 +23,18 @@ Status validate(const Camera& c) {
   return {};
 }
 
+Status validate(const ClipBox& b) {
+  if (!b.enabled) return {};
+  for (Vec3 p : {b.min, b.max})
+    for (int a = 0; a < 3; ++a)
+      if (!(std::abs(p[a]) <= kMaxClipBoxCoordinate))  // false for NaN too
+        return Status::error("clip box corners must be finite numbers within +-1e9 world units");
+  for (int a = 0; a < 3; ++a)
+    if (b.min[a] > b.max[a])
+      return Status::error(std::string("clip box min must not exceed max (axis ") + "xyz"[a] + ")");
+  return {};
+}
+
 Camera orbit_camera(const VolumeBox& box, float azimuth_deg, float elevation_deg, float distance,
                     float fov_deg) {
   float az = azimuth_deg * kDegrees, el = elevation_deg * kDegrees;
@@ -33,6 +45,18 @@ Camera orbit_camera(const VolumeBox& box, float azimuth_deg, float elevation_deg
   c.center = box.centre();
   c.eye = c.center + dir * (distance * box.half_diagonal());
   c.up = up;
+  c.fov_deg = fov_deg;
+  return c;
+}
+
+Camera orbit_camera(const VolumeBox& box, float azimuth_deg, float elevation_deg, float distance,
+                    float fov_deg, Vec3 front, Vec3 up, Vec3 side) {
+  float az = azimuth_deg * kDegrees, el = elevation_deg * kDegrees;
+  Vec3 level = side * std::sin(az) + front * std::cos(az);  // the eye's direction at elevation 0
+  Camera c;
+  c.center = box.centre();
+  c.eye = c.center + (level * std::cos(el) + up * std::sin(el)) * (distance * box.half_diagonal());
+  c.up = up * std::cos(el) - level * std::sin(el);
   c.fov_deg = fov_deg;
   return c;
 }

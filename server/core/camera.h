@@ -26,6 +26,18 @@ struct ClipPlane {
   bool enabled() const { return normal.x != 0 || normal.y != 0 || normal.z != 0; }
 };
 
+// An axis-aligned clip box in world units: the renderer keeps the points with min <= p <= max on
+// every axis (and on the clip plane's kept side, when there is one too). Bricks outside it are
+// not touched. Not enabled: no box.
+struct ClipBox {
+  bool enabled = false;
+  Vec3 min, max;
+};
+// Corners beyond this many world units are refused as absurd.
+constexpr float kMaxClipBoxCoordinate = 1e9f;
+// Finite corners within kMaxClipBoxCoordinate and min <= max on every axis; a disabled box is fine.
+Status validate(const ClipBox& b);
+
 // NaN, infinite, degenerate (eye at centre, up along the view) and out-of-range cameras.
 Status validate(const Camera& c);
 
@@ -33,6 +45,11 @@ Status validate(const Camera& c);
 // distance in multiples of the volume's half diagonal.
 Camera orbit_camera(const VolumeBox& box, float azimuth_deg, float elevation_deg, float distance,
                     float fov_deg = 30);
+// The same orbit about three unit axes of the volume frame: azimuth about `up` from `front`
+// towards `side`, elevation towards `up` (the above is front +Z, up +Y, side +X). A dataset with
+// an anatomical orientation orbits with anterior, superior and left (the gateway's Dataset.orbit).
+Camera orbit_camera(const VolumeBox& box, float azimuth_deg, float elevation_deg, float distance,
+                    float fov_deg, Vec3 front, Vec3 up, Vec3 side);
 
 // The first view of a volume when none is given: the CLI's, the gateway's and the browser's.
 struct Orbit {

@@ -47,8 +47,9 @@ struct PacketCount {
 };
 
 // Front-to-back compositing of each lane's samples [k0, k1) onto its accumulator, with early
-// termination per lane; with `shade`, Phong shading with a headlight.
+// termination per lane; `gradient` (GradientUse bits): kShade, Phong shading with a headlight;
+// kGradientOpacity, k's gradient opacity. Each combination is its own compiled kernel.
 PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p,
-                                   bool shade);
+                                   int gradient);
 
 }  // namespace ra

@@ -29,8 +29,8 @@ inline __m512 exit_steps(__m512 p, __m512i m, __m512 d, __m512 inv) {
 }
 
 // Skip: look up each sample's macrocell first (the brick has empty ones). Without it every
-// sample is taken, which is cheaper for bricks with no empty macrocell.
-template <int Bits, bool Skip, bool Shade>
+// sample is taken, which is cheaper for bricks with no empty macrocell. G: GradientUse bits.
+template <int Bits, bool Skip, int G>
 PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
   const __m512i k0 = _mm512_load_si512(p.k0), k1 = _mm512_load_si512(p.k1);
   __mmask16 live = _mm512_cmplt_epi32_mask(k0, k1);
@@ -94,10 +94,9 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
     __m512 c1 = _mm512_fmadd_ps(wy, _mm512_sub_ps(c11, c10), c10);
     return _mm512_fmadd_ps(wz, _mm512_sub_ps(c1, c0), c0);
   };
-  // Phong with a headlight on the central-difference gradient, as shade() in raycast.h does.
-  const __m512 wdx = _mm512_load_ps(p.wx), wdy = _mm512_load_ps(p.wy), wdz = _mm512_load_ps(p.wz);
-  auto shade = [&](__m512 qx, __m512 qy, __m512 qz, __mmask16 mask, __m512& r, __m512& g,
-                   __m512& b, __m512 a) {
+  // The central-difference gradient in world units, as BrickSampler::gradient and raycast.h.
+  auto gradient = [&](__m512 qx, __m512 qy, __m512 qz, __mmask16 mask, __m512& gx, __m512& gy,
+                      __m512& gz) {
     const __m512 h = _mm512_set1_ps(0.5f);
     auto diff = [&](__m512 ox, __m512 oy, __m512 oz) {
       return _mm512_mul_ps(h, _mm512_sub_ps(sample_at(_mm512_add_ps(qx, ox), _mm512_add_ps(qy, oy),
@@ -106,9 +105,27 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
                                                        _mm512_sub_ps(qz, oz), mask)));
     };
     const __m512 z = _mm512_setzero_ps();
-    __m512 gx = _mm512_mul_ps(diff(one, z, z), _mm512_set1_ps(k.inv_spacing.x));
-    __m512 gy = _mm512_mul_ps(diff(z, one, z), _mm512_set1_ps(k.inv_spacing.y));
-    __m512 gz = _mm512_mul_ps(diff(z, z, one), _mm512_set1_ps(k.inv_spacing.z));
+    gx = _mm512_mul_ps(diff(one, z, z), _mm512_set1_ps(k.inv_spacing.x));
+    gy = _mm512_mul_ps(diff(z, one, z), _mm512_set1_ps(k.inv_spacing.y));
+    gz = _mm512_mul_ps(diff(z, z, one), _mm512_set1_ps(k.inv_spacing.z));
+  };
+  // Gradient opacity: the factor of the gradient's magnitude scales colour and opacity.
+  const __m512 gscale = _mm512_set1_ps(k.gradient_scale);
+  const __m512 glast = _mm512_set1_ps(float(kGradientEntries - 1));
+  auto fade = [&](__m512 gx, __m512 gy, __m512 gz, __mmask16 mask, __m512& r, __m512& g,
+                  __m512& b, __m512& a) {
+    __m512 len2 = _mm512_fmadd_ps(gx, gx, _mm512_fmadd_ps(gy, gy, _mm512_mul_ps(gz, gz)));
+    __m512 len = _mm512_sqrt_ps(len2);
+    __m512 at = _mm512_min_ps(_mm512_fmadd_ps(len, gscale, half), glast);
+    __m512 f = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), mask, _mm512_cvttps_epi32(at),
+                                        k.gradient_factor, 4);
+    r = _mm512_mul_ps(r, f), g = _mm512_mul_ps(g, f);
+    b = _mm512_mul_ps(b, f), a = _mm512_mul_ps(a, f);
+  };
+  // Phong with a headlight on the world gradient, as shade() in raycast.h does.
+  const __m512 wdx = _mm512_load_ps(p.wx), wdy = _mm512_load_ps(p.wy), wdz = _mm512_load_ps(p.wz);
+  auto shade = [&](__m512 gx, __m512 gy, __m512 gz, __m512& r, __m512& g, __m512& b, __m512 a) {
+    const __m512 z = _mm512_setzero_ps();
     __m512 len2 = _mm512_fmadd_ps(gx, gx, _mm512_fmadd_ps(gy, gy, _mm512_mul_ps(gz, gz)));
     __mmask16 flat = _mm512_cmp_ps_mask(len2, _mm512_set1_ps(1e-6f), _CMP_LT_OQ);
     __m512 along = _mm512_fmadd_ps(gx, wdx, _mm512_fmadd_ps(gy, wdy, _mm512_mul_ps(gz, wdz)));
@@ -195,7 +212,12 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
       __m512 sr = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(rg));
       __m512 sg = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(_mm512_srli_epi32(rg, 16)));
       __m512 sb = _mm512_cvtph_ps(_mm512_cvtepi32_epi16(ba));
-      if constexpr (Shade) shade(px, py, pz, hit, sr, sg, sb, sa);
+      if constexpr (G != 0) {
+        __m512 gx, gy, gz;
+        gradient(px, py, pz, hit, gx, gy, gz);
+        if constexpr ((G & kGradientOpacity) != 0) fade(gx, gy, gz, hit, sr, sg, sb, sa);
+        if constexpr ((G & kShade) != 0) shade(gx, gy, gz, sr, sg, sb, sa);
+      }
       __m512 t = _mm512_sub_ps(one, aa);
       ar = _mm512_mask3_fmadd_ps(t, sr, ar, hit);
       ag = _mm512_mask3_fmadd_ps(t, sg, ag, hit);
@@ -225,16 +247,21 @@ void half_table(const SampleTable& table, std::vector<uint16_t>& out) {
   }
 }
 
-template <bool Shade>
+template <int G>
 PacketCount march_any(const PacketBrick& brick, const KernelParams& k, Packet& p) {
   if (brick.dense)
-    return brick.bits == 8 ? march<8, false, Shade>(brick, k, p) : march<16, false, Shade>(brick, k, p);
-  return brick.bits == 8 ? march<8, true, Shade>(brick, k, p) : march<16, true, Shade>(brick, k, p);
+    return brick.bits == 8 ? march<8, false, G>(brick, k, p) : march<16, false, G>(brick, k, p);
+  return brick.bits == 8 ? march<8, true, G>(brick, k, p) : march<16, true, G>(brick, k, p);
 }
 
 PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p,
-                                   bool shade) {
-  return shade ? march_any<true>(brick, k, p) : march_any<false>(brick, k, p);
+                                   int gradient) {
+  switch (gradient) {
+    case 0: return march_any<0>(brick, k, p);
+    case kShade: return march_any<kShade>(brick, k, p);
+    case kGradientOpacity: return march_any<kGradientOpacity>(brick, k, p);
+    default: return march_any<kShade | kGradientOpacity>(brick, k, p);
+  }
 }
 
 }  // namespace ra

@@ -21,12 +21,16 @@ namespace ra {
 
 enum class Mode { composite, mip };
 
+// What a composite sample does with its gradient: the bits of the kernels' template flag, so a
+// frame without either takes no gradient and pays nothing for the other's code.
+enum GradientUse : int { kShade = 1, kGradientOpacity = 2 };
+
 // A ray in voxel coordinates (voxel (i,j,k) at (i,j,k)); t stays world distance.
 struct Ray {
   Vec3 o, d, inv_d;  // origin, direction and 1/direction in voxel units per world unit
   Vec3 world_dir;    // unit world direction, for shading
-  float t_min = 0;   // near plane (and the clip plane, when the ray leaves its clipped side)
-  float t_max = 1e30f;  // the clip plane, when the ray enters its clipped side
+  float t_min = 0;   // near plane (and the clip plane or box, when the ray enters the kept part)
+  float t_max = 1e30f;  // the clip plane or box, where the ray leaves the kept part
 };
 
 inline Ray make_ray(Vec3 origin_world, Vec3 dir_world, Vec3 inv_spacing, float t_min) {
@@ -59,6 +63,21 @@ inline void clip(Ray& r, Vec3 o, Vec3 d, const ClipPlane& c) {
   if (speed > 0) r.t_max = std::min(r.t_max, -side / speed);   // enters the clipped side
   else if (speed < 0) r.t_min = std::max(r.t_min, -side / speed);  // leaves it
   else if (side > 0) r.t_min = kFar;                             // parallel, all clipped
+}
+
+// Keeps the part of a ray (origin o, unit direction d, world units) inside a clip box: the
+// ray-box interval, exact for both kernels since they take the samples of [t_min, t_max).
+inline void clip(Ray& r, Vec3 o, Vec3 d, const ClipBox& b) {
+  for (int a = 0; a < 3; ++a) {
+    if (d[a] == 0) {
+      if (o[a] < b.min[a] || o[a] > b.max[a]) r.t_min = kFar;  // parallel, outside
+      continue;
+    }
+    float t0 = (b.min[a] - o[a]) / d[a], t1 = (b.max[a] - o[a]) / d[a];
+    if (t0 > t1) std::swap(t0, t1);
+    r.t_min = std::max(r.t_min, t0);
+    r.t_max = std::min(r.t_max, t1);
+  }
 }
 
 // The ray's t-range inside the slab [lo, hi) of axis a (half-open in t as well).
@@ -154,12 +173,22 @@ struct KernelParams {
   float inv_step = 1;
   float ert = 1;         // stop a ray at this opacity; >= 1 never stops
   Vec3 inv_spacing{1, 1, 1};
+  // Gradient opacity (SampleTable::gradient_factor), read only by kernels built with it.
+  const float* gradient_factor = nullptr;
+  float gradient_scale = 0;
 };
 
-// Phong with a headlight: two-sided diffuse and specular, light along the view ray.
-inline Rgba shade(Rgba c, Vec3 grad_voxel, const KernelParams& k, Vec3 ray_dir) {
+// The gradient opacity factor at a world-unit gradient (value per unit length).
+inline float gradient_factor(Vec3 g, const KernelParams& k) {
+  const float i =
+      std::min(std::sqrt(dot(g, g)) * k.gradient_scale + 0.5f, float(kGradientEntries - 1));
+  return k.gradient_factor[int(i)];
+}
+
+// Phong with a headlight: two-sided diffuse and specular, light along the view ray; g is the
+// gradient in world units.
+inline Rgba shade(Rgba c, Vec3 g, Vec3 ray_dir) {
   constexpr float ka = 0.3f, kd = 0.7f, ks = 0.3f;
-  Vec3 g = mul(grad_voxel, k.inv_spacing);
   float len2 = dot(g, g);
   if (len2 < 1e-6f) return {c.r * (ka + kd), c.g * (ka + kd), c.b * (ka + kd), c.a};
   float cosine = std::abs(dot(g, ray_dir)) / std::sqrt(len2);
@@ -171,8 +200,8 @@ inline Rgba shade(Rgba c, Vec3 grad_voxel, const KernelParams& k, Vec3 ray_dir) 
 }
 
 // Front-to-back compositing of samples [k0, k1) of a ray through one brick onto acc.
-// Returns the samples taken.
-template <class T, bool Shade>
+// G: GradientUse bits. Returns the samples taken.
+template <class T, int G>
 inline int march_composite(const BrickSampler<T>& s, const Ray& r, SampleRange range,
                            const KernelParams& k, Rgba& acc) {
   Vec3 p = r.o + r.d * (float(range.k0) * k.step) - s.origin;
@@ -183,7 +212,14 @@ inline int march_composite(const BrickSampler<T>& s, const Ray& r, SampleRange r
     float value = s.sample(p);
     Rgba c = k.table[int(value * k.scale + 0.5f)];
     if (c.a <= 0) continue;
-    if constexpr (Shade) c = shade(c, s.gradient(p), k, r.world_dir);
+    if constexpr (G != 0) {
+      const Vec3 g = mul(s.gradient(p), k.inv_spacing);  // value per unit of world length
+      if constexpr ((G & kGradientOpacity) != 0) {
+        const float f = gradient_factor(g, k);
+        c = {c.r * f, c.g * f, c.b * f, c.a * f};
+      }
+      if constexpr ((G & kShade) != 0) c = shade(c, g, r.world_dir);
+    }
     float t = 1 - acc.a;
     acc.r += t * c.r;
     acc.g += t * c.g;

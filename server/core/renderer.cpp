@@ -65,6 +65,7 @@ Status validate(const RenderSettings& s) {
   if (s.tile_size < 1 || s.tile_size > 1024) return Status::error("tile size must be 1..1024");
   if (!finite(s.clip.normal) || !std::isfinite(s.clip.offset))
     return Status::error("clip plane normal and offset must be finite numbers");
+  if (Status st = validate(s.clip_box); !st.ok()) return st;
   if (s.jitter < 0) return Status::error("jitter must be 0 (none) or a frame number");
   if (s.window != PixelRect{} && (s.window.empty() || !contains({0, 0, s.width, s.height}, s.window)))
     return Status::error("the window must be a non-empty rectangle inside the " +
@@ -83,7 +84,8 @@ struct Renderer::Frame {
   KernelParams k[kMaxLevels];
   std::vector<uint8_t> level;  // per brick: the level it is sampled from
   Vec3 inv_spacing;
-  std::vector<uint8_t> visible;  // per brick: may contribute under this transfer function
+  int gradient = 0;  // GradientUse bits of the composite kernel
+  std::vector<uint8_t> visible;  // per brick: may contribute (transfer function, clip box)
   int threads = 1;
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
   const uint16_t* block_cast = nullptr;  // the same per 4x4 block (Renderer::block_cast_)
@@ -105,6 +107,7 @@ struct Renderer::Frame {
     view.ray(float(x), float(y), o, d);
     Ray r = make_ray(o, d, inv_spacing, view.near_t(d));
     if (s.clip.enabled()) clip(r, o, d, s.clip);
+    if (s.clip_box.enabled) clip(r, o, d, s.clip_box);
     if (s.jitter > 0) jitter(r, x, y);
     return r;
   }
@@ -124,7 +127,7 @@ struct Renderer::Frame {
 
 // A ray from pixel to pixel of the image, crossing bricks in order along it (image partitions).
 // Brick b is sampled from volume[level[b]] with k[level[b]], its ray scaled to that level.
-template <class T, bool Shade, Mode M>
+template <class T, int G, Mode M>
 static Rgba trace(const BrickedVolume* const* volume, const KernelParams* k, const uint8_t* level,
                   const Ray& r, const std::vector<uint8_t>& visible, ThreadTally& tally) {
   const BrickedVolume& v = *volume[0];
@@ -174,7 +177,7 @@ static Rgba trace(const BrickedVolume* const* volume, const KernelParams* k, con
         BrickSampler<T> sampler(*volume[l], volume[l]->bricks()[b]);
         const Ray rl = at_level(r, l);
         int n = M == Mode::mip ? march_mip(sampler, rl, range, k[l], acc)
-                               : march_composite<T, Shade>(sampler, rl, range, k[l], acc);
+                               : march_composite<T, G>(sampler, rl, range, k[l], acc);
         tally.samples += n;
         tally.brick_samples[b] += n;
         if (M == Mode::composite && acc.a >= k[0].ert) break;
@@ -199,7 +202,7 @@ static Rgba trace(const BrickedVolume* const* volume, const KernelParams* k, con
   return acc;
 }
 
-template <class T, bool Shade, Mode M>
+template <class T, int G, Mode M>
 void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& stats) {
   const int ts = f.s.tile_size, W = f.s.width, H = f.s.height;
   const int cx = (W + ts - 1) / ts, cy = (H + ts - 1) / ts;
@@ -243,8 +246,8 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
       for (int y = y0; y < y1; ++y)
         for (int x = x0; x < x1; ++x) {
           if (!f.cast[size_t(y) * W + x]) continue;
-          image.at(x, y) = trace<T, Shade, M>(f.volume, f.k, f.level.data(), f.ray(x, y),
-                                              f.visible, t);
+          image.at(x, y) = trace<T, G, M>(f.volume, f.k, f.level.data(), f.ray(x, y),
+                                          f.visible, t);
         }
     }
     double ns = ns_since(t0);
@@ -362,7 +365,7 @@ PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc
   int lanes = 0, at[kPacketWidth];  // lanes filled, and each one's accumulator
   auto march = [&] {
     for (int l = lanes; l < kPacketWidth; ++l) p.k0[l] = p.k1[l] = 0;
-    PacketCount c = march_packet_composite(pb, k, p, f.s.shading);
+    PacketCount c = march_packet_composite(pb, k, p, f.gradient);
     count.taken += c.taken;
     count.skipped += c.skipped;
     for (int l = 0; l < lanes; ++l) acc[at[l]] = {p.r[l], p.g[l], p.b[l], p.a[l]};
@@ -523,7 +526,7 @@ static void fetch_brick(const BrickedVolume& v, int b) {
 
 // The projection step of the object partition: bricks from a queue sorted by last frame's cost
 // (§5.1.2), each into its own tile over its footprint.
-template <class T, bool Shade, Mode M>
+template <class T, int G, Mode M>
 void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
                              FrameStats& stats) {
   const auto& bricks = volume_.bricks();
@@ -574,7 +577,7 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
             Rgba& acc = tile.pixels[size_t(y - r.y0) * r.width() + (x - r.x0)];
             const Ray rl = at_level(ray, l);
             taken += M == Mode::mip ? march_mip(sampler, rl, range, k, acc)
-                                    : march_composite<T, Shade>(sampler, rl, range, k, acc);
+                                    : march_composite<T, G>(sampler, rl, range, k, acc);
           }
       }
       tile.samples = taken;
@@ -626,18 +629,25 @@ void composite_tiles(const std::vector<const BrickTile*>& front_to_back, PixelRe
   }
 }
 
+// The GradientUse bits of a frame's composite kernel.
+static int gradient_use(const RenderSettings& s, const TransferFunction& tf) {
+  if (s.mode != Mode::composite) return 0;
+  return (s.shading ? kShade : 0) | (tf.gradient_opacity.empty() ? 0 : kGradientOpacity);
+}
+
 template <class F>
 void Renderer::with_kernel(const Frame& f, F&& fn) {
-  const bool shade = f.s.shading && f.s.mode == Mode::composite;
-  if (volume_.bits() == 8) {
-    if (f.s.mode == Mode::mip) fn.template operator()<uint8_t, false, Mode::mip>();
-    else if (shade) fn.template operator()<uint8_t, true, Mode::composite>();
-    else fn.template operator()<uint8_t, false, Mode::composite>();
-  } else {
-    if (f.s.mode == Mode::mip) fn.template operator()<uint16_t, false, Mode::mip>();
-    else if (shade) fn.template operator()<uint16_t, true, Mode::composite>();
-    else fn.template operator()<uint16_t, false, Mode::composite>();
-  }
+  auto run = [&]<class T>() {
+    if (f.s.mode == Mode::mip) return fn.template operator()<T, 0, Mode::mip>();
+    switch (f.gradient) {
+      case 0: return fn.template operator()<T, 0, Mode::composite>();
+      case kShade: return fn.template operator()<T, kShade, Mode::composite>();
+      case kGradientOpacity: return fn.template operator()<T, kGradientOpacity, Mode::composite>();
+      default: return fn.template operator()<T, kShade | kGradientOpacity, Mode::composite>();
+    }
+  };
+  if (volume_.bits() == 8) run.template operator()<uint8_t>();
+  else run.template operator()<uint16_t>();
 }
 
 // Multiresolution (thesis Fig. 8.1): each brick is sampled from the coarsest level whose voxels
@@ -696,6 +706,7 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   float voxel = std::min({sp.x, sp.y, sp.z});
   f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
   f.threads = s.threads > 0 ? s.threads : omp_get_max_threads();
+  f.gradient = gradient_use(s, tf);
   f.levels = s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1;
   if (int(level_state_.size()) < f.levels) level_state_.resize(f.levels);
   static const bool cpu_has_packets = packets_supported();
@@ -713,6 +724,8 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
     k.inv_step = 1 / step;
     k.ert = s.ert >= 1 ? 2.f : s.ert;
     k.inv_spacing = f.inv_spacing * std::ldexp(1.f, -l);
+    k.gradient_factor = f.table[l].gradient_factor.data();
+    k.gradient_scale = f.table[l].gradient_scale;
     if (packets) {
       half_table(f.table[l], level_state_[l].half_table);
       k.half_table = level_state_[l].half_table.data();
@@ -726,8 +739,23 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   const auto& bricks = volume_.bricks();
   f.level = levels(f.view, f.levels);
   f.visible.assign(bricks.size(), 1);
+  if (s.clip_box.enabled)
+    for (const Brick& b : bricks) {
+      // Outside the box: no sample of it is kept, so it is left out of every queue. A brick
+      // touching the box's face, or within a hundredth of a voxel of it (the rays' rounding),
+      // stays: samples on the face are kept.
+      const Vec3 margin = sp * 0.01f;
+      const Vec3 lo = volume_.brick_lo_world(b) - margin, hi = volume_.brick_hi_world(b) + margin;
+      for (int a = 0; a < 3; ++a)
+        if (hi[a] < s.clip_box.min[a] || lo[a] > s.clip_box.max[a]) {
+          f.visible[b.id] = 0;
+          ++stats.bricks_clipped;
+          break;
+        }
+    }
   if (s.skip_empty && s.mode == Mode::composite)
     for (size_t b = 0; b < bricks.size(); ++b) {
+      if (!f.visible[b]) continue;
       const Brick& stored = f.volume[f.level[b]]->bricks()[b];
       if (!f.table[0].visible(stored.min, stored.max)) {
         f.visible[b] = 0;
@@ -779,7 +807,7 @@ static void summarize(FrameStats& stats, double ms, int64_t rays, int bricks) {
   stats.ms = ms;
   stats.rays = rays;
   stats.ns_per_sample = stats.samples ? ms * 1e6 * stats.threads / double(stats.samples) : 0;
-  stats.bricks_culled = bricks - stats.bricks_rendered - stats.bricks_skipped;
+  stats.bricks_culled = bricks - stats.bricks_rendered - stats.bricks_skipped - stats.bricks_clipped;
   if (stats.thread_busy_ms.empty()) return;
   double mx = *std::max_element(stats.thread_busy_ms.begin(), stats.thread_busy_ms.end());
   double mean = std::accumulate(stats.thread_busy_ms.begin(), stats.thread_busy_ms.end(), 0.0) /
@@ -803,7 +831,7 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
   if (s.partition == Partition::object_blocked) {
     std::vector<int> all(volume_.bricks().size());
     std::iota(all.begin(), all.end(), 0);
-    with_kernel(f, [&]<class T, bool Shade, Mode M>() { project_queue<T, Shade, M>(f, all, stats); });
+    with_kernel(f, [&]<class T, int G, Mode M>() { project_queue<T, G, M>(f, all, stats); });
     std::vector<int> order;
     for (size_t b = 0; b < all.size(); ++b)
       if (!footprints_[b].empty() && tiles_[b].samples > 0) order.push_back(int(b));
@@ -817,8 +845,8 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
     double per_thread = ns_since(t0) * 1e-6;
     for (double& b : stats.thread_busy_ms) b += per_thread;
   } else {
-    with_kernel(f, [&]<class T, bool Shade, Mode M>() {
-      render_image_order<T, Shade, M>(f, image, stats);
+    with_kernel(f, [&]<class T, int G, Mode M>() {
+      render_image_order<T, G, M>(f, image, stats);
     });
   }
   finish_image(s.mode, f.table[0], s.resolution_level, cast_, image);
@@ -883,10 +911,15 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
       return Status::error("brick " + std::to_string(b) + " of level " + std::to_string(f.level[b]) +
                            " is not loaded");
   }
-  f.cancel = cancel;
-  with_kernel(f, [&]<class T, bool Shade, Mode M>() { project_queue<T, Shade, M>(f, bricks, stats); });
-  if (f.cancelled()) return Status::error("the projection was cancelled");
+  tiles_.resize(volume_.bricks().size());
+  for (BrickTile& t : tiles)  // the caller's old tiles: their buffers back to their bricks
+    if (t.brick >= 0 && t.brick < int(tiles_.size()) &&
+        tiles_[t.brick].pixels.capacity() < t.pixels.capacity())
+      tiles_[t.brick].pixels.swap(t.pixels);
   tiles.clear();
+  f.cancel = cancel;
+  with_kernel(f, [&]<class T, int G, Mode M>() { project_queue<T, G, M>(f, bricks, stats); });
+  if (f.cancelled()) return Status::error("the projection was cancelled");
   for (int b : bricks)
     if (!footprints_[b].empty() && tiles_[b].samples > 0) {
       tiles.push_back(std::move(tiles_[b]));

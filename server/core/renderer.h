@@ -52,6 +52,7 @@ struct RenderSettings {
   // fetch what they touch. Same picture.
   bool prefetch = true;
   ClipPlane clip;            // none by default
+  ClipBox clip_box;          // none by default; with a clip plane, both cut
   // Sample far bricks from coarser levels (BrickedVolume::level, thesis §8.1): fewer samples
   // and bytes where rays are farther apart than voxels, at a small cost in detail. Off: the
   // exact image.
@@ -85,6 +86,7 @@ struct FrameStats {
   double ns_per_sample = 0;   // thread time per sample: ms * threads / samples
   int bricks_rendered = 0;    // bricks that took at least one sample
   int bricks_skipped = 0;     // bricks skipped because the transfer function hides them
+  int bricks_clipped = 0;     // bricks outside the clip box, left out of the work queues
   int bricks_culled = 0;      // the rest: outside the view
   double load_balance = 1;    // mean / max of thread busy time (§5.5)
   int threads = 1;
@@ -139,9 +141,10 @@ class Renderer {
   };
   Result<Footprints> footprints(const Camera& camera, const TransferFunction& tf,
                                 const RenderSettings& s);
-  // The projection step for `bricks` only: one tile for each that took a sample.
-  // `cancel`, when given and set (from another thread), ends it within a few rows of packets,
-  // with an error.
+  // The projection step for `bricks` only: one tile for each that took a sample, in `tiles`.
+  // The pixel buffers of the tiles `tiles` holds on entry (the last projection's) are reused, so
+  // a frame's tiles do not take fresh pages every frame. `cancel`, when given and set (from
+  // another thread), ends it within a few rows of packets, with an error.
   Result<FrameStats> project(const Camera& camera, const TransferFunction& tf,
                              const RenderSettings& s, const std::vector<int>& bricks,
                              std::vector<BrickTile>& tiles,
@@ -156,11 +159,12 @@ class Renderer {
   struct Frame;  // per-frame constants, see renderer.cpp
   struct Rect { int x0, y0, x1, y1; };  // in cells, half-open
 
-  template <class T, bool Shade, Mode M>
+  template <class T, int G, Mode M>
   void render_image_order(const Frame& f, ImageRGBA& image, FrameStats& stats);
-  template <class T, bool Shade, Mode M>
+  template <class T, int G, Mode M>
   void project_queue(const Frame& f, const std::vector<int>& queue, FrameStats& stats);
-  // Calls fn.template operator()<T, Shade, M>() for the frame's voxel type and kernel.
+  // Calls fn.template operator()<T, G, M>() for the frame's voxel type and kernel (G: its
+  // GradientUse bits).
   template <class F>
   void with_kernel(const Frame& f, F&& fn);
   // rays: also make the rays and the kernel's tables (not needed for footprints alone); only:

@@ -2,7 +2,9 @@
 #pragma once
 
 #include <filesystem>
+#include <random>
 #include <string>
+#include <vector>
 
 #include "renderer.h"
 
@@ -26,6 +28,43 @@ inline Image8 render8(const BrickedVolume& v, const Camera& c, const TransferFun
   RA_CHECK(st.ok());
   if (stats) *stats = *st;
   return to_rgb8(img, {0, 0, 0});
+}
+
+// Random cameras around, inside, on brick boundaries of and looking out of a 64^3 volume.
+inline std::vector<Camera> random_cameras(int n) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> u(0, 1);
+  auto dir = [&] {
+    Vec3 d;
+    do d = {2 * u(rng) - 1, 2 * u(rng) - 1, 2 * u(rng) - 1};
+    while (length(d) < 0.1f || length(d) > 1);
+    return normalize(d);
+  };
+  const Vec3 centre{31.5f, 31.5f, 31.5f};
+  std::vector<Camera> cams;
+  for (int i = 0; i < n; ++i) {
+    Camera c;
+    int kind = i % 5;
+    if (kind == 0 || kind == 1) {  // outside, looking in
+      c.eye = centre + dir() * (60 + 60 * u(rng));
+      c.center = centre + dir() * (8 * u(rng));
+    } else if (kind == 2) {  // inside, any direction
+      c.eye = {63 * u(rng), 63 * u(rng), 63 * u(rng)};
+      c.center = c.eye + dir();
+    } else if (kind == 3) {  // inside, exactly on brick planes, looking back out at a corner
+      c.eye = {32, 16, 8 + 24 * u(rng)};
+      c.center = c.eye + normalize(c.eye - centre) + dir() * 0.3f;
+    } else {  // orthographic through the volume, sometimes axis-aligned
+      c.eye = centre + (i % 2 ? Vec3{0, 0, 80} : dir() * 80);
+      c.center = centre;
+      c.ortho_height = 50 + 40 * u(rng);
+    }
+    c.up = dir();
+    c.fov_deg = 25 + 50 * u(rng);
+    if (validate(c).ok()) cams.push_back(c);
+    else --i;
+  }
+  return cams;
 }
 
 inline std::string output_dir() {

@@ -39,16 +39,21 @@ const Stops& preset_colors(const std::string& name) {
   return none;
 }
 
+// Where a point sits on its curve's axis: a value, or a gradient magnitude.
+template <class P>
+float key(const P& p) { return p.value; }
+float key(const TransferFunction::GradientPoint& p) { return p.magnitude; }
+
 template <class P, class Get>
 float interpolate(const std::vector<P>& pts, float v, Get get) {
   if (pts.empty()) return 0;
-  if (v <= pts.front().value) return get(pts.front());
-  if (v >= pts.back().value) return get(pts.back());
+  if (v <= key(pts.front())) return get(pts.front());
+  if (v >= key(pts.back())) return get(pts.back());
   auto hi = std::upper_bound(pts.begin(), pts.end(), v,
-                             [](float x, const P& p) { return x < p.value; });
+                             [](float x, const P& p) { return x < key(p); });
   auto lo = hi - 1;
-  float span = hi->value - lo->value;
-  float w = span > 0 ? (v - lo->value) / span : 1;
+  float span = key(*hi) - key(*lo);
+  float w = span > 0 ? (v - key(*lo)) / span : 1;
   return get(*lo) + w * (get(*hi) - get(*lo));
 }
 
@@ -72,6 +77,16 @@ Status validate(const TransferFunction& tf) {
   for (const auto& p : tf.color)
     if (!std::isfinite(p.value) || !in_unit(p.r) || !in_unit(p.g) || !in_unit(p.b))
       return Status::error("transfer function colours must be finite and within [0, 1]");
+  if (tf.gradient_opacity.size() > size_t(kMaxTransferFunctionPoints))
+    return Status::error("gradient opacity has more than " +
+                         std::to_string(kMaxTransferFunctionPoints) + " points");
+  if (!std::is_sorted(tf.gradient_opacity.begin(), tf.gradient_opacity.end(),
+                      [](const auto& a, const auto& b) { return a.magnitude < b.magnitude; }))
+    return Status::error("gradient opacity points must be sorted by magnitude");
+  for (const auto& p : tf.gradient_opacity)
+    if (!(p.magnitude >= 0) || !std::isfinite(p.magnitude) || !in_unit(p.factor))
+      return Status::error(
+          "gradient opacity magnitudes must be finite and >= 0, factors within [0, 1]");
   if (!std::isfinite(tf.unit_distance))
     return Status::error("transfer function unit_distance must be finite");
   return {};
@@ -132,6 +147,16 @@ Result<TransferFunction> transfer_function_from_json(const std::string& text) {
     if (!j["unit_distance"].is_number()) return Status::error("unit_distance must be a number");
     tf.unit_distance = j["unit_distance"].get<float>();
   }
+  if (j.contains("gradient_opacity")) {
+    if (!j["gradient_opacity"].is_array())
+      return Status::error("gradient_opacity must be [[magnitude, factor], ...]");
+    for (const auto& row : j["gradient_opacity"]) {
+      float v[2];
+      if (!numbers(row, 2, v))
+        return Status::error("gradient opacity points must be [magnitude, factor]");
+      tf.gradient_opacity.push_back({v[0], v[1]});
+    }
+  }
   if (Status s = validate(tf); !s.ok()) return s;
   return tf;
 }
@@ -141,6 +166,11 @@ std::string transfer_function_to_json(const TransferFunction& tf) {
   for (const auto& p : tf.opacity) j["opacity"].push_back({p.value, p.alpha});
   for (const auto& p : tf.color) j["color"].push_back({p.value, p.r, p.g, p.b});
   if (tf.unit_distance > 0) j["unit_distance"] = tf.unit_distance;
+  if (!tf.gradient_opacity.empty()) {
+    j["gradient_opacity"] = nlohmann::json::array();
+    for (const auto& p : tf.gradient_opacity)
+      j["gradient_opacity"].push_back({p.magnitude, p.factor});
+  }
   return j.dump();
 }
 
@@ -176,6 +206,16 @@ SampleTable build_sample_table(const TransferFunction& tf, int bits, int value_m
     t.entries[i] = {r * a_step, g * a_step, b * a_step, a_step};
     t.raw[i] = {r, g, b, a};
     t.visible_prefix[i + 1] = t.visible_prefix[i] + (a_step > 0 ? 1 : 0);
+  }
+  if (!tf.gradient_opacity.empty()) {
+    const float top_m = tf.gradient_opacity.back().magnitude;
+    t.gradient_scale = top_m > 0 ? float(kGradientEntries - 1) / top_m : 0;
+    t.gradient_factor.resize(kGradientEntries);
+    for (int i = 0; i < kGradientEntries; ++i) {
+      const float m = t.gradient_scale > 0 ? float(i) / t.gradient_scale : 0;
+      t.gradient_factor[i] =
+          interpolate(tf.gradient_opacity, m, [](const auto& p) { return p.factor; });
+    }
   }
   return t;
 }

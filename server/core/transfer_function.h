@@ -1,4 +1,5 @@
-// Transfer function: voxel value -> colour and opacity, piecewise linear between control points.
+// Transfer function: voxel value -> colour and opacity, piecewise linear between control points,
+// and optionally a second opacity curve over the gradient's magnitude that multiplies it.
 #pragma once
 
 #include <string>
@@ -11,8 +12,12 @@ namespace ra {
 struct TransferFunction {
   struct OpacityPoint { float value, alpha; };
   struct ColorPoint { float value, r, g, b; };
+  // factor multiplies a sample's opacity where the gradient's magnitude is `magnitude`, in world
+  // units: value per unit of world length (VTK's and Slicer's gradient opacity).
+  struct GradientPoint { float magnitude, factor; };
   std::vector<OpacityPoint> opacity;  // alpha is the opacity over unit_distance of world length
   std::vector<ColorPoint> color;
+  std::vector<GradientPoint> gradient_opacity;  // empty: none, and no gradient is taken for it
   // World length over which `alpha` applies; <= 0 means one voxel (the smallest spacing).
   float unit_distance = 0;
 };
@@ -27,7 +32,8 @@ Status validate(const TransferFunction& tf);
 // grayscale, bone, hot, viridis, cool-warm.
 Result<TransferFunction> transfer_function_preset(const std::string& name, int value_max);
 const std::vector<std::string>& transfer_function_presets();
-// {"opacity": [[value, alpha], ...], "color": [[value, r, g, b], ...], "unit_distance": D}
+// {"opacity": [[value, alpha], ...], "color": [[value, r, g, b], ...], "unit_distance": D,
+//  "gradient_opacity": [[magnitude, factor], ...]}  (the last two optional)
 Result<TransferFunction> transfer_function_from_json(const std::string& text);
 std::string transfer_function_to_json(const TransferFunction& tf);  // the same form
 Result<TransferFunction> load_transfer_function(const std::string& path);
@@ -44,7 +50,14 @@ struct SampleTable {
   // True if any value in [lo, hi] has non-zero opacity.
   bool visible(int lo, int hi) const;
   std::vector<int> visible_prefix;  // visible_prefix[i]: entries in [0, i) with non-zero opacity
+  // Gradient opacity, empty without: the factor at magnitude m is entry
+  // min(round(m * gradient_scale), kGradientEntries - 1). The factor scales the sample's
+  // step-corrected opacity and colour, as VTK's does.
+  std::vector<float> gradient_factor;
+  float gradient_scale = 0;
 };
+
+constexpr int kGradientEntries = 256;  // gradient opacity over [0, the last point's magnitude]
 
 // Entries: 256 for 8-bit volumes, 4096 for 16-bit (spanning 0..value_max).
 // step_world: sample spacing in world units; unit_world resolves unit_distance <= 0.
