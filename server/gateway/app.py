@@ -22,7 +22,8 @@ from .errors import ApiError, invalid
 from .ingestions import Ingestions
 from .jobs import Jobs
 from .protocol import render
-from .routes import API, datasets, flightpaths, health, ingestions, jobs, live, presets, snapshots
+from .routes import (API, datasets, flightpaths, health, ingestions, jobs, live, presets, snapshots,
+                     views)
 from .service import Service
 
 log = logging.getLogger("rendasunder.gateway")
@@ -80,7 +81,8 @@ def create_app(config: Config | None = None, cluster: Cluster | None = None) -> 
 
     app = FastAPI(title="RendAsunder", version="1", lifespan=lifespan,
                   description="Interactive volume rendering: live sessions on /ws, snapshots, "
-                              "datasets, transfer-function presets, flight paths and offline renders.")
+                              "datasets, transfer-function presets, flight paths, offline renders and "
+                              "views (links).")
     app.state.service, app.state.jobs, app.state.ingestions = service, job_queue, ingestion_runs
     add_error_handlers(app)
 
@@ -106,7 +108,7 @@ def create_app(config: Config | None = None, cluster: Cluster | None = None) -> 
         app.add_middleware(TrustedHostMiddleware, allowed_hosts=config.allowed_hosts)
 
     app.include_router(health.router)
-    for module in (datasets, snapshots, presets, ingestions, flightpaths, jobs):
+    for module in (datasets, snapshots, presets, ingestions, flightpaths, jobs, views):
         app.include_router(module.router, prefix=API)
     app.include_router(live.router)
 

@@ -9,8 +9,10 @@ ingestion in progress) are never datasets. Two layouts (server/ingest/FORMAT.md)
 - the brick store (`"format": "rendasunder-store/1"`, written by rendasunder-ingest): no raw file;
   the histogram and value_max come from meta.json.
 
-Each dataset also has a first view, by the one rule for it (`Dataset.is_ct`): a CT is shown with
-the bone preset and z up, anything else in grayscale with y up.
+Each dataset also has a first view. One with an anatomical orientation (meta.json's
+`orientation.axes`, FORMAT.md) is seen from the front, superior up, and orbits about its superior
+axis; otherwise by the one rule for it (`Dataset.is_ct`): a CT is shown with the bone preset and
+z up, anything else in grayscale with y up.
 """
 from __future__ import annotations
 
@@ -39,6 +41,9 @@ _HISTOGRAM_SAMPLES = 16 << 20
 MAX_DIM = 1 << 15
 MAX_VOXELS = 1 << 36
 MAX_CHUNK = 1024
+# An orientation code names, for +x, +y, +z in turn, one letter of each pair (FORMAT.md); the
+# second letter of a pair is the first's opposite.
+_AXIS_PAIRS = ("LR", "PA", "IS")
 
 
 def check_id(value: str, what: str) -> str:
@@ -58,6 +63,9 @@ class Dataset:
     modality: str = ""
     _histogram: list[int] | None = None
     stored_value_max: int | None = None  # a brick store's value_max
+    level0: Path | None = None  # a brick store's full-resolution chunk file
+    chunk: int = 0              # and its chunk edge, in voxels
+    axes: str | None = None     # the anatomical orientation code ("RAS", "LPS"...), if known
 
     @property
     def value_max(self) -> int:
@@ -72,9 +80,37 @@ class Dataset:
     def default_preset(self) -> str:
         return "bone" if self.is_ct else "grayscale"
 
+    def anatomical(self, letter: str) -> np.ndarray:
+        """The unit vector of the volume frame that points to the anatomical direction `letter`
+        (one of LRPAIS) by the orientation code."""
+        for pair in _AXIS_PAIRS:
+            if letter in pair:
+                axis = next(i for i, c in enumerate(self.axes) if c in pair)
+                v = np.zeros(3)
+                v[axis] = 1.0 if self.axes[axis] == letter else -1.0
+                return v
+        raise ValueError(f"{letter!r} is no anatomical direction")
+
+    def orbit(self, azimuth: float, elevation: float, distance: float, fov: float = 30.0) -> Camera:
+        """The core's orbit camera; with an orientation, the same angles in the anatomical frame:
+        azimuth about superior from anterior towards left, elevation towards superior."""
+        if not self.axes:
+            return cameras.orbit(self.box(), azimuth, elevation, distance, fov)
+        left, sup, ant = (self.anatomical(c) for c in "LSA")
+        az, el = math.radians(azimuth), math.radians(elevation)
+        direction = math.cos(el) * (math.sin(az) * left + math.cos(az) * ant) + math.sin(el) * sup
+        up = math.cos(el) * sup - math.sin(el) * (math.sin(az) * left + math.cos(az) * ant)
+        lo, hi = self.box()
+        centre = (lo + hi) / 2
+        eye = centre + direction * distance * 0.5 * np.linalg.norm(hi - lo)
+        return cameras.make(eye, centre, up, fov)
+
     def default_camera(self, orbit: Orbit) -> Camera:
-        """The core's orbit camera with y up; for a CT the same view with the y and z of the eye's
-        offset from the centre exchanged, and z up."""
+        """With an orientation, the anterior view, superior up. Otherwise the core's orbit camera
+        with y up; for a CT the same view with the y and z of the eye's offset from the centre
+        exchanged, and z up."""
+        if self.axes:
+            return self.orbit(0.0, 0.0, orbit.distance)
         c = cameras.orbit(self.box(), orbit.azimuth, orbit.elevation, orbit.distance)
         if not self.is_ct:
             return c.model_copy(update={"up": (0.0, 1.0, 0.0)})
@@ -108,7 +144,7 @@ class Dataset:
                 "box": {"lo": lo.tolist(), "hi": hi.tolist()},
                 "histogram": {"bins": HISTOGRAM_BINS, "range": [0, self.value_max + 1],
                               "counts": self.histogram()},
-                "default_preset": self.default_preset,
+                "default_preset": self.default_preset, "orientation": self.axes,
                 "default_camera": self.default_camera(orbit).model_dump(include={"eye", "center", "up", "fov"})}
 
 
@@ -139,16 +175,33 @@ def read_dataset(folder: Path) -> Dataset:
             all(isinstance(s, (int, float)) and s > 0 and math.isfinite(s) for s in spacing)):
         raise ValueError(f"{meta_path}: spacing must be 3 positive numbers")
     expected = dims[0] * dims[1] * dims[2] * bits // 8
+    axes = _axes(meta, meta_path)
     if store:
-        return _store_dataset(folder, meta, tuple(dims), tuple(float(s) for s in spacing), bits,
-                              expected)
+        ds = _store_dataset(folder, meta, tuple(dims), tuple(float(s) for s in spacing), bits,
+                            expected)
+        ds.axes = axes
+        return ds
     raw = folder / meta["raw_file"]
     size = raw.stat().st_size if raw.exists() else -1
     if size != expected:
         raise ValueError(f"{raw}: {size} bytes on disk, {expected} expected from dims and dtype"
                          if size >= 0 else f"{raw}: missing")
     return Dataset(folder.name, tuple(dims), tuple(float(s) for s in spacing), bits, raw, expected,
-                   str(meta.get("modality", "")))
+                   str(meta.get("modality", "")), axes=axes)
+
+
+def _axes(meta: dict, meta_path: Path) -> str | None:
+    """`orientation.axes` of either layout, or None where there is none (an orientation given as
+    prose, as ../shared/data's are, or the ingester's "unknown" frame)."""
+    orientation = meta.get("orientation")
+    code = orientation.get("axes") if isinstance(orientation, dict) else None
+    if code is None:
+        return None
+    if not (isinstance(code, str) and len(code) == 3 and
+            sorted(i for c in code for i, pair in enumerate(_AXIS_PAIRS) if c in pair) == [0, 1, 2]):
+        raise ValueError(f"{meta_path}: 'orientation.axes' must be 3 letters, one of each of L/R, "
+                         f"P/A, I/S (such as \"RAS\"), not {json.dumps(code)[:32]}")
+    return code
 
 
 def _is_int(value) -> bool:
@@ -180,7 +233,7 @@ def _store_dataset(folder: Path, meta: dict, dims, spacing, bits: int, nbytes: i
         raise ValueError(f"{level0}: {size} bytes on disk, {expected} expected from dims and chunk"
                          if size >= 0 else f"{level0}: missing")
     return Dataset(folder.name, dims, spacing, bits, None, nbytes, str(meta.get("modality", "")),
-                   counts, value_max)
+                   counts, value_max, level0, chunk)
 
 
 class Catalogue:

@@ -1,5 +1,6 @@
 """The gateway's own types for what it renders, whichever door a request comes through (REST,
-the WebSocket, an offline job): cameras, keyframes, clip planes, transfer functions and frames.
+the WebSocket, an offline job): cameras, keyframes, clip planes and boxes, transfer functions and
+frames.
 
 Coordinates are world units, as in the core and the CLI: voxel (i, j, k) sits at
 (i*sx, j*sy, k*sz). These types say what a thing is; the core's rules about which values make
@@ -42,6 +43,14 @@ class Clip(BaseModel):
 
     normal: Vec3
     offset: float = 0.0
+
+
+class ClipBox(BaseModel):
+    """A clip box: the world points p with min <= p <= max on every axis are kept."""
+    model_config = ConfigDict(frozen=True)
+
+    min: Vec3
+    max: Vec3
 
 
 @dataclass

@@ -39,7 +39,8 @@ SWEEP_S = 60.0  # at least this often, between jobs: retention and the disk reco
 
 
 def render_settings(s: Service, width: int, height: int, st: JobSettings) -> render.RenderSettings:
-    return s.settings(width, height, step=st.step, shading=st.shading, mode=st.mode, clip=st.clip)
+    return s.settings(width, height, step=st.step, shading=st.shading, mode=st.mode, clip=st.clip,
+                      clip_box=st.clip_box)
 
 
 def too_large(message: str) -> ApiError:

@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field, StrictFloat, StrictInt
 
-from .domain import Camera, Clip, Vec3
+from .domain import Camera, Clip, ClipBox, Vec3
 
 TransferFunctionField = str | dict[str, Any] | None  # a preset name or the CLI's JSON form
 
@@ -23,6 +23,7 @@ class SnapshotBody(BaseModel):
     shading: bool = False
     mode: Literal["composite", "mip"] = "composite"
     clip: Clip | None = None
+    clip_box: ClipBox | None = Field(None, description="keeps the world points inside; with clip, both cut")
     accumulate: int = Field(1, description="the mean of this many jittered frames: no sampling grain")
 
 
@@ -63,6 +64,7 @@ class JobSettings(BaseModel):
     shading: bool = False
     mode: Literal["composite", "mip"] = "composite"
     clip: Clip | None = None
+    clip_box: ClipBox | None = None
 
 
 class JobBody(BaseModel):

@@ -14,7 +14,7 @@ from .cluster import Cluster
 from .config import Config
 from .core_defaults import CoreDefaults
 from .datasets import Catalogue, Dataset
-from .domain import Camera, Clip, Frame, TransferFunction
+from .domain import Camera, Clip, ClipBox, Frame, TransferFunction
 from .errors import ApiError, invalid
 from .flightpaths import FlightPaths
 from .lru import LruDict
@@ -35,6 +35,16 @@ def check_clip(clip: Clip) -> Clip:
     return clip
 
 
+def check_clip_box(box: ClipBox) -> ClipBox:
+    """Finite corners with min <= max on every axis (the core refuses absurdly far corners)."""
+    if not all(finite_float(v) for v in [*box.min, *box.max]):
+        raise invalid("clip box corners must be finite numbers")
+    for axis, lo, hi in zip("xyz", box.min, box.max):
+        if lo > hi:
+            raise invalid(f"clip box min must not exceed max (axis {axis}: {lo:g} > {hi:g})")
+    return box
+
+
 class Service:
     def __init__(self, config: Config, cluster: Cluster | None = None):
         """`cluster`: the coordinator connection, made from the configuration when not given."""
@@ -49,6 +59,7 @@ class Service:
         self.ready = False           # the default dataset has rendered through the cluster
         self.ready_reason = "starting"
         self.sessions: set = set()   # live Session objects
+        self.shares: dict = {}       # watch token -> the shared session's Share (session/share.py)
         # Learnt per kind of frame (session/planner.py); clients choose the kinds (every viewport
         # is one), so only the most recently used are kept.
         self.rung_costs: LruDict[tuple, list[float]] = LruDict(RUNG_COST_KINDS)
@@ -127,7 +138,7 @@ class Service:
 
     def settings(self, width: int, height: int, *, step: float | None = None, shading=False,
                  mode: str = "composite", level: int = 0, clip: Clip | None = None,
-                 multiresolution=False) -> render.RenderSettings:
+                 clip_box: ClipBox | None = None, multiresolution=False) -> render.RenderSettings:
         width, height = self.check_size(width, height)
         s = render.RenderSettings(width=width, height=height, shading=bool(shading),
                                   resolution_level=level, multiresolution=bool(multiresolution))
@@ -143,6 +154,10 @@ class Service:
             check_clip(clip)
             s.clip.normal.x, s.clip.normal.y, s.clip.normal.z = clip.normal
             s.clip.offset = clip.offset
+        if clip_box is not None:
+            check_clip_box(clip_box)
+            s.clip_box.min.x, s.clip_box.min.y, s.clip_box.min.z = clip_box.min
+            s.clip_box.max.x, s.clip_box.max.y, s.clip_box.max.z = clip_box.max
         return s
 
     def preset(self, name: str, ds: Dataset) -> TransferFunction:

@@ -1,4 +1,5 @@
-"""Saved flight paths and offline render jobs, in SQLite (one file; survives restarts).
+"""Saved flight paths, offline render jobs and views (links' long states), in SQLite (one file;
+survives restarts).
 
 Flight paths are stored in world space: {"t": seconds, "camera": {eye, center, up, fov, ...}} per
 keyframe. The thesis' suites are built in, read-only, and listed beside the saved ones.
@@ -35,10 +36,19 @@ CREATE TABLE IF NOT EXISTS jobs (
   created REAL NOT NULL,
   finished REAL
 );
+CREATE TABLE IF NOT EXISTS views (
+  id TEXT PRIMARY KEY,
+  doc TEXT NOT NULL,
+  used REAL NOT NULL
+);
+CREATE INDEX IF NOT EXISTS views_used ON views (used);
 """
 
 MAX_NAME = 200
 MAX_PATHS = 1000  # saved flight paths
+# Views (views.py): anyone with a link may save one, so the oldest-used give way to new ones
+# rather than the store refusing links once full: at most 10,000 of at most 128 KiB each.
+MAX_VIEWS = 10_000
 _UNFINISHED = "('queued', 'running')"  # the statuses of a job that the runner still has to do
 
 
@@ -113,6 +123,25 @@ class Store:
         if with_keyframes:
             out["keyframes"] = keyframes
         return out
+
+    # -- views -----------------------------------------------------------------------------------
+
+    def put_view(self, vid: str, doc: str, limit: int = MAX_VIEWS) -> None:
+        """Keeps a view (the same id is the same document), then lets the least recently used
+        go beyond `limit`."""
+        now = time.time()
+        with self._lock:
+            self._db.execute("INSERT INTO views VALUES (?, ?, ?) ON CONFLICT (id) DO UPDATE "
+                             "SET used = excluded.used", (vid, doc, now))
+            self._db.execute("DELETE FROM views WHERE id IN (SELECT id FROM views ORDER BY used "
+                             "DESC LIMIT -1 OFFSET ?)", (limit,))
+
+    def get_view(self, vid: str) -> str:
+        rows = self._rows("SELECT doc FROM views WHERE id = ?", vid)
+        if not rows:
+            raise not_found(f"no view '{vid[:64]}' (a view not opened for long is let go)")
+        self._rows("UPDATE views SET used = ? WHERE id = ?", time.time(), vid)
+        return rows[0]["doc"]
 
     # -- jobs ------------------------------------------------------------------------------------
 

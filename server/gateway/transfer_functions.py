@@ -2,7 +2,9 @@
 there is one definition of each), the CLI's JSON form, and conversion to protobuf.
 
 JSON form, as the CLI reads it: {"opacity": [[value, alpha], ...], "color": [[value, r, g, b], ...],
-"unit_distance": D}.
+"unit_distance": D, "gradient_opacity": [[magnitude, factor], ...]}, the last two optional:
+gradient opacity multiplies each sample's opacity by a factor of its gradient's magnitude (value per
+world unit of length).
 """
 from __future__ import annotations
 
@@ -21,9 +23,9 @@ def validate_json(doc, max_points: int) -> dict:
     per curve (CoreDefaults.transfer_function_points); raises an ApiError."""
     if not isinstance(doc, dict):
         raise invalid("transfer function must be a JSON object with \"opacity\" and \"color\"")
-    def rows(key, n, what):
-        value = doc.get(key)
-        if not isinstance(value, list) or not value:
+    def rows(key, n, what, optional=False):
+        value = doc.get(key, [] if optional else None)
+        if not isinstance(value, list) or not (value or optional):
             raise invalid(f"transfer function needs \"{key}\": [{what}, ...]")
         if len(value) > max_points:
             raise invalid(f"transfer function has more than {max_points} {key} points")
@@ -38,9 +40,14 @@ def validate_json(doc, max_points: int) -> dict:
                 raise invalid(f"transfer function {key} components must be within [0, 1]")
             out.append([float(x) for x in row])
         if any(b[0] < a[0] for a, b in zip(out, out[1:])):
-            raise invalid("transfer function points must be sorted by value")
+            raise invalid(f"transfer function {key} points must be sorted by {what.split(',')[0]}")
         return out
     result = {"opacity": rows("opacity", 2, "value, alpha"), "color": rows("color", 4, "value, r, g, b")}
+    gradient = rows("gradient_opacity", 2, "magnitude, factor", optional=True)
+    if any(m < 0 for m, _ in gradient):
+        raise invalid("gradient_opacity magnitudes must not be negative")
+    if gradient:
+        result["gradient_opacity"] = gradient
     unit = doc.get("unit_distance", 0)
     if not isinstance(unit, (int, float)) or isinstance(unit, bool) or not finite_float(unit):
         raise invalid("unit_distance must be a finite number")
@@ -55,6 +62,8 @@ def to_proto(doc: dict) -> render.TransferFunction:
         p.opacity.add(value=v, alpha=a)
     for v, r, g, b in doc["color"]:
         p.color.add(value=v, r=r, g=g, b=b)
+    for m, f in doc.get("gradient_opacity", []):
+        p.gradient_opacity.add(magnitude=m, factor=f)
     return p
 
 
@@ -63,6 +72,8 @@ def from_proto(p: render.TransferFunction) -> dict:
            "color": [[c.value, c.r, c.g, c.b] for c in p.color]}
     if p.unit_distance > 0:
         doc["unit_distance"] = p.unit_distance
+    if p.gradient_opacity:
+        doc["gradient_opacity"] = [[g.magnitude, g.factor] for g in p.gradient_opacity]
     return doc
 
 

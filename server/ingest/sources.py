@@ -56,6 +56,29 @@ class Volume:
     def name(self) -> str:
         return self.files[0] if len(self.files) == 1 else f"{Path(self.files[0]).parent}/"
 
+    @property
+    def axes(self) -> str | None:
+        """The anatomical direction each voxel axis +x, +y, +z points to, as three letters of
+        R/L, A/P, S/I ("LPS": +x to the patient's left...); None when the frame is unknown."""
+        return axes_code(self.frame, self.direction)
+
+
+def axes_code(frame: str, direction) -> str | None:
+    """nibabel's aff2axcodes of the direction columns in RAS (an LPS frame's x and y negated);
+    the nearest anatomical axis where the columns are oblique."""
+    import nibabel as nib
+
+    if frame not in ("RAS", "LPS"):
+        return None
+    affine = np.eye(4)
+    affine[:3, :3] = np.asarray(direction, float)
+    if frame == "LPS":
+        affine[:2] *= -1
+    if not np.isfinite(affine).all() or abs(np.linalg.det(affine[:3, :3])) < 1e-6:
+        return None
+    codes = nib.aff2axcodes(affine)
+    return None if None in codes else "".join(codes)
+
 
 def _check_dtype(dt: np.dtype, where: str) -> np.dtype:
     if dt.fields is not None or dt.shape:
@@ -217,6 +240,9 @@ def open_nifti(path: Path) -> Volume:
     spacing = _check_spacing(img.header.get_zooms()[:3], where)
     affine = img.affine
     _, direction = _frame(affine[:3, :3])
+    # With neither a qform nor an sform code, nibabel's affine is a guess from the zooms (Analyze's
+    # radiological default), no orientation the file states.
+    coded = int(img.header["qform_code"]) > 0 or int(img.header["sform_code"]) > 0
     proxy = img.dataobj
     slope, inter = (float(v) for v in (getattr(proxy, "slope", 1.0), getattr(proxy, "inter", 0.0)))
     scaling = {} if (slope, inter) == (1.0, 0.0) else {
@@ -230,8 +256,8 @@ def open_nifti(path: Path) -> Volume:
             raise InputError(f"{where}: cannot read slices {z0}..{z1 - 1} ({e})")
         return block.transpose(2, 1, 0)
 
-    return Volume("nifti", [where], dims, dt.name, spacing, read, "RAS", direction,
-                  tuple(float(v) for v in affine[:3, 3]), scaling=scaling)
+    return Volume("nifti", [where], dims, dt.name, spacing, read, "RAS" if coded else "unknown",
+                  direction, tuple(float(v) for v in affine[:3, 3]), scaling=scaling)
 
 
 # -- DICOM ----------------------------------------------------------------------------------------

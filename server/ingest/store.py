@@ -221,7 +221,7 @@ def write_store(volume: Volume, rescale: Rescale, folder: Path, name: str,
         "value_max": value_max,
         "histogram": {"bins": HISTOGRAM_BINS, "range": [0, value_max + 1], "counts": bins},
         "rescale": rescale.record(volume),
-        "orientation": {"frame": volume.frame, "direction": volume.direction,
+        "orientation": {"frame": volume.frame, "axes": volume.axes, "direction": volume.direction,
                         "origin_mm": list(volume.origin)},
         "source": {"format": volume.format, "files": volume.files},
     }

@@ -29,6 +29,18 @@ def run_or_skip(what, *cmds):
             pytest.skip(f"cannot set up {what}: {' '.join(cmd)}: {r.stderr.strip()}")
 
 
+def stop(procs):
+    """SIGTERM to each of `procs` still running, then each is waited for (killed after 10 s)."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
 @pytest.fixture
 def namespace():
     if os.geteuid() != 0 or not shutil.which("ip"):
@@ -83,13 +95,7 @@ def test_a_worker_on_another_host_renders(namespace, tmp_path):
         assert '"workers":[' in r.stdout and r.stdout.count('"worker":') == 2
         assert max_difference(out, local(tmp_path / "local.ppm", *args)) <= 1
     finally:
-        for p in procs:
-            p.send_signal(signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop(procs)
         log.close()
 
 
@@ -188,9 +194,5 @@ def test_gateway_coordinator_and_workers_on_four_hosts(hosts, tmp_path):
     finally:
         if gw:
             gw.stop()
-        for p in [*procs, *workers.values()]:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in [*procs, *workers.values()]:
-            p.wait(timeout=10)
+        stop([*procs, *workers.values()])
         log.close()

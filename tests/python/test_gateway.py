@@ -309,6 +309,27 @@ def test_a_message_flood_is_coalesced_then_closed(gw):
     assert gw.get("/healthz").status_code == 200
 
 
+def test_a_still_scene_is_refined_then_accumulated_and_a_change_drops_what_is_stale(gw):
+    # The full frame, then the mean of jittered frames (issue 18); a camera sent while that mean
+    # is rendered makes it stale, and it never reaches the client.
+    live = Live(gw.ws_url)
+    try:
+        live.hello(width=320, height=240)
+        live.send(camera=spb.CameraUpdate(camera=camera((40, 60, 300), CT_CENTRE, (0, 1, 0)), sequence=5))
+        full = live.until("frame", timeout=20, accept=lambda f: f.camera_sequence == 5 and f.refined)
+        mean = live.until("frame", timeout=20, accept=lambda f: f.camera_sequence == 5)
+        assert mean.refined and mean.image != full.image
+        live.send(camera=spb.CameraUpdate(camera=camera((300, 60, 40), CT_CENTRE, (0, 1, 0)), sequence=6))
+        full = live.until("frame", timeout=20, accept=lambda f: f.camera_sequence == 6 and f.refined)
+        live.send(camera=spb.CameraUpdate(camera=camera((40, 300, 60), CT_CENTRE, (0, 1, 0)), sequence=7))
+        seen = []
+        while not seen or seen[-1].camera_sequence != 7 or not seen[-1].refined:
+            seen.append(live.until("frame", timeout=20))
+        assert all(f.camera_sequence == 7 for f in seen), [(f.camera_sequence, f.refined) for f in seen]
+    finally:
+        live.close()
+
+
 def test_a_burst_drops_extra_messages_but_not_the_last_camera(gw):
     live = Live(gw.ws_url)
     try:

@@ -24,7 +24,7 @@ from gateway.protocol import render, session as spb  # noqa: E402
 from gateway.service import Service  # noqa: E402
 from gateway.session.flood import FloodGuard  # noqa: E402
 from gateway.session.ladder import CHEAPEST, RUNGS, RungCosts  # noqa: E402
-from gateway.session.planner import MOVING_QUALITY, REFINING_QUALITY, Planner  # noqa: E402
+from gateway.session.planner import MOVING_QUALITY, REFINING_QUALITY, STILL_ACCUMULATE, Planner  # noqa: E402
 from gateway.session.playback import control  # noqa: E402
 from gateway.session.scene import Scene  # noqa: E402
 
@@ -73,11 +73,17 @@ def planner(moving_sessions=1):
     return Planner(service, scene), scene
 
 
-def test_a_still_scene_gets_one_final_frame():
+def test_a_still_scene_gets_its_full_frame_then_the_mean_of_jittered_ones():
     p, scene = planner()
     order = p.next(in_flight=0, playback=None)
-    assert (order.rung, order.final, order.quality) == (0, True, 90)
+    assert (order.rung, order.final, order.quality, order.accumulate) == (0, True, 90, 1)
     assert order.version == scene.version and order.camera == scene.camera
+    assert p.next(in_flight=1, playback=None) is None  # the accumulation waits for it
+    mean = p.next(in_flight=0, playback=None)
+    assert (mean.rung, mean.final, mean.accumulate) == (0, True, STILL_ACCUMULATE)
+    # An accumulated frame costs several of its rung: it teaches the ladder nothing.
+    p.learn(mean, Frame(b"", render.IMAGE_FORMAT_JPEG, 320, 240, render.FrameStats(ms=400.0), 400.0), 401.0)
+    assert p.service.rung_costs[scene.kind()].measured() == []
     assert p.next(in_flight=0, playback=None) is None  # asked for once
     scene.lossless = True
     scene.changed()
@@ -92,13 +98,42 @@ def test_moving_frames_come_from_the_ladder_then_refine_in_steps():
     assert p.next(in_flight=1, playback=None) is None  # this version is already asked for
     p.learn(first, Frame(b"", render.IMAGE_FORMAT_JPEG, 80, 60, render.FrameStats(ms=5.0), 6.0), 7.0)
     assert p.service.rung_costs[scene.kind()].measured() == [5.0]
+    p.costs().learn(0, 400.0, 0, time.perf_counter())  # the full frame takes long
     scene.moving = False
     assert p.next(in_flight=1, playback=None) is None  # refining waits for what is out
     step = p.next(in_flight=0, playback=None)
     assert (step.rung, step.final, step.quality) == (CHEAPEST // 2, False, REFINING_QUALITY)
     final = p.next(in_flight=0, playback=None)
-    assert (final.rung, final.final, final.quality) == (0, True, 90)
+    assert (final.rung, final.final, final.quality, final.accumulate) == (0, True, 90, 1)
+    assert p.next(in_flight=0, playback=None).accumulate == STILL_ACCUMULATE
     assert p.next(in_flight=0, playback=None) is None
+
+
+def test_coarse_steps_are_jittered_anew_each_frame_and_full_steps_not(tmp_path):
+    # Before: a step-2 rung drew the same rings of its samples on every moving frame.
+    service = Service(config(tmp_path), FakeCluster())
+    scene = Scene(service, "s", on_change=lambda: None)
+    scene.dataset, scene.width, scene.height = service.datasets.get("ct"), 320, 240
+    planner = Planner(service, scene)
+    coarse = next(i for i, r in enumerate(RUNGS) if r.step == 2.0)
+    jitters = set()
+    for version in range(3):
+        order = SimpleNamespace(rung=coarse, final=False, version=version)
+        jitters.add(planner.settings(order).jitter)
+    assert 0 not in jitters and len(jitters) == 3
+    assert planner.settings(SimpleNamespace(rung=0, final=True, version=0)).jitter == 0
+    service.store.close()
+
+
+def test_a_stop_goes_straight_to_the_full_frame_when_it_comes_soon():
+    # Before: always a rung between, which delayed the full frame by that rung's time.
+    p, scene = planner()
+    p.costs().learn(0, 120.0, 0, time.perf_counter())
+    scene.set_camera(make((0, 0, 12), (0, 0, 0), (0, 1, 0)), moving=True)
+    assert p.next(in_flight=0, playback=None).rung >= 2  # a rung between would be rung // 2
+    scene.moving = False
+    full = p.next(in_flight=0, playback=None)
+    assert (full.rung, full.final, full.accumulate) == (0, True, 1)
 
 
 def test_the_frame_budget_is_shared_by_the_moving_sessions():

@@ -142,7 +142,7 @@ def test_raw_uint8_is_kept_as_is(tmp_path):
     check_store(tmp_path / "v", v)
     assert meta["dtype"] == "uint8" and meta["spacing_mm"] == [0.5, 0.7, 2.5]
     assert meta["rescale"]["method"] == "none" and meta["rescale"]["source_dtype"] == "uint8"
-    assert meta["orientation"] == {"frame": "unknown", "direction": np.eye(3).tolist(),
+    assert meta["orientation"] == {"frame": "unknown", "axes": None, "direction": np.eye(3).tolist(),
                                    "origin_mm": [0, 0, 0]}
     assert meta["source"] == {"format": "raw", "files": [str(tmp_path / "v.raw")]}
     assert [lv["dims"] for lv in meta["levels"]] == [[70, 45, 40], [36, 23, 21], [19, 12, 11]]

@@ -8,7 +8,7 @@ from fastapi.responses import Response
 
 from .. import cameras
 from ..deps import ServiceDep
-from ..domain import Camera, Clip
+from ..domain import Camera, Clip, ClipBox
 from ..errors import invalid
 from ..models import SnapshotBody, TransferFunctionField
 from ..service import Service
@@ -22,7 +22,8 @@ IMAGE_RESPONSES = {200: {"content": {t: {} for t in IMAGE_TYPES.values()}}}
 async def snapshot(service: Service, dataset_id: str, camera: Camera, tf: TransferFunctionField,
                    width: int | None, height: int | None, fmt: str, quality: int,
                    step: float | None = None, shading: bool = False, mode: str = "composite",
-                   clip: Clip | None = None, accumulate: int = 1) -> Response:
+                   clip: Clip | None = None, accumulate: int = 1,
+                   clip_box: ClipBox | None = None) -> Response:
     ds = service.datasets.get(dataset_id)
     camera = cameras.validate(camera)
     if fmt not in IMAGE_TYPES:
@@ -30,7 +31,8 @@ async def snapshot(service: Service, dataset_id: str, camera: Camera, tf: Transf
     service.check_quality(quality)
     service.check_accumulate(accumulate)
     width, height = service.size(width, height)
-    settings = service.settings(width, height, step=step, shading=shading, mode=mode, clip=clip)
+    settings = service.settings(width, height, step=step, shading=shading, mode=mode, clip=clip,
+                                clip_box=clip_box)
     frame = await service.render(ds, camera, settings, service.transfer_function(tf, ds),
                                  png=fmt == "png", quality=quality, session="rest",
                                  accumulate=accumulate)
@@ -45,7 +47,8 @@ async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | No
                        format: str = "png", quality: int = 90, tf: str = "grayscale",
                        shading: bool = False, mode: str = "composite", step: float | None = None,
                        accumulate: int = 1):
-    """An orbit view: azimuth about +Y from +Z, elevation towards +Y, distance in half
+    """An orbit view: azimuth about +Y from +Z, elevation towards +Y (about superior from
+    anterior, towards superior, for a dataset with an orientation), distance in half
     diagonals of the volume (the CLI's --orbit); the core's first view and image size where
     not given. `accumulate` N: the mean of N jittered frames, without sampling grain."""
     o = service.core.orbit
@@ -57,7 +60,7 @@ async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | No
     if not distance > 0:
         raise invalid("distance must be positive")
     ds = service.datasets.get(dataset_id)
-    return await snapshot(service, ds.id, cameras.orbit(ds.box(), azimuth, elevation, distance, fov),
+    return await snapshot(service, ds.id, ds.orbit(azimuth, elevation, distance, fov),
                           tf, width, height, format, quality, step, shading, mode,
                           accumulate=accumulate)
 
@@ -67,4 +70,4 @@ async def snapshot_post(dataset_id: str, body: SnapshotBody, service: ServiceDep
     """A full camera (world units, the CLI's --eye/--center/--up/--fov) and transfer function."""
     return await snapshot(service, dataset_id, body.camera, body.tf, body.width, body.height,
                           body.format, body.quality, body.step, body.shading, body.mode, body.clip,
-                          body.accumulate)
+                          body.accumulate, body.clip_box)

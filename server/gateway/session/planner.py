@@ -1,7 +1,8 @@
 """What a live session asks the cluster for next. While the user moves, every frame comes from the
 ladder's best rung for the frame budget (ladder.py), and every frame's time teaches the ladder;
-once still, the session refines in steps to a full-resolution, high-quality frame; during
-frame-exact playback, every frame is that final frame. A scene version is asked for once per
+once still, the session refines in steps to a full-resolution, high-quality frame, then to the
+mean of a few jittered frames of it (OSPRay's accumulation: no sampling grain); during
+frame-exact playback, every frame is the full-resolution one. A scene version is asked for once per
 rung, so a stale camera is never queued."""
 from __future__ import annotations
 
@@ -20,7 +21,21 @@ from .scene import Scene
 # over the viewport (CT head at half size: lossless 44.1 dB, q90 39.1, q60 35.9), for 17 against
 # 30 KB a 960x540 frame at q90.
 MOVING_QUALITY = 85
-REFINING_QUALITY = 85  # the steps of a still scene before its final frame
+REFINING_QUALITY = 85  # the steps of a still scene before its full-resolution frame
+# The last step of a still scene: the mean of this many jittered full-resolution frames. The CT
+# head against step 1/8: one frame 45.3 dB, 4 frames 50.3 dB, 8 frames 51.4 dB (bench/RESULTS.md).
+STILL_ACCUMULATE = 4
+# A stop shows a rung between the moving frames and the full-resolution frame only when that
+# frame is predicted to take longer than this (issue 18: the refined frame within 250 ms of a
+# stop); otherwise the step between would only delay it.
+STILL_WITHIN_MS = 250.0
+
+
+@dataclass(frozen=True)
+class Step:
+    """One frame of a still scene's refinement: a rung, and how many jittered frames it averages."""
+    rung: int
+    accumulate: int = 1
 
 
 @dataclass(frozen=True)
@@ -29,12 +44,13 @@ class FrameOrder:
     version: int
     rung: int
     quality: int      # 0: PNG
-    final: bool       # the full-resolution, high-quality frame of a still scene
+    final: bool       # a full-resolution, high-quality frame of a still scene
     camera: Camera
     camera_sequence: int
     client_time_ms: float
     playback: spb.PlaybackState | None
     costs: RungCosts  # of this kind of frame, which its time teaches
+    accumulate: int = 1  # the mean of this many jittered frames
 
     def message(self, frame: Frame, sequence: int) -> spb.Frame:
         """The Frame message for the client, from what the cluster rendered."""
@@ -55,8 +71,8 @@ class Planner:
         self.service, self.scene = service, scene
         self.ladder = Ladder()
         self.requested = (-1, -1)    # (version, rung) last asked for
-        self.refine: list[int] = []  # rungs still to render for a still scene, final last
-        self.finalised = -1          # version whose final frame was asked for
+        self.refine: list[Step] = []  # still to render for a still scene, the accumulation last
+        self.finalised = -1           # version whose last step was asked for
         self.rung = 0                # the last moving frame's
         self.unavailable = False     # the cluster is down: nothing is asked until a retry
 
@@ -88,23 +104,35 @@ class Planner:
             self.rung = self.choose_rung()
             self.refine = []
             return self._order(self.rung, MOVING_QUALITY, False, playback)
-        # Still: refine in steps once nothing else is out, ending with the final frame.
+        # Still: refine in steps once nothing else is out: a rung between, the full-resolution
+        # frame (what a stop waits for), then the accumulated one.
         if self.finalised == scene.version or in_flight:
             return None
         if self.requested[0] != scene.version or not self.refine:
-            start = self.rung if self.requested[0] == scene.version else 0
-            self.refine = ([start // 2] if start >= 2 else []) + [0]
-        rung = self.refine.pop(0)
-        final = not self.refine
-        if final:
+            self.refine = self.refinement(self.rung if self.requested[0] == scene.version else 0)
+        step = self.refine.pop(0)
+        if not self.refine:
             self.finalised = scene.version
-        return self._order(rung, scene.final_quality if final else REFINING_QUALITY, final, playback)
+        final = step.rung == 0
+        return self._order(step.rung, scene.final_quality if final else REFINING_QUALITY, final, playback,
+                           step.accumulate)
 
-    def _order(self, rung: int, quality: int, final: bool, playback: Playback | None) -> FrameOrder:
+    def refinement(self, start: int) -> list[Step]:
+        """The frames of a still scene after a moving frame at rung `start`."""
+        steps = [Step(0)]
+        if start >= 2 and self.costs().predicted(time.perf_counter())[0] > STILL_WITHIN_MS:
+            steps.insert(0, Step(start // 2))
+        if STILL_ACCUMULATE > 1:
+            steps.append(Step(0, STILL_ACCUMULATE))
+        return steps
+
+    def _order(self, rung: int, quality: int, final: bool, playback: Playback | None,
+               accumulate: int = 1) -> FrameOrder:
         s = self.scene
         self.requested = (s.version, rung)
         return FrameOrder(s.version, rung, quality, final, s.camera, s.camera_sequence,
-                          s.client_time_ms, playback.state() if playback else None, self.costs())
+                          s.client_time_ms, playback.state() if playback else None, self.costs(),
+                          accumulate)
 
     def settings(self, order: FrameOrder) -> render.RenderSettings:
         """What the cluster renders for `order`: the scene at its rung."""
@@ -115,13 +143,18 @@ class Planner:
         settings = s.render_settings(w, h, rung.level, multiresolution=not order.final)
         if rung.step != 1:
             settings.step = min(self.service.core.step[1], (s.step or self.service.core.default_step) * rung.step)
+            # A coarse step draws rings of its samples on surfaces; jittered, a new pattern of
+            # fine noise each frame instead, which motion hides.
+            settings.jitter = 1 + order.version % 64
         return settings
 
     @staticmethod
     def learn(order: FrameOrder, frame: Frame, round_trip_ms: float) -> None:
         """`frame` came back for `order`, `round_trip_ms` after it was asked for. The cluster's
         own time on it is the rung's cost (queueing behind other frames is not); the rest of the
-        round trip is overhead."""
+        round trip is overhead. An accumulated frame costs several of its rung and teaches nothing."""
+        if order.accumulate > 1:
+            return
         ms = frame.stats.ms or frame.render_ms
         order.costs.learn(order.rung, ms, round_trip_ms - ms, time.perf_counter())
 

@@ -8,10 +8,10 @@ import time
 from collections.abc import Callable
 
 from ..datasets import Dataset
-from ..domain import Camera, Clip, TransferFunction
+from ..domain import Camera, Clip, ClipBox, TransferFunction
 from ..errors import invalid
 from ..protocol import render, session as spb
-from ..service import Service, check_clip
+from ..service import Service, check_clip, check_clip_box
 from ..transfer_functions import from_proto as tf_json, to_proto as tf_proto, validate_json
 
 
@@ -33,6 +33,7 @@ class Scene:
         self.still_quality = 90
         self.lossless = False
         self.clip: Clip | None = None
+        self.clip_box: ClipBox | None = None
         self.version = 0  # bumped by every change of what the picture shows
 
     def changed(self) -> None:
@@ -90,6 +91,10 @@ class Scene:
             n = s.clip.normal
             clip = check_clip(Clip(normal=(n.x, n.y, n.z), offset=s.clip.offset))
             self.clip = clip if any(clip.normal) else None  # a zero normal: no clip plane
+        if s.HasField("clip_box"):
+            lo, hi = s.clip_box.min, s.clip_box.max
+            box = check_clip_box(ClipBox(min=(lo.x, lo.y, lo.z), max=(hi.x, hi.y, hi.z)))
+            self.clip_box = box if any(box.min) or any(box.max) else None  # all zero: none
         self.changed()
 
     @property
@@ -106,4 +111,5 @@ class Scene:
                         multiresolution: bool) -> render.RenderSettings:
         return self.service.settings(width, height, step=self.step, shading=self.shading,
                                      mode=self.mode, level=level, clip=self.clip,
+                                     clip_box=self.clip_box,
                                      multiresolution=multiresolution)

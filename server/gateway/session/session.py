@@ -5,6 +5,9 @@ playback, noticing that the user stopped moving), and rendering. Rendering is la
 session keeps one current scene (scene.py) and asks the cluster for it whenever fewer than
 `in_flight_per_session` frames are out (planner.py), so a stale camera is never queued and a slow
 client simply gets fewer frames.
+
+A connection whose first message is Watch instead of Hello watches another session (share.py):
+it renders nothing, and is sent the frames of the session it watches.
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from .flood import FloodGuard
 from .planner import FrameOrder, Planner
 from .playback import Playback, control
 from .scene import Scene
+from .share import Share, Watcher, share_control, watch
 
 log = logging.getLogger("rendasunder.gateway")
 
@@ -45,8 +49,12 @@ class Session:
         self.sent_version = -1
         self.frame_sequence = 0
         self.sent_times: list[float] = []  # time.monotonic() of the frames sent in the last 2 s
+        self.share: Share | None = None      # this session, shared with watchers
+        self.watcher: Watcher | None = None  # this connection watches another session
+        self.last_frame = b""  # the last frame sent, serialised: a new watcher's first picture
         self._send_lock = anyio.Lock()
         self._closing = False
+        self._ticking = False
 
     @property
     def moving(self) -> bool:
@@ -61,10 +69,14 @@ class Session:
             async with anyio.create_task_group() as tg:
                 self._tg = tg
                 tg.start_soon(self._render_loop)
-                tg.start_soon(self._tick_loop)
                 await self._receive_loop()
                 tg.cancel_scope.cancel()
         finally:
+            with anyio.CancelScope(shield=True), anyio.move_on_after(2):
+                if self.share:
+                    self.share.end("the shared session has ended")
+                if self.watcher:
+                    await self.watcher.share.leave(self.watcher)
             self.service.sessions.discard(self)
             self.service.metrics.sessions.dec()
             try:
@@ -114,11 +126,7 @@ class Session:
     async def _close_flooded(self) -> None:
         reason = self.flood.reason()
         await self.error(ApiError(render.ERROR_CODE_RATE_LIMITED, reason))
-        self._closing = True
-        try:
-            await self.ws.close(code=1008, reason=reason)
-        except Exception:
-            pass
+        await self.close(1008, reason)
 
     async def _tick_loop(self) -> None:
         scene = self.scene
@@ -180,7 +188,7 @@ class Session:
             settings = self.planner.settings(order)
             frame = await self.service.render(scene.dataset, order.camera, settings, scene.tf,
                                               png=order.quality == 0, quality=order.quality,
-                                              session=self.id, kind="live")
+                                              session=self.id, kind="live", accumulate=order.accumulate)
         except ApiError as e:
             if e.code in UNAVAILABLE:
                 if not self.planner.unavailable:
@@ -195,11 +203,16 @@ class Session:
         self.planner.learn(order, frame, (t1 - t0) * 1e3)
         if order.version < self.sent_version:
             return  # a newer picture is already on screen
+        if order.final and order.version < scene.version and order.playback is None:
+            return  # a still frame of a scene that has changed since: its frames are coming
         self.sent_version = order.version
         self.frame_sequence += 1
         out = order.message(frame, self.frame_sequence)
         out.gateway_ms = (t1 - t0) * 1e3 - frame.render_ms + (time.perf_counter() - t1) * 1e3
-        await self.send(spb.ServerMessage(frame=out))
+        self.last_frame = spb.ServerMessage(frame=out).SerializeToString()  # once, for all
+        if self.share:
+            self.share.broadcast(self.last_frame)
+        await self.send_bytes(self.last_frame)
         self.service.metrics.overhead.observe(out.gateway_ms / 1e3)
         self.service.last_live_frame = time.time()
         now = time.monotonic()
@@ -226,12 +239,21 @@ class Session:
             await self.send(spb.ServerMessage(pong=spb.Pong(client_time_ms=m.ping.client_time_ms,
                                                             server_time_ms=time.time() * 1e3)))
             return
+        if self.watcher:
+            await self.watcher.handle(m)
+            return
+        if kind == "watch":
+            self.watcher = await watch(self, m.watch.token)
+            self._tg.start_soon(self.watcher.send_loop)
+            return
         if kind == "hello":
             await self.hello(m.hello)
             return
         if self.scene.dataset is None:
             raise invalid(f"send hello first (got {kind})")
-        if kind == "camera":
+        if kind == "share":
+            await share_control(self, m.share)
+        elif kind == "camera":
             camera = cameras.validate(cameras.from_proto(m.camera.camera))
             if self.playback and self.playback.playing:
                 self.playback.pause()
@@ -254,14 +276,24 @@ class Session:
         camera = (cameras.validate(cameras.from_proto(h.camera)) if h.HasField("camera")
                   else ds.default_camera(self.service.core.orbit))
         self.scene.start(ds, width, height)
+        if not self._ticking:  # only a driver flies and plays: a watcher never ticks
+            self._ticking = True
+            self._tg.start_soon(self._tick_loop)
+        await self.send(spb.ServerMessage(session_info=self.info(camera)))
+        self.scene.set_camera(camera, moving=False)
+        if self.share:
+            self.share.restarted()
+
+    def info(self, camera: cameras.Camera, watching=False) -> spb.SessionInfo:
+        ds = self.scene.dataset
         info = spb.SessionInfo(session=self.id, presets=self.service.presets.names,
                                max_width=self.config.max_width, max_height=self.config.max_height,
-                               target_fps=self.scene.target_fps, camera=cameras.to_proto(camera))
+                               target_fps=self.scene.target_fps, camera=cameras.to_proto(camera),
+                               watching=watching)
         info.dataset.id, info.dataset.bits, info.dataset.bytes = ds.id, ds.bits, ds.bytes
         info.dataset.dims.extend(ds.dims)
         info.dataset.spacing.extend(ds.spacing)
-        await self.send(spb.ServerMessage(session_info=info))
-        self.scene.set_camera(camera, moving=False)
+        return info
 
     async def flight_path(self, c: spb.FlightPathControl) -> None:
         def path(pid: str) -> cameras.FlightPath:
@@ -279,12 +311,21 @@ class Session:
     # -- sending ------------------------------------------------------------------------------
 
     async def send(self, m: spb.ServerMessage) -> None:
-        data = m.SerializeToString()
+        await self.send_bytes(m.SerializeToString())
+
+    async def send_bytes(self, data: bytes) -> None:
         async with self._send_lock:
             try:
                 await self.ws.send_bytes(data)
             except Exception:
                 self._closing = True
+
+    async def close(self, code: int, reason: str) -> None:
+        self._closing = True
+        try:
+            await self.ws.close(code=code, reason=reason)
+        except Exception:
+            pass
 
     async def error(self, e: ApiError) -> None:
         self.service.metrics.errors.labels(render.ErrorCode.Name(e.code)).inc()
