@@ -96,3 +96,57 @@ export function valid(c: Cam): boolean {
   return length(f) > 0 && length(cross(f, c.up)) > 1e-6 * length(f) * length(c.up) &&
     c.fov > 0 && c.fov < 180;
 }
+
+// Anatomical orientation (server/ingest/FORMAT.md): a code such as "RAS" or "LPS" names where
+// +x, +y and +z of the volume point in the patient, one letter of R/L, A/P, S/I each. Without a
+// code the volume's own axes stand in, as the core's orbit has them: the front (azimuth 0) is +Z,
+// up is +Y, and azimuth 90 is +X.
+export type StandardView = "anterior" | "posterior" | "left" | "right" | "superior" | "inferior";
+export const STANDARD_VIEWS: StandardView[] = ["anterior", "posterior", "left", "right", "superior", "inferior"];
+const OPPOSITE: Record<string, string> = { R: "L", L: "R", A: "P", P: "A", S: "I", I: "S" };
+const UNORIENTED: Record<string, V3> = {
+  A: [0, 0, 1], P: [0, 0, -1], L: [1, 0, 0], R: [-1, 0, 0], S: [0, 1, 0], I: [0, -1, 0],
+};
+const LETTER: Record<StandardView, string> = {
+  anterior: "A", posterior: "P", left: "L", right: "R", superior: "S", inferior: "I",
+};
+
+// A code the gateway may send, checked: three letters, one of each pair.
+export function isOrientation(code: unknown): code is string {
+  if (typeof code !== "string" || code.length !== 3) return false;
+  const pairs = [...code].map((c) => ["LR", "PA", "IS"].findIndex((p) => p.includes(c)));
+  return [0, 1, 2].every((p) => pairs.includes(p));
+}
+
+// The unit vector of the volume frame towards the anatomical direction `letter` (one of LRAPSI).
+export function toward(code: string | null, letter: string): V3 {
+  if (!isOrientation(code)) return UNORIENTED[letter];
+  const v: V3 = [0, 0, 0];
+  for (let axis = 0; axis < 3; axis++) {
+    if (code[axis] === letter) v[axis] = 1;
+    if (code[axis] === OPPOSITE[letter]) v[axis] = -1;
+  }
+  return v;
+}
+
+// What the ends of the axes are called: +x, -x, +y, -y, +z, -z, as letters or as "+X", "−X"...
+export function axisLabels(code: string | null): string[] {
+  if (!isOrientation(code)) return ["+X", "−X", "+Y", "−Y", "+Z", "−Z"];
+  return [...code].flatMap((c) => [c, OPPOSITE[c]]);
+}
+
+// The name of the side a standard view looks from: its letter, or the volume axis standing in.
+export function viewLabel(code: string | null, view: StandardView): string {
+  if (isOrientation(code)) return LETTER[view];
+  const v = UNORIENTED[LETTER[view]], axis = v.findIndex((x) => x !== 0);
+  return `${v[axis] > 0 ? "+" : "−"}${"XYZ"[axis]}`;
+}
+
+// A standard view, as 3D Slicer's: from that side of the box centre at `distance`, looking at the
+// centre, superior up (anterior up for the superior and inferior views).
+export function standardView(box: Box, code: string | null, view: StandardView, distance: number, fov: number): Cam {
+  const side = toward(code, LETTER[view]);
+  const up = toward(code, view === "superior" || view === "inferior" ? "A" : "S");
+  const c = centre(box);
+  return { eye: add(c, scale(side, distance)), center: c, up, fov };
+}

@@ -1,14 +1,16 @@
 // The live session's WebSocket: binary protobuf both ways, reconnecting by itself (backoff up to
-// 2 s) once opened, and telling the page its state; on every (re)connect the page says hello again.
+// 2 s) once opened until stopped, and telling the page its state; on every (re)connect the page
+// says hello again.
 import { ClientBody, decodeServer, encodeClient } from "./codec";
 import type { ServerMessage } from "./gen/rendasunder/v1/session_pb";
 import { token } from "./api";
 
-export type State = "connecting" | "connected" | "reconnecting";
+export type State = "connecting" | "connected" | "reconnecting" | "closed";
 
 export class Connection {
   private ws: WebSocket | null = null;
   private delay = 100;
+  private stopped = false;
   state: State = "connecting";
 
   constructor(
@@ -42,10 +44,17 @@ export class Connection {
     };
     ws.onclose = () => {
       this.ws = null;
+      if (this.stopped) return this.setState("closed");
       this.setState("reconnecting");
       setTimeout(() => this.open(), this.delay);
       this.delay = Math.min(2000, this.delay * 2);
     };
+  }
+
+  // Closes for good: no reconnecting (a watch link whose session has ended).
+  stop(): void {
+    this.stopped = true;
+    this.ws?.close();
   }
 
   private setState(s: State): void {

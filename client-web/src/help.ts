@@ -1,5 +1,5 @@
 // The help overlay (`?`): the key bindings and the gamepad's mapping, made from the same tables
-// the input uses, and the mouse's gestures.
+// the input uses, and the gestures of the mouse and of touch.
 import { ACTION_HELP, Action, isMotion, KEY_BINDINGS, PressAction } from "./actions";
 import { byId, element } from "./dom";
 import { STANDARD_MAPPING } from "./gamepad";
@@ -12,6 +12,15 @@ const MOUSE: [string, string][] = [
   ["drag, right-drag, wheel", "orbit: rotate, pan, zoom"],
   ["click, then mouse", "fly: look around (pointer lock; Esc releases)"],
   ["double-click / right-click", "transfer function: add / remove a point"],
+  ["drag, on a curve's point or a clip box handle", "move the point / that face of the box"],
+  ["Alt-drag, up / down", "clip plane: nearer / farther"],
+];
+
+// Touch, on a phone or tablet: the orbit controls' gestures, and the same handles as the mouse's.
+const TOUCH: [string, string][] = [
+  ["one finger, drag", "orbit: rotate"],
+  ["two fingers, pinch / drag", "orbit: zoom / pan"],
+  ["a finger on a curve's point or a clip box handle, drag", "move the point / that face of the box"],
 ];
 
 // Rows of the help: what to press, and what it does.
@@ -25,6 +34,7 @@ export function helpRows(): [string, string][] {
     ...[...keys].map(([action, names]): [string, string] =>
       [names.join(" / "), isMotion(action) ? `fly: ${ACTION_HELP[action]}` : ACTION_HELP[action]]),
     ...MOUSE,
+    ...TOUCH,
     ...STANDARD_MAPPING.map((m): [string, string] => [`gamepad ${m.label}`, ACTION_HELP[m.action]]),
   ];
 }

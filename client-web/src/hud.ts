@@ -39,12 +39,18 @@ export function frameLines(f: Frame, decodeMs: number): FrameLines {
   };
 }
 
+const COMPACT_LINES = 2; // the rate, and the frame's size and level
+
 export const rateLine = (framesLastSecond: number, latencyMs: number): string =>
   `${framesLastSecond} fps · latency ${latencyMs.toFixed(0)} ms`;
+
+// Appended to the rate line while the session is shared live (panel-share.ts).
+export const watchingText = (watchers: number): string => (watchers > 0 ? ` · ${watchers} watching` : "");
 
 export class Hud {
   frames = 0;
   last: FrameFigures | null = null;
+  watchers = 0; // watching this session live
   private times: number[] = []; // of the frames in the last second
   private latency = 0; // camera sent to frame decoded, of the last frame that answered one
   private lines: FrameLines = { lines: [], workers: [] };
@@ -64,17 +70,19 @@ export class Hud {
 
   draw(now: number): void {
     this.times = this.times.filter((t) => now - t < 1000);
-    const rate = rateLine(this.times.length, this.latency);
+    const rate = rateLine(this.times.length, this.latency) + watchingText(this.watchers);
     if (rate === this.shownRate && !this.fresh) return;
     this.shownRate = rate;
     this.fresh = false;
+    // Past the first two lines is detail, which a compact HUD (a phone, a short window) leaves out.
     const workers = this.lines.workers.flatMap((w) => {
-      const bar = element("div", "", "bar");
+      const bar = element("div", "", "bar detail");
       bar.style.width = `${w.percent}%`;
       bar.style.background = w.colour;
-      return [element("div", w.text), bar];
+      return [element("div", w.text, "detail"), bar];
     });
-    this.el.replaceChildren(...[rate, ...this.lines.lines].map((t) => element("div", t)), ...workers);
+    const lines = [rate, ...this.lines.lines].map((t, i) => element("div", t, i < COMPACT_LINES ? "" : "detail"));
+    this.el.replaceChildren(...lines, ...workers);
   }
 }
 
@@ -104,14 +112,19 @@ export class Tint {
 // The connection indicator.
 export function showState(el: HTMLElement, s: State): void {
   el.dataset.state = s;
-  el.textContent = s === "connected" ? "connected" : s === "reconnecting" ? "reconnecting…" : "connecting…";
+  el.textContent = s === "connected" ? "connected" : s === "reconnecting" ? "reconnecting…" : s === "closed" ? "closed" : "connecting…";
 }
 
-// Messages, errors mostly, shown for six seconds over the view.
+// Messages, errors mostly, shown for six seconds at the top of the view, the newest first; a burst
+// keeps only the newest few, so toasts never pile down over the picture.
+export const MAX_TOASTS = 3;
+
 export function toaster(container: HTMLElement): (message: string) => void {
   return (message) => {
     const el = element("div", message);
-    container.appendChild(el);
+    el.title = message; // a long one is cut to two lines
+    container.prepend(el);
+    while (container.children.length > MAX_TOASTS) container.lastElementChild?.remove();
     setTimeout(() => el.remove(), 6000);
   };
 }

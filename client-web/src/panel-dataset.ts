@@ -1,8 +1,11 @@
-// The Dataset panel: the dataset chooser, and the view's switches (shading, bounding box, worker
-// tint). A dataset comes from the gateway with its first view and preset (default_camera,
-// default_preset); the session says hello for it once its view and transfer function are set.
+// The Dataset panel: the dataset chooser, the six standard views, and the view's switches
+// (shading, bounding box, worker tint). A dataset comes from the gateway with its first view and
+// preset (default_camera, default_preset) and its anatomical orientation, if it has one; the
+// session says hello for it once its view and transfer function are set.
 import * as api from "./api";
-import { volumeBox } from "./camera";
+import {
+  axisLabels, isOrientation, length, STANDARD_VIEWS, standardView, sub, viewLabel, volumeBox,
+} from "./camera";
 import { byId, option } from "./dom";
 import type { Frames } from "./frames";
 import type { Tint } from "./hud";
@@ -17,6 +20,22 @@ export interface DatasetParts {
   frames: Frames;
   tint: Tint;
   toast: (m: string) => void;
+}
+
+// The gateway's orientation code of a dataset ("RAS"...), or null: its own axes.
+export function orientation(d: api.DatasetInfo | null): string | null {
+  const code = (d as { orientation?: unknown } | null)?.orientation;
+  return isOrientation(code) ? code : null;
+}
+
+// The standard views' buttons and the gizmo's letters, for the dataset's orientation.
+export function showOrientation(code: string | null, viewer: Viewer): void {
+  for (const view of STANDARD_VIEWS) {
+    const button = byId<HTMLButtonElement>(`view-${view}`);
+    button.textContent = viewLabel(code, view);
+    button.title = code ? `${view} view` : `view from ${viewLabel(code, view)}`;
+  }
+  viewer.setAxisLabels(axisLabels(code));
 }
 
 // The dataset `id`, or the first one when the gateway has no `id`.
@@ -34,6 +53,7 @@ export async function chooseDataset(id: string, parts: DatasetParts): Promise<vo
   session.box = volumeBox(d.dims, d.spacing);
   viewer.setVolume(session.box);
   viewer.cam = d.default_camera;
+  showOrientation(orientation(d), viewer);
   session.hello();
 }
 
@@ -41,6 +61,14 @@ export function wireDatasetPanel(parts: DatasetParts): void {
   const { session, viewer, frames, tint, toast } = parts;
   byId("dataset").addEventListener("change", (e) =>
     chooseDataset((e.target as HTMLSelectElement).value, parts).catch((err) => toast(err.message)));
+  for (const view of STANDARD_VIEWS) {
+    byId(`view-${view}`).addEventListener("click", () => {
+      if (!session.box) return;
+      const c = viewer.cam; // the same distance and field of view, from that side
+      viewer.cam = standardView(session.box, orientation(session.dataset), view, length(sub(c.eye, c.center)), c.fov);
+      session.rested();
+    });
+  }
   byId("shading").addEventListener("change", () => session.sendSettings());
   byId("tint").addEventListener("change", () => frames.last && tint.draw(frames.last));
   byId("box").addEventListener("change", (e) => {

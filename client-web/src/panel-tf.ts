@@ -1,8 +1,11 @@
 // The Transfer function panel: the editor (tfeditor.ts), the colour map by preset placed by
-// window and level, and curves saved by name in the browser (localStorage).
+// window and level, curves saved by name in the browser (localStorage), and the gradient-opacity
+// curve (gradient-editor.ts), on or off.
 import type { DatasetInfo } from "./api";
 import type { TfJson } from "./codec";
-import { byId, option } from "./dom";
+import { byId, checked, option } from "./dom";
+import { fetchGradientHistogram, GradientEditor, gradientJson, type GradientJson } from "./gradient-editor";
+import { colourWindow, type Look } from "./slice-geometry";
 import type { TfEditor, TfState } from "./tfeditor";
 
 const SAVED = "rendasunder.transfer-functions";
@@ -10,16 +13,30 @@ const saved = (): Record<string, TfState> => JSON.parse(localStorage.getItem(SAV
 
 export class TfPanel {
   onChange = () => {};
+  readonly gradient = new GradientEditor(byId<HTMLCanvasElement>("gradient-tf"));
 
   constructor(private readonly editor: TfEditor, private readonly toast: (m: string) => void) {}
 
-  json(): TfJson {
-    return this.editor.json();
+  json(): TfJson & GradientJson {
+    return { ...this.editor.json(), ...gradientJson(this.gradient.state) };
+  }
+
+  // What the slice views colour by: the preset, over the values its colours span in the 3D view.
+  look(): Look {
+    return { preset: this.editor.state.preset, window: colourWindow(this.json().color) };
   }
 
   wire(): void {
     this.editor.wire();
     this.editor.onChange = () => this.onChange();
+    this.gradient.wire();
+    this.gradient.onChange = () => this.onChange();
+    byId("gradient").addEventListener("change", () => {
+      this.gradient.state.on = checked("gradient");
+      byId("gradient-tf").hidden = !this.gradient.state.on;
+      this.gradient.draw();
+      this.onChange();
+    });
     byId<HTMLSelectElement>("preset").addEventListener("change", (e) => {
       this.editor.state.preset = (e.target as HTMLSelectElement).value;
       this.changed();
@@ -49,6 +66,10 @@ export class TfPanel {
     this.editor.setData(d.histogram.counts, d.value_max, presets);
     this.editor.state = { opacity: presets[d.default_preset].opacity, preset: d.default_preset, window: 1, level: 0.5 };
     this.editor.draw();
+    fetchGradientHistogram(d.id).then((h) => {
+      this.gradient.setHistogram(h);
+      if (this.gradient.state.on) this.onChange(); // the new dataset's curve
+    }).catch((e) => this.toast(`no gradient histogram for ${d.id}: ${e.message}`));
   }
 
   private changed(): void {

@@ -8,6 +8,11 @@ import { Box, Cam, centre, length, sub, V3 } from "./camera";
 import { FramePlane } from "./frame-plane";
 
 const MAX_PIXEL_RATIO = 2;
+// OrbitControls zoom by pow(spread ratio, zoomSpeed) for a pinch. At 1 the distance goes as one
+// over the fingers' spread, so the picture at the target follows the fingers; the wheel and a
+// middle-button drag zoom faster.
+const ZOOM_SPEED = 1.5;
+const PINCH_ZOOM_SPEED = 1;
 
 export class Viewer {
   readonly renderer: THREE.WebGLRenderer;
@@ -22,11 +27,16 @@ export class Viewer {
   private readonly overlayCamera = new THREE.PerspectiveCamera(30, 1, 0.1, 1e6); // the frame's
   private readonly gizmoScene = new THREE.Scene();
   private readonly gizmoCamera = new THREE.PerspectiveCamera(40, 1, 0.1, 10);
+  private gizmoLabels = new THREE.Group(); // the letters at the axes' ends (setAxisLabels)
   private box: THREE.LineSegments | null = null;
   private readonly clipPlane = new THREE.Mesh(
     new THREE.PlaneGeometry(1, 1),
     new THREE.MeshBasicMaterial({ color: 0x7fb2ff, transparent: true, opacity: 0.12, side: THREE.DoubleSide, depthWrite: false }));
   showBox = true;
+  // Marks other parts draw over the frame in world units (the slices' crosshair: slice-marks.ts).
+  readonly marks = new THREE.Group();
+  // The clip box's edges and handles (clip-box.ts).
+  readonly clipBox = new THREE.Group();
   // Something on screen changed since the last draw: a frame, the size, an overlay toggle. The
   // user's camera alone does not redraw: the picture and its overlays move when its frame comes.
   dirty = true;
@@ -36,9 +46,18 @@ export class Viewer {
     this.renderer.autoClear = false;
     element.appendChild(this.renderer.domElement);
     this.controls = this.makeControls();
+    // Before the controls hear of it (capture, on the canvas's parent): the zoom speed of the
+    // gesture that starts.
+    element.addEventListener("pointerdown", (e) => {
+      this.controls.zoomSpeed = e.pointerType === "touch" ? PINCH_ZOOM_SPEED : ZOOM_SPEED;
+    }, { capture: true });
+    element.addEventListener("wheel", () => (this.controls.zoomSpeed = ZOOM_SPEED), { capture: true, passive: true });
     this.gizmoScene.add(new THREE.AxesHelper(1));
+    this.gizmoScene.add(this.gizmoLabels);
     this.clipPlane.visible = false;
     this.overlay.add(this.clipPlane);
+    this.overlay.add(this.marks);
+    this.overlay.add(this.clipBox);
     this.resize();
   }
 
@@ -46,7 +65,7 @@ export class Viewer {
   private makeControls(): OrbitControls {
     const c = new OrbitControls(this.camera, this.renderer.domElement);
     c.enableDamping = false;
-    c.zoomSpeed = 1.5;
+    c.zoomSpeed = ZOOM_SPEED;
     c.addEventListener("change", () => this.onChange());
     c.addEventListener("end", () => this.onEnd());
     return c;
@@ -107,6 +126,27 @@ export class Viewer {
     this.controls.enabled = on;
   }
 
+  // The gizmo's letters at +x, -x, +y, -y, +z, -z in turn (camera.ts's axisLabels): anatomical
+  // (R, L, A, P, S, I) or the volume's own axes; each in its axis's colour, the negative end dimmer.
+  setAxisLabels(labels: string[]): void {
+    for (const sprite of this.gizmoLabels.children as THREE.Sprite[]) {
+      sprite.material.map?.dispose();
+      sprite.material.dispose();
+    }
+    this.gizmoLabels.clear();
+    labels.forEach((text, i) => {
+      const axis = Math.floor(i / 2), negative = i % 2 === 1;
+      const sprite = new THREE.Sprite(new THREE.SpriteMaterial({
+        map: labelTexture(text, ["#ff5050", "#50ff50", "#5090ff"][axis]), depthTest: false, opacity: negative ? 0.6 : 1,
+      }));
+      sprite.position.setComponent(axis, negative ? -1.22 : 1.22);
+      sprite.scale.setScalar(0.7);
+      this.gizmoLabels.add(sprite);
+    });
+    this.element.dataset.axes = labels.join(" "); // for the page's tests
+    this.dirty = true;
+  }
+
   // The clip plane (keeps dot(normal, p) <= offset) drawn across the volume, or none.
   setClip(normal: V3 | null, offset: number, box: Box): void {
     this.clipPlane.visible = normal !== null;
@@ -140,14 +180,14 @@ export class Viewer {
     r.getDrawingBufferSize(this.drawingBuffer);
     this.frame.fit({ width: this.drawingBuffer.x, height: this.drawingBuffer.y });
     r.render(this.frame.scene, this.frame.camera);
-    if ((this.showBox && this.box) || this.clipPlane.visible) {
+    if ((this.showBox && this.box) || this.clipPlane.visible || this.marks.children.length || this.clipBox.children.length) {
       if (this.box) this.box.visible = this.showBox;
       r.render(this.overlay, this.overlayCamera);
     }
     // Orientation gizmo in the lower right corner, turning with the user's camera.
     const size = 90, w = this.element.clientWidth;
     const dir = new THREE.Vector3().subVectors(this.camera.position, this.controls.target).normalize();
-    this.gizmoCamera.position.copy(dir.multiplyScalar(3));
+    this.gizmoCamera.position.copy(dir.multiplyScalar(5)); // far enough for the letters too
     this.gizmoCamera.up.copy(this.camera.up);
     this.gizmoCamera.lookAt(0, 0, 0);
     r.setViewport(w - size - 8, 8, size, size);
@@ -158,4 +198,19 @@ export class Viewer {
     r.setScissorTest(false);
     r.setViewport(0, 0, w, this.element.clientHeight);
   }
+}
+
+// A letter or two on a transparent square, for a sprite.
+function labelTexture(text: string, color: string): THREE.CanvasTexture {
+  const canvas = document.createElement("canvas");
+  canvas.width = canvas.height = 64;
+  const g = canvas.getContext("2d");
+  if (g) {
+    g.font = `bold ${text.length > 1 ? 34 : 46}px sans-serif`;
+    g.textAlign = "center";
+    g.textBaseline = "middle";
+    g.fillStyle = color;
+    g.fillText(text, 32, 34);
+  }
+  return new THREE.CanvasTexture(canvas);
 }

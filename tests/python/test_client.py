@@ -53,7 +53,7 @@ def browser():
 
 
 class Page:
-    def __init__(self, ctx, gw, init_script=None):
+    def __init__(self, ctx, gw, init_script=None, first_frame_s=5):
         self.page = ctx.new_page()
         self.errors = []
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
@@ -61,7 +61,7 @@ class Page:
             self.page.add_init_script(init_script)
         self.t0 = time.time()
         self.page.goto(gw.url + "/")
-        self.wait_frames(1, timeout=5)  # the first frame within 5 s of page load
+        self.wait_frames(1, timeout=first_frame_s)  # the first frame within 5 s of page load, by default
         self.first_frame_s = time.time() - self.t0
 
     def frames(self) -> int:
@@ -119,16 +119,22 @@ def test_fly_keys_move_the_camera_into_the_volume(stack, browser):
     p.settle()
     p.page.keyboard.press("f")
     assert p.page.inner_text("#mode") == "fly"
+    hi = [255 * 0.9570312, 255 * 0.9570312, 107 * 1.5]
+    inside = lambda eye: all(0 <= e <= h for e, h in zip(eye, hi))
+    assert not inside(p.camera()["eye"])
+    # Held until the eye is inside (a loaded machine delivers the key's release late: a fixed
+    # time could fly through and out the far side).
     p.page.keyboard.down("Shift")
     p.page.keyboard.down("w")
-    time.sleep(1.4)
+    deadline = time.time() + 10
+    while not inside(p.camera()["eye"]) and time.time() < deadline:
+        time.sleep(0.05)
     p.page.keyboard.up("w")
     p.page.keyboard.up("Shift")
     p.settle()
     p.shot("03_flown_in")
     eye = p.camera()["eye"]
-    hi = [255 * 0.9570312, 255 * 0.9570312, 107 * 1.5]
-    assert all(0 <= e <= h for e, h in zip(eye, hi)), f"eye {eye} is not inside the volume"
+    assert inside(eye), f"eye {eye} is not inside the volume"
 
 
 def test_a_gamepad_moves_the_camera(stack, browser):
@@ -167,7 +173,9 @@ def test_a_transfer_function_edit_changes_the_picture(stack, browser):
     assert difference(before, after_preset) > 2
     # A point added to the opacity curve (double-click), near full opacity at 30% of the range.
     box = p.page.locator("#tf").bounding_box()
+    frames = p.frames()
     p.page.mouse.dblclick(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.1)
+    p.wait_frames(frames + 1)  # the last refined frame on screen is the old curve's until then
     p.settle()
     p.shot("05_transfer_function")
     assert difference(after_preset, p.thumbnail()) > 2

@@ -1,0 +1,184 @@
+// A view as a link carries it (Neuroglancer's URL state): the dataset, the camera, the transfer
+// function (a preset placed by window and level, and the opacity curve), shading, the render mode,
+// the clip plane and the layout. In the page's fragment it reads
+//   #dataset=ct&camera=EX,EY,EZ,CX,CY,CZ,UX,UY,UZ,FOV&tf=PRESET,WINDOW,LEVEL&opacity=V,A;V,A&...
+// and a long one is kept by the gateway (POST /api/v1/views) as #view=ID; a watch link is
+// #watch=TOKEN. The JSON form is the gateway's (server/gateway/views.py). Whatever a link says is
+// hostile input: `checkView` takes only known keys and finite numbers in range, or says what is
+// wrong. Pure functions, unit-tested.
+import { Cam, length, V3, valid } from "./camera";
+
+export interface ViewTf {
+  preset: string;
+  window: number; // (0, 1]
+  level: number; // [0, 1]
+  opacity: [number, number][]; // [value, alpha], by increasing value
+}
+
+export type Mode = "composite" | "mip";
+
+export interface ViewState {
+  v: 1;
+  dataset: string;
+  camera: Cam;
+  tf?: ViewTf;
+  shading: boolean;
+  mode: Mode;
+  clip?: { normal: V3; depth: number }; // depth from the centre, in half diagonals, [-1, 1]
+  layout?: string;
+}
+
+// What the fragment holds instead of a view.
+export type Fragment = { view: ViewState } | { stored: string } | { watch: string } | { error: string } | null;
+
+export const MAX_POINTS = 4096; // the core's, per curve
+export const INLINE_LIMIT = 1500; // longer fragments are kept by the gateway for a short link
+const ID = /^[A-Za-z0-9_][A-Za-z0-9_.-]{0,127}$/;
+const LAYOUT = /^[A-Za-z0-9_.+-]{1,32}$/;
+const TOKEN = /^[A-Za-z0-9_-]{16,128}$/;
+const VIEW_ID = /^[A-Za-z0-9_-]{16}$/;
+
+const num = (x: number, digits = 9): string => String(Number(x.toPrecision(digits)));
+
+export function encodeFragment(s: ViewState): string {
+  const c = s.camera;
+  const parts = [
+    `dataset=${encodeURIComponent(s.dataset)}`,
+    `camera=${[...c.eye, ...c.center, ...c.up, c.fov].map((x) => num(x)).join(",")}`,
+  ];
+  if (s.tf) {
+    parts.push(`tf=${encodeURIComponent(s.tf.preset)},${num(s.tf.window, 6)},${num(s.tf.level, 6)}`);
+    parts.push(`opacity=${s.tf.opacity.map(([v, a]) => `${num(v, 7)},${num(a, 6)}`).join(";")}`);
+  }
+  if (s.shading) parts.push("shading=1");
+  if (s.mode !== "composite") parts.push(`mode=${s.mode}`);
+  if (s.clip) parts.push(`clip=${[...s.clip.normal, s.clip.depth].map((x) => num(x)).join(",")}`);
+  if (s.layout) parts.push(`layout=${encodeURIComponent(s.layout)}`);
+  return parts.join("&");
+}
+
+const numbers = (text: string): number[] => (text === "" ? [] : text.split(",").map((t) => (/^[-+0-9.eE]+$/.test(t) ? Number(t) : NaN)));
+
+const KEYS = ["dataset", "camera", "tf", "opacity", "shading", "mode", "clip", "layout"];
+
+// The fragment (location.hash, with or without its '#'), read but not yet checked.
+export function parseFragment(hash: string): Fragment {
+  const text = hash.replace(/^#/, "");
+  if (!text) return null;
+  const fields = new Map<string, string>();
+  for (const part of text.split("&")) {
+    const eq = part.indexOf("=");
+    const key = eq < 0 ? part : part.slice(0, eq);
+    let value: string;
+    try {
+      value = decodeURIComponent(eq < 0 ? "" : part.slice(eq + 1));
+    } catch {
+      return { error: `the link's "${key.slice(0, 32)}" is not valid text` };
+    }
+    if (fields.has(key)) return { error: `the link says "${key.slice(0, 32)}" twice` };
+    fields.set(key, value);
+  }
+  if (fields.has("watch")) {
+    const token = fields.get("watch") ?? "";
+    return fields.size === 1 && TOKEN.test(token) ? { watch: token } : { error: "the watch link is not valid" };
+  }
+  if (fields.has("view")) {
+    const id = fields.get("view") ?? "";
+    return fields.size === 1 && VIEW_ID.test(id) ? { stored: id } : { error: "the view id in the link is not valid" };
+  }
+  const unknown = [...fields.keys()].find((k) => !KEYS.includes(k));
+  if (unknown !== undefined) return { error: `the link has an unknown key "${unknown.slice(0, 32)}"` };
+  const cam = numbers(fields.get("camera") ?? "");
+  const view: Record<string, unknown> = {
+    v: 1,
+    dataset: fields.get("dataset"),
+    camera: cam.length === 10 ? { eye: cam.slice(0, 3), center: cam.slice(3, 6), up: cam.slice(6, 9), fov: cam[9] } : cam,
+    shading: fields.has("shading") ? ({ 1: true, 0: false } as Record<string, boolean>)[fields.get("shading") ?? ""] ?? "?" : false,
+    mode: fields.get("mode") ?? "composite",
+  };
+  if (fields.has("tf") || fields.has("opacity")) {
+    const [preset, ...wl] = (fields.get("tf") ?? "").split(",");
+    const [window, level] = numbers(wl.join(","));
+    const opacity = (fields.get("opacity") ?? "").split(";").map((p) => numbers(p));
+    view.tf = { preset, window, level, opacity };
+  }
+  if (fields.has("clip")) {
+    const c = numbers(fields.get("clip") ?? "");
+    view.clip = c.length === 4 ? { normal: c.slice(0, 3), depth: c[3] } : c;
+  }
+  if (fields.has("layout")) view.layout = fields.get("layout");
+  const checked = checkView(view);
+  return typeof checked === "string" ? { error: checked } : { view: checked };
+}
+
+const isObject = (x: unknown): x is Record<string, unknown> => typeof x === "object" && x !== null && !Array.isArray(x);
+const finite = (x: unknown): x is number => typeof x === "number" && Number.isFinite(x) && Math.abs(x) <= 3.4e38;
+const vec3 = (x: unknown): x is V3 => Array.isArray(x) && x.length === 3 && x.every(finite);
+
+function only(o: Record<string, unknown>, keys: string[], where: string): string | null {
+  const extra = Object.keys(o).find((k) => !keys.includes(k));
+  return extra === undefined ? null : `${where} has an unknown key "${extra.slice(0, 32)}"`;
+}
+
+function checkTf(t: unknown): ViewTf | string {
+  if (!isObject(t)) return "tf is not an object";
+  const bad = only(t, ["preset", "window", "level", "opacity"], "tf");
+  if (bad) return bad;
+  const { preset, window, level, opacity } = t;
+  if (typeof preset !== "string" || !ID.test(preset)) return "tf's preset is not a preset name";
+  if (!finite(window) || window <= 0 || window > 1) return "tf's window is not a number in (0, 1]";
+  if (!finite(level) || level < 0 || level > 1) return "tf's level is not a number in [0, 1]";
+  if (!Array.isArray(opacity) || opacity.length < 1 || opacity.length > MAX_POINTS) return `the opacity curve needs 1 to ${MAX_POINTS} points`;
+  for (const p of opacity) {
+    if (!Array.isArray(p) || p.length !== 2 || !p.every(finite) || p[1] < 0 || p[1] > 1) return "an opacity point is not [value, alpha in 0..1]";
+  }
+  if (opacity.some((p, i) => i > 0 && p[0] < opacity[i - 1][0])) return "the opacity curve's values decrease";
+  return { preset, window, level, opacity: opacity.map(([v, a]) => [v, a] as [number, number]) };
+}
+
+// A view from a link or from the gateway, or what is wrong with it.
+export function checkView(x: unknown): ViewState | string {
+  if (!isObject(x)) return "the view is not an object";
+  const bad = only(x, ["v", ...KEYS.filter((k) => k !== "opacity")], "the view");
+  if (bad) return bad;
+  if (x.v !== 1) return "the view is of an unknown version";
+  if (typeof x.dataset !== "string" || !ID.test(x.dataset)) return "the view's dataset is not a dataset id";
+  const c = x.camera;
+  if (!isObject(c) || only(c, ["eye", "center", "up", "fov"], "camera") || !vec3(c.eye) || !vec3(c.center) || !vec3(c.up) || !finite(c.fov)) {
+    return "the view's camera is not eye, center, up (3 numbers each) and fov";
+  }
+  const camera: Cam = { eye: c.eye, center: c.center, up: c.up, fov: c.fov };
+  if (!valid(camera)) return "the view's camera is degenerate (eye at the centre, up along the view, or fov outside 0..180)";
+  if (typeof x.shading !== "boolean") return "shading is not true or false";
+  if (x.mode !== "composite" && x.mode !== "mip") return "the mode is not composite or mip";
+  const view: ViewState = { v: 1, dataset: x.dataset, camera, shading: x.shading, mode: x.mode };
+  if (x.tf !== undefined) {
+    const tf = checkTf(x.tf);
+    if (typeof tf === "string") return tf;
+    view.tf = tf;
+  }
+  if (x.clip !== undefined) {
+    const k = x.clip;
+    if (!isObject(k) || only(k, ["normal", "depth"], "clip") || !vec3(k.normal) || length(k.normal) === 0 || !finite(k.depth) || Math.abs(k.depth) > 1) {
+      return "the clip plane is not a non-zero normal and a depth in [-1, 1]";
+    }
+    view.clip = { normal: k.normal, depth: k.depth };
+  }
+  if (x.layout !== undefined) {
+    if (typeof x.layout !== "string" || !LAYOUT.test(x.layout)) return "the layout is not a layout name";
+    view.layout = x.layout;
+  }
+  return view;
+}
+
+// A trailing throttle: `run` at most once every `ms`, last call wins.
+export function throttle(run: () => void, ms: number): () => void {
+  let timer: ReturnType<typeof setTimeout> | null = null;
+  return () => {
+    if (timer !== null) return;
+    timer = setTimeout(() => {
+      timer = null;
+      run();
+    }, ms);
+  };
+}
