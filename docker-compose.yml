@@ -14,7 +14,7 @@ services:
   coordinator:
     <<: *cluster-image
     command: ["rendasunder-coordinator", "--data", "/data", "--bind", "0.0.0.0", "--port", "7000",
-              "--replication", "${REPLICATION:-1}", "--lb-threshold", "${LB_THRESHOLD:-0.8}"]
+              "--replication", "${REPLICATION:-2}", "--lb-threshold", "${LB_THRESHOLD:-0.8}"]
     volumes:
       - "${RENDASUNDER_DATA:-./data}:/data:ro"
     healthcheck:

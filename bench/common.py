@@ -112,9 +112,10 @@ def percentile(values, q):
 
 
 @contextlib.contextmanager
-def local_cluster(meta, workers=2, threads=1):
-    """`rendasunder-cluster` over one dataset (its folder linked into a temporary data folder):
-    yields (work folder, data folder, coordinator URL), and stops the cluster after."""
+def local_cluster(meta, workers=2, threads=1, options=()):
+    """`rendasunder-cluster` over one dataset (its folder linked into a temporary data folder),
+    with more of its `options` if given: yields (work folder, data folder, coordinator URL) once
+    every worker has joined, and stops the cluster after."""
     sys.path.insert(0, str(ROOT / "tests" / "python"))
     from test_cluster import free_port_pair
     work = Path(tempfile.mkdtemp(prefix="rendasunder-bench-"))
@@ -124,9 +125,15 @@ def local_cluster(meta, workers=2, threads=1):
     port = free_port_pair()
     with open(work / "cluster.log", "w") as log:
         cluster = subprocess.Popen([str(ROOT / "build/bin/rendasunder-cluster"), "--workers", str(workers),
-                                    "--threads", str(threads), "--data", str(data), "--port", str(port)],
+                                    "--threads", str(threads), "--data", str(data), "--port", str(port),
+                                    *options],
                                    stdout=log, stderr=subprocess.STDOUT)
         try:
+            deadline = time.time() + 30
+            while (work / "cluster.log").read_text().count("worker joined") < workers:
+                if cluster.poll() is not None or time.time() > deadline:
+                    raise RuntimeError(f"the cluster did not start: see {work / 'cluster.log'}")
+                time.sleep(0.1)
             yield work, data, f"tcp://127.0.0.1:{port}"
         finally:
             cluster.send_signal(signal.SIGTERM)

@@ -25,8 +25,10 @@ VIEW = ["--orbit", "30", "15", "2.5", "--tf", "grayscale"]
 def frame(source, size, level, repeat=1):
     cmd = [str(RENDER), *source, *VIEW, "--size", size, "--resolution-level", str(level),
            "--out", str(OUT / "rungs.jpg"), "--stats", "--repeat", str(repeat)]
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-    return cmd, [json.loads(line) for line in out.splitlines()][-1]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"{command_text(cmd)}: {done.stderr.strip()}")
+    return cmd, [json.loads(line) for line in done.stdout.splitlines()][-1]
 
 
 def split(stats):
@@ -42,6 +44,7 @@ def main():
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--dataset", default="mricron_ch2better_t1")
     a = p.parse_args()
+    OUT.mkdir(parents=True, exist_ok=True)
     meta = real_datasets([a.dataset])[0]
     one = ["--meta", str(meta), "--threads", "2"]
     with local_cluster(meta, *SHAPES["2x1"]) as (_, data, url2), \

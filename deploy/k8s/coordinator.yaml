@@ -16,7 +16,7 @@ spec:
         - name: coordinator
           image: rendasunder/cluster
           args: ["rendasunder-coordinator", "--data", "/data", "--bind", "0.0.0.0", "--port", "7000",
-                 "--replication", "1", "--lb-threshold", "0.8"]
+                 "--replication", "2", "--lb-threshold", "0.8"]
           ports:
             - {name: clients, containerPort: 7000}
             - {name: workers, containerPort: 7001}
