@@ -33,7 +33,7 @@ function start(): void {
   const tf = new TfPanel(editor, toast);
   const clip = new Clip(viewer, () => session.box, () => !input.flyMode);
   const clipBox = new ClipBox(viewer, () => session.box, () => !input.flyMode);
-  const scene = { tf: () => tf.json(), settings: () => ({ shading: checked("shading"), clip: clip.proto(), clipBox: clipBox.proto(), mode: share.renderMode() }) };
+  const scene = { tf: () => tf.json(), settings: () => ({ shading: checked("shading"), lossless: checked("lossless"), clip: clip.proto(), clipBox: clipBox.proto(), mode: share.renderMode() }) };
   const session: Session = new Session(viewer, scene, {
     state: (s) => showState(byId("status"), s),
     frame: (f) => frames.receive(f),

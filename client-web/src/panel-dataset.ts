@@ -70,6 +70,7 @@ export function wireDatasetPanel(parts: DatasetParts): void {
     });
   }
   byId("shading").addEventListener("change", () => session.sendSettings());
+  byId("lossless").addEventListener("change", () => session.sendSettings());
   byId("tint").addEventListener("change", () => frames.last && tint.draw(frames.last));
   byId("box").addEventListener("change", (e) => {
     viewer.showBox = (e.target as HTMLInputElement).checked;

@@ -911,9 +911,13 @@ Result<FrameStats> Renderer::project(const Camera& camera, const TransferFunctio
       return Status::error("brick " + std::to_string(b) + " of level " + std::to_string(f.level[b]) +
                            " is not loaded");
   }
+  // The caller's old tiles give their buffers back to those of their bricks this projection
+  // takes too; the others are freed, so no more than a frame's tiles are ever held.
   tiles_.resize(volume_.bricks().size());
-  for (BrickTile& t : tiles)  // the caller's old tiles: their buffers back to their bricks
-    if (t.brick >= 0 && t.brick < int(tiles_.size()) &&
+  std::vector<uint8_t> taken(volume_.bricks().size(), 0);
+  for (int b : bricks) taken[b] = 1;
+  for (BrickTile& t : tiles)
+    if (t.brick >= 0 && t.brick < int(taken.size()) && taken[t.brick] &&
         tiles_[t.brick].pixels.capacity() < t.pixels.capacity())
       tiles_[t.brick].pixels.swap(t.pixels);
   tiles.clear();

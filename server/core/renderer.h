@@ -142,8 +142,8 @@ class Renderer {
   Result<Footprints> footprints(const Camera& camera, const TransferFunction& tf,
                                 const RenderSettings& s);
   // The projection step for `bricks` only: one tile for each that took a sample, in `tiles`.
-  // The pixel buffers of the tiles `tiles` holds on entry (the last projection's) are reused, so
-  // a frame's tiles do not take fresh pages every frame. `cancel`, when given and set (from
+  // The pixel buffers of the tiles `tiles` holds on entry (the last projection's) are reused for
+  // the same bricks, so a frame's tiles do not take fresh pages every frame. `cancel`, when given and set (from
   // another thread), ends it within a few rows of packets, with an error.
   Result<FrameStats> project(const Camera& camera, const TransferFunction& tf,
                              const RenderSettings& s, const std::vector<int>& bricks,

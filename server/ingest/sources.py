@@ -124,10 +124,13 @@ def _file_slices(path: Path, dt: np.dtype, dims: tuple[int, int, int], offset: i
     per_slice = dims[0] * dims[1]
 
     def read(z0: int, z1: int) -> np.ndarray:
+        # readinto, not np.fromfile: a Ctrl-C during np.fromfile's read came out as a TypeError
+        # (numpy retrying the file as a path), not as the KeyboardInterrupt that ends a run cleanly.
+        a = np.empty((z1 - z0) * per_slice, dt)
         with open(path, "rb") as f:
             f.seek(offset + z0 * per_slice * dt.itemsize)
-            a = np.fromfile(f, dtype=dt, count=(z1 - z0) * per_slice)
-        if a.size != (z1 - z0) * per_slice:
+            got = f.readinto(a.view(np.uint8))
+        if got != a.nbytes:
             raise InputError(f"{path}: shorter than its header says (slices {z0}..{z1 - 1})")
         return a.reshape(z1 - z0, dims[1], dims[0])
 

@@ -89,7 +89,7 @@ def a_view(tab: Tab, curve_points=1) -> None:
     tab.settle()
 
 
-def same_frame(a: Tab, b: Tab, name: str) -> None:
+def same_frame(a: Tab, b: Tab, name: str, lossless=False) -> None:
     pa, pb = a.pixels(), b.pixels()
     diff = np.abs(pa - pb)
     if diff.max() > 1:
@@ -97,6 +97,9 @@ def same_frame(a: Tab, b: Tab, name: str) -> None:
         Image.fromarray(pb.astype(np.uint8)).save(SHOTS / f"{name}_actual.png")
         Image.fromarray(np.minimum(255, diff * 16).astype(np.uint8)).save(SHOTS / f"{name}_diff.png")
     assert pa.shape == pb.shape
+    if lossless:  # PNG frames of two renders that agree to 1/255
+        assert diff.max() <= 1, f"{np.mean(diff.max(axis=2) > 1):.3%} of pixels differ by more than 1/255"
+        return
     # Within 1/255, but for JPEG's rounding: the refined frames are JPEG (quality 90) of two
     # renders that agree to 1/255 (the cluster's partitions may differ between them), and the
     # encoder turns that into up to a few levels in a few blocks (seen: 0.1% of pixels, at most 4).
@@ -110,6 +113,7 @@ def test_a_link_opens_the_same_frame_in_a_fresh_browser(stack):  # noqa: F811
     with playwright.sync_playwright() as p:
         with browser_context(p, viewport=VIEWPORT) as first:
             a = Tab(first, gw.url + "/")
+            a.page.check("#lossless")  # still frames as PNG: the two pictures compare exactly
             a_view(a)
             link = a.link()
             assert "#dataset=ct&camera=" in link and "clip=" in link and "opacity=" in link, link
@@ -119,12 +123,13 @@ def test_a_link_opens_the_same_frame_in_a_fresh_browser(stack):  # noqa: F811
             a.page.screenshot(path=str(SHOTS / "share_01_view.png"))
             with browser_context(p, viewport=VIEWPORT) as second:
                 b = Tab(second, link)
+                b.page.check("#lossless")
                 b.settle()
                 b.page.screenshot(path=str(SHOTS / "share_02_link_opened.png"))
                 cam_a, cam_b = a.page.evaluate("window.rendasunder.camera"), b.page.evaluate("window.rendasunder.camera")
                 for k in ("eye", "center", "up"):
                     assert cam_b[k] == pytest.approx(cam_a[k], rel=1e-6, abs=1e-6)
-                same_frame(a, b, "share_link")
+                same_frame(a, b, "share_link", lossless=True)
                 assert b.page.is_checked("#clip") and b.page.input_value("#clip-depth") == "-15"
                 assert not a.errors and not b.errors, a.errors + b.errors
 
@@ -134,13 +139,15 @@ def test_a_long_curve_goes_through_the_gateway(stack):  # noqa: F811
     with playwright.sync_playwright() as p:
         with browser_context(p, viewport=VIEWPORT) as first:
             a = Tab(first, gw.url + "/")
+            a.page.check("#lossless")
             a_view(a, curve_points=140)
             link = a.link()
             assert "#view=" in link and len(link) < 200, link
             with browser_context(p, viewport=VIEWPORT) as second:
                 b = Tab(second, link)
+                b.page.check("#lossless")
                 b.settle()
-                same_frame(a, b, "share_stored_link")
+                same_frame(a, b, "share_stored_link", lossless=True)
 
 
 def test_a_hostile_link_falls_back_to_the_default_view(stack):  # noqa: F811
