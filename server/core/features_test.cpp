@@ -13,17 +13,6 @@ namespace {
 constexpr Partition kPartitions[] = {Partition::image_tiled, Partition::object_blocked,
                                      Partition::bisection};
 
-// A small frame with early termination at full opacity, on 2 threads, in tiles of 8.
-RenderSettings small_frame() {
-  RenderSettings s;
-  s.width = 72;
-  s.height = 56;
-  s.ert = 1;
-  s.threads = 2;
-  s.tile_size = 8;
-  return s;
-}
-
 // The picture of `s` by every partition, with packets and with the scalar kernel, each within
 // 1/255 of the first, which is returned.
 Image8 agreed(const BrickedVolume& b, const Camera& c, const TransferFunction& tf, RenderSettings s) {
@@ -132,7 +121,7 @@ TEST(GradientOpacity, PartitionsAndKernelsAgree) {
   int64_t lit = 0;
   for (const Camera& c : test::random_cameras(8))
     for (bool shading : {false, true}) {
-      RenderSettings s = small_frame();
+      RenderSettings s = test::small_frame();
       s.shading = shading;
       for (uint8_t x : agreed(b, c, *tf, s).rgb) lit += x > 0;
     }
@@ -235,7 +224,7 @@ TEST(ClipBox, PartitionsAndKernelsAgree) {
   tf->opacity = {{0, 0}, {30, 0}, {160, 0.15f}, {255, 0.4f}};
   BrickedVolume b(*v, 16);
   for (const Camera& c : test::random_cameras(8)) {
-    RenderSettings s = small_frame();
+    RenderSettings s = test::small_frame();
     s.clip_box = {true, {10.3f, 5, 20}, {50, 47.7f, 60.2f}};
     s.clip = {{1, 1, 0}, 70};
     agreed(b, c, *tf, s);

@@ -157,13 +157,8 @@ TEST(Renderer, PartitionsAndBrickCountsAgree) {
     for (size_t i = 0; i < cams.size(); ++i) {
       for (bool shading : {false, true}) {
         if (shading && i % 4) continue;
-        RenderSettings s;
-        s.width = 72;
-        s.height = 56;
-        s.ert = 1;
-        s.threads = 2;
+        RenderSettings s = test::small_frame();
         s.shading = shading;
-        s.tile_size = 8;
         Image8 first;
         for (Partition p : kPartitions) {
           s.partition = p;
@@ -663,12 +658,7 @@ TEST(Renderer, JitterAgreesAcrossPartitionsAndAccumulatesTowardsAFinerStep) {
   ASSERT_TRUE(v.ok());
   const TransferFunction tf = blob_tf();
   const Camera c = random_cameras(3)[2];
-  RenderSettings s;
-  s.width = 72;
-  s.height = 56;
-  s.ert = 1;
-  s.threads = 2;
-  s.tile_size = 8;
+  RenderSettings s = test::small_frame();
   s.jitter = 3;
   Image8 first;
   for (int edge : {64, 16, 8}) {

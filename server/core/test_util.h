@@ -67,6 +67,18 @@ inline std::vector<Camera> random_cameras(int n) {
   return cams;
 }
 
+// A small frame for the agreement tests: 72x56, early termination at full opacity, 2 threads,
+// tiles of 8.
+inline RenderSettings small_frame() {
+  RenderSettings s;
+  s.width = 72;
+  s.height = 56;
+  s.ert = 1;
+  s.threads = 2;
+  s.tile_size = 8;
+  return s;
+}
+
 inline std::string output_dir() {
   std::string d = std::string(RENDASUNDER_SOURCE_DIR) + "/build/test-output";
   std::filesystem::create_directories(d);

@@ -15,9 +15,9 @@ import nibabel as nib
 import numpy as np
 import pytest
 
-from browser_harness import DIST, browser_context
+from browser_harness import DIST
 from gateway_harness import Gateway
-from test_client import SHOTS, Page, difference, playwright
+from test_client import SHOTS, Page, browser, difference, playwright  # noqa: F401 (browser: a fixture)
 from test_cluster import Cluster
 from test_ingest import converted
 from test_orientation import ODD_AFFINE, toward
@@ -67,12 +67,6 @@ def stack(tmp_path_factory):
     yield cluster, gateway
     gateway.stop()
     cluster.stop()
-
-
-@pytest.fixture
-def browser():
-    with playwright.sync_playwright() as p, browser_context(p, viewport={"width": 1000, "height": 640}) as ctx:
-        yield ctx
 
 
 def open_dataset(ctx, gw, dataset: str) -> Page:
