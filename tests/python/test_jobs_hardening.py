@@ -43,7 +43,8 @@ def noise_png(width: int, height: int, seed: bytes) -> bytes:
 
 class PngCluster(FakeCluster):
     """FakeCluster, its frames as real PNGs. While `hold` is clear no frame comes back; the first
-    `overloaded` frames of jobs are answered OVERLOADED, as a coordinator with full queues does."""
+    `overloaded` frames of jobs are answered OVERLOADED, as a coordinator with full queues does.
+    Once `hold_after` job frames are answered, `hold` is cleared: a job stays running."""
 
     def __init__(self, overloaded: int = 0):
         super().__init__()
@@ -51,6 +52,7 @@ class PngCluster(FakeCluster):
         self.hold.set()
         self.overloaded = overloaded
         self.job_requests = 0
+        self.hold_after: int | None = None
 
     async def render(self, dataset, camera, settings, tf, **kw) -> Frame:
         await asyncio.sleep(0)  # a frame comes back from another process, later
@@ -59,6 +61,8 @@ class PngCluster(FakeCluster):
         f = await super().render(dataset, camera, settings, tf, **kw)
         if kw.get("session", "").startswith("job-"):
             self.job_requests += 1
+            if self.job_requests == self.hold_after:
+                self.hold.clear()
             if self.overloaded > 0:
                 self.overloaded -= 1
                 raise ApiError(render.ERROR_CODE_OVERLOADED, "too many frames pending")
@@ -198,12 +202,13 @@ def test_delete_removes_a_job_and_its_outputs(tmp_path):
         assert client.get(f"/api/v1/jobs/{done['id']}").status_code == 404
         assert client.get(f"/api/v1/jobs/{done['id']}/frames.zip").status_code == 404
         assert client.delete(f"/api/v1/jobs/{done['id']}").status_code == 404
-        # A running job: cancelled mid-frame, then removed; the runner goes on to the next.
+        # A running job: cancelled mid-frame, then removed; the runner goes on to the next. Its
+        # second frame is held, so it is still running however fast the first one went.
+        cluster.hold_after = cluster.job_requests + 1
         running = start(client, flight_path(client, 2)).json()
         wait(client, running["id"], until=("running",))
         while not list((tmp_path / "jobs" / running["id"] / "frames").glob("*.png")):
             time.sleep(0.02)
-        cluster.hold.clear()
         after = start(client, pid).json()
         t0 = time.time()
         assert client.delete(f"/api/v1/jobs/{running['id']}").status_code == 204
