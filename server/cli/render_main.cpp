@@ -33,7 +33,7 @@ input (one of):
                                      print the datasets the cluster serves, one a line:
                                      id, dims, bits, name (tab-separated)
   --raw FILE --dims X Y Z [--bits 8|16] [--spacing SX SY SZ]
-  --synthetic KIND:N|KIND:XxYxZ      blobs, sphere, cube, ramp, empty (deterministic)
+  --synthetic KIND:N|KIND:XxYxZ      blobs, sphere, cube, ramp, labels, empty (deterministic)
 camera (world units; voxel (i,j,k) is at (i*sx, j*sy, k*sz)):
   --eye X Y Z --center X Y Z --up X Y Z [--fov DEG]
   --orbit AZIMUTH ELEVATION DISTANCE around the volume centre, DISTANCE in half diagonals
@@ -54,7 +54,8 @@ rendering:
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)
   --clip NX NY NZ OFFSET             keep only the world points p with dot(N, p) <= OFFSET
   --clip-box X0 Y0 Z0 X1 Y1 Z1       keep only the world points inside the box (with --clip too)
-  --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm (grayscale)
+  --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm, labels
+                                     (labels for a label map, else grayscale)
   --print-presets BITS               print every preset for BITS-bit data as one JSON object
   --print-defaults                   print the limits and defaults other programs share, as JSON
 output:
@@ -83,7 +84,7 @@ struct Options {
   ra::RenderSettings render;
   std::string bricks = "auto";
   ra::Vec3 background{0, 0, 0};
-  std::string tf = "grayscale";
+  std::string tf;  // empty: labels for a label map, grayscale otherwise
   std::string out, suite;
   int frames = 0, quality = 90, repeat = 1, accumulate = 1;
   bool stats = false;
@@ -313,9 +314,10 @@ int brick_edge(const Options& o, int bits, const ra::Dims& dims) {
   return int(e);
 }
 
-ra::TransferFunction transfer_function(const Options& o, int value_max) {
-  bool file = o.tf.size() > 5 && o.tf.compare(o.tf.size() - 5, 5, ".json") == 0;
-  auto tf = file ? ra::load_transfer_function(o.tf) : ra::transfer_function_preset(o.tf, value_max);
+ra::TransferFunction transfer_function(const Options& o, int value_max, bool label_map = false) {
+  const std::string name = !o.tf.empty() ? o.tf : label_map ? "labels" : "grayscale";
+  bool file = name.size() > 5 && name.compare(name.size() - 5, 5, ".json") == 0;
+  auto tf = file ? ra::load_transfer_function(name) : ra::transfer_function_preset(name, value_max);
   if (!tf.ok()) fail(tf.message());
   return *tf;
 }
@@ -556,7 +558,8 @@ int main(int argc, char** argv) {
   ra::Volume volume = load_volume(o);
   ra::VolumeBox box = ra::volume_box(volume.dims, volume.spacing);
   std::vector<ra::Camera> cams = cameras(o, box);
-  ra::TransferFunction tf = transfer_function(o, volume.bits == 8 ? 255 : volume.value_max());
+  ra::TransferFunction tf =
+      transfer_function(o, volume.bits == 8 ? 255 : volume.value_max(), volume.labels);
   int edge = brick_edge(o, volume.bits, volume.dims);
   ra::BrickedVolume bricked(volume, edge, o.render.multiresolution ? 8 : 1);
   volume = {};  // the bricks hold their own copy

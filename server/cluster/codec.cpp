@@ -132,6 +132,14 @@ void to_proto(const TransferFunction& tf, pb::TransferFunction* out) {
     x->set_magnitude(p.magnitude);
     x->set_factor(p.factor);
   }
+  for (const auto& l : tf.labels) {
+    auto* x = out->add_labels();
+    x->set_id(uint32_t(l.id));
+    x->set_r(l.r);
+    x->set_g(l.g);
+    x->set_b(l.b);
+    x->set_a(l.a);
+  }
 }
 TransferFunction from_proto(const pb::TransferFunction& tf) {
   TransferFunction out;
@@ -142,6 +150,9 @@ TransferFunction from_proto(const pb::TransferFunction& tf) {
   out.unit_distance = tf.unit_distance();
   out.gradient_opacity.reserve(size_t(tf.gradient_opacity_size()));
   for (const auto& p : tf.gradient_opacity()) out.gradient_opacity.push_back({p.magnitude(), p.factor()});
+  out.labels.reserve(size_t(tf.labels_size()));
+  for (const auto& l : tf.labels())  // an id past kMaxLabelId stays past it, for validate()
+    out.labels.push_back({int(std::min<uint32_t>(l.id(), kMaxLabelId + 1)), l.r(), l.g(), l.b(), l.a()});
   return out;
 }
 

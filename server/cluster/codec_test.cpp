@@ -88,6 +88,12 @@ void expect_eq(const TransferFunction& a, const TransferFunction& b) {
     EXPECT_EQ(a.color[i].b, b.color[i].b);
   }
   EXPECT_EQ(a.unit_distance, b.unit_distance);
+  ASSERT_EQ(a.labels.size(), b.labels.size());
+  for (size_t i = 0; i < a.labels.size(); ++i) {
+    EXPECT_EQ(a.labels[i].id, b.labels[i].id);
+    EXPECT_EQ(a.labels[i].r, b.labels[i].r);
+    EXPECT_EQ(a.labels[i].a, b.labels[i].a);
+  }
 }
 void expect_eq(const RenderSettings& a, const RenderSettings& b) {
   EXPECT_EQ(a.width, b.width);
@@ -130,6 +136,9 @@ TEST(Codec, TransferFunctionRoundTrip) {
   ASSERT_TRUE(bone.ok());
   expect_eq(from_proto(via_wire<pb::TransferFunction>(*bone)), *bone);
   EXPECT_TRUE(validate(*bone).ok());
+  auto labels = transfer_function_preset("labels", 255);
+  ASSERT_TRUE(labels.ok());
+  expect_eq(from_proto(via_wire<pb::TransferFunction>(*labels)), *labels);
 }
 
 TEST(Codec, TransferFunctionRefCarriesBodyOnlyWhenGiven) {
@@ -455,6 +464,20 @@ TEST(CodecDecode, InvalidTransferFunctionBody) {
                    m.mutable_transfer_function()->mutable_body()->clear_color();
                  }),
                  "no color points");
+  // A label map: an id past 65535 (uint32 on the wire), two of one id, a curve beside it.
+  auto label_map = [](pb::FrameRequest& m) {
+    pb::TransferFunction* body = m.mutable_transfer_function()->mutable_body();
+    body->Clear();
+    body->add_labels()->set_id(1);
+    return body;
+  };
+  expect_refused(with([&](pb::FrameRequest& m) { label_map(m)->mutable_labels(0)->set_id(4000000000u); }),
+                 "label ids must be within");
+  expect_refused(with([&](pb::FrameRequest& m) { label_map(m)->add_labels()->set_id(1); }), "unique");
+  expect_refused(with([&](pb::FrameRequest& m) { label_map(m)->mutable_labels(0)->set_a(2); }),
+                 "within [0, 1]");
+  expect_refused(with([&](pb::FrameRequest& m) { label_map(m)->add_gradient_opacity(); }),
+                 "gradient_opacity does not apply");
 }
 
 TEST(CodecDecode, OversizedMessage) {

@@ -193,7 +193,7 @@ void WorkerCore::start_frame(WorkerPlan plan, double now) {
 // the projection, off the shell's thread, which keeps answering heartbeats.
 void WorkerCore::prepare_bricks(Frame& f) {
   BrickedVolume& volume = *f.dataset->volume;
-  const std::vector<uint8_t> levels = f.dataset->renderer->levels(f.plan.camera, f.settings);
+  const std::vector<uint8_t> levels = f.dataset->renderer->levels(f.plan.camera, f.tf, f.settings);
   std::vector<uint8_t> mine(volume.bricks().size(), 0);  // the bricks this frame projects
   for (int b : f.plan.projects) mine[b] = 1;
   for (int k = 1; k < volume.levels(); ++k) {

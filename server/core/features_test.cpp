@@ -10,25 +10,8 @@
 namespace ra {
 namespace {
 
-constexpr Partition kPartitions[] = {Partition::image_tiled, Partition::object_blocked,
-                                     Partition::bisection};
-
-// The picture of `s` by every partition, with packets and with the scalar kernel, each within
-// 1/255 of the first, which is returned.
-Image8 agreed(const BrickedVolume& b, const Camera& c, const TransferFunction& tf, RenderSettings s) {
-  Image8 first;
-  for (Partition p : kPartitions)
-    for (bool packets : {true, false}) {
-      s.partition = p;
-      s.packets = packets;
-      Image8 im = test::render8(b, c, tf, s);
-      if (first.rgb.empty()) first = im;
-      EXPECT_LE(max_channel_difference(first, im), 1)
-          << partition_name(p) << (packets ? " packets" : " scalar") << (s.shading ? ", shaded" : "");
-    }
-  return first;
-}
-
+using test::agreed;
+using test::kPartitions;
 
 constexpr float kAlpha = 0.05f;
 

@@ -47,9 +47,9 @@ struct PacketCount {
 };
 
 // Front-to-back compositing of each lane's samples [k0, k1) onto its accumulator, with early
-// termination per lane; `gradient` (GradientUse bits): kShade, Phong shading with a headlight;
-// kGradientOpacity, k's gradient opacity. Each combination is its own compiled kernel.
+// termination per lane; `use` (SampleUse bits, not kLabels): kShade, Phong shading with a
+// headlight; kGradientOpacity, k's gradient opacity. Each combination is its own compiled kernel.
 PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p,
-                                   int gradient);
+                                   int use);
 
 }  // namespace ra

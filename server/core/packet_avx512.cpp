@@ -29,7 +29,7 @@ inline __m512 exit_steps(__m512 p, __m512i m, __m512 d, __m512 inv) {
 }
 
 // Skip: look up each sample's macrocell first (the brick has empty ones). Without it every
-// sample is taken, which is cheaper for bricks with no empty macrocell. G: GradientUse bits.
+// sample is taken, which is cheaper for bricks with no empty macrocell. G: SampleUse bits.
 template <int Bits, bool Skip, int G>
 PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
   const __m512i k0 = _mm512_load_si512(p.k0), k1 = _mm512_load_si512(p.k1);
@@ -255,8 +255,8 @@ PacketCount march_any(const PacketBrick& brick, const KernelParams& k, Packet& p
 }
 
 PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p,
-                                   int gradient) {
-  switch (gradient) {
+                                   int use) {
+  switch (use) {
     case 0: return march_any<0>(brick, k, p);
     case kShade: return march_any<kShade>(brick, k, p);
     case kGradientOpacity: return march_any<kGradientOpacity>(brick, k, p);

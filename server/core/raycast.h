@@ -21,9 +21,12 @@ namespace ra {
 
 enum class Mode { composite, mip };
 
-// What a composite sample does with its gradient: the bits of the kernels' template flag, so a
-// frame without either takes no gradient and pays nothing for the other's code.
-enum GradientUse : int { kShade = 1, kGradientOpacity = 2 };
+// What a composite sample does: the bits of the kernels' template flag, so a frame pays only for
+// the code it uses (without kShade and kGradientOpacity it takes no gradient). kLabels: the
+// voxels are label ids, looked up at the nearest voxel, never interpolated; with kShade a label
+// is shaded by the gradient of the visible labels' opacity, so the boundaries of what shows are
+// smooth surfaces.
+enum SampleUse : int { kShade = 1, kGradientOpacity = 2, kLabels = 4 };
 
 // A ray in voxel coordinates (voxel (i,j,k) at (i,j,k)); t stays world distance.
 struct Ray {
@@ -140,27 +143,41 @@ struct BrickSampler {
     for (int a = 0; a < 3; ++a) max_i[a] = b.stored[a] - 2;
   }
 
-  // Trilinear value at a position in local coordinates (relative to origin).
-  float sample(Vec3 p) const {
+  // Trilinear interpolation of f(voxel) at a position in local coordinates (relative to origin).
+  template <class F>
+  float trilinear(Vec3 p, F f) const {
     int ix = std::clamp(int(p.x), 0, max_i[0]);
     int iy = std::clamp(int(p.y), 0, max_i[1]);
     int iz = std::clamp(int(p.z), 0, max_i[2]);
     float wx = p.x - float(ix), wy = p.y - float(iy), wz = p.z - float(iz);
     const T* c = base + ix + sx * iy + sxy * iz;
-    float c00 = float(c[0]) + wx * (float(c[1]) - float(c[0]));
-    float c10 = float(c[sx]) + wx * (float(c[sx + 1]) - float(c[sx]));
-    float c01 = float(c[sxy]) + wx * (float(c[sxy + 1]) - float(c[sxy]));
-    float c11 = float(c[sxy + sx]) + wx * (float(c[sxy + sx + 1]) - float(c[sxy + sx]));
+    float c00 = f(c[0]) + wx * (f(c[1]) - f(c[0]));
+    float c10 = f(c[sx]) + wx * (f(c[sx + 1]) - f(c[sx]));
+    float c01 = f(c[sxy]) + wx * (f(c[sxy + 1]) - f(c[sxy]));
+    float c11 = f(c[sxy + sx]) + wx * (f(c[sxy + sx + 1]) - f(c[sxy + sx]));
     float c0 = c00 + wy * (c10 - c00);
     float c1 = c01 + wy * (c11 - c01);
     return c0 + wz * (c1 - c0);
   }
 
-  // Central-difference gradient of the trilinear field, in value per voxel.
-  Vec3 gradient(Vec3 p) const {
-    return {0.5f * (sample({p.x + 1, p.y, p.z}) - sample({p.x - 1, p.y, p.z})),
-            0.5f * (sample({p.x, p.y + 1, p.z}) - sample({p.x, p.y - 1, p.z})),
-            0.5f * (sample({p.x, p.y, p.z + 1}) - sample({p.x, p.y, p.z - 1}))};
+  // Central-difference gradient of the trilinear field of f(voxel), per voxel.
+  template <class F>
+  Vec3 gradient(Vec3 p, F f) const {
+    return {0.5f * (trilinear({p.x + 1, p.y, p.z}, f) - trilinear({p.x - 1, p.y, p.z}, f)),
+            0.5f * (trilinear({p.x, p.y + 1, p.z}, f) - trilinear({p.x, p.y - 1, p.z}, f)),
+            0.5f * (trilinear({p.x, p.y, p.z + 1}, f) - trilinear({p.x, p.y, p.z - 1}, f))};
+  }
+
+  static float value(T v) { return float(v); }
+  float sample(Vec3 p) const { return trilinear(p, value); }  // the trilinear value
+  Vec3 gradient(Vec3 p) const { return gradient(p, value); }   // in value per voxel
+
+  // The nearest stored voxel's value: a label id, never interpolated.
+  int nearest(Vec3 p) const {
+    int ix = std::clamp(int(p.x + 0.5f), 0, max_i[0] + 1);
+    int iy = std::clamp(int(p.y + 0.5f), 0, max_i[1] + 1);
+    int iz = std::clamp(int(p.z + 0.5f), 0, max_i[2] + 1);
+    return base[ix + sx * iy + sxy * iz];
   }
 };
 
@@ -200,20 +217,25 @@ inline Rgba shade(Rgba c, Vec3 g, Vec3 ray_dir) {
 }
 
 // Front-to-back compositing of samples [k0, k1) of a ray through one brick onto acc.
-// G: GradientUse bits. Returns the samples taken.
+// G: SampleUse bits. Returns the samples taken.
 template <class T, int G>
 inline int march_composite(const BrickSampler<T>& s, const Ray& r, SampleRange range,
                            const KernelParams& k, Rgba& acc) {
   Vec3 p = r.o + r.d * (float(range.k0) * k.step) - s.origin;
   const Vec3 dp = r.d * k.step;
+  // A label's opacity (the table's, step-corrected: zero exactly where the label is hidden).
+  const auto label_opacity = [&k](T id) { return k.table[id].a; };
   int taken = 0;
   for (int i = range.k0; i < range.k1; ++i, p = p + dp) {
     ++taken;
-    float value = s.sample(p);
-    Rgba c = k.table[int(value * k.scale + 0.5f)];
+    Rgba c;
+    if constexpr ((G & kLabels) != 0) c = k.table[s.nearest(p)];
+    else c = k.table[int(s.sample(p) * k.scale + 0.5f)];
     if (c.a <= 0) continue;
-    if constexpr (G != 0) {
-      const Vec3 g = mul(s.gradient(p), k.inv_spacing);  // value per unit of world length
+    if constexpr ((G & (kShade | kGradientOpacity)) != 0) {
+      // Value (or, for labels, opacity) per unit of world length.
+      const Vec3 g = mul((G & kLabels) != 0 ? s.gradient(p, label_opacity) : s.gradient(p),
+                         k.inv_spacing);
       if constexpr ((G & kGradientOpacity) != 0) {
         const float f = gradient_factor(g, k);
         c = {c.r * f, c.g * f, c.b * f, c.a * f};

@@ -84,7 +84,7 @@ struct Renderer::Frame {
   KernelParams k[kMaxLevels];
   std::vector<uint8_t> level;  // per brick: the level it is sampled from
   Vec3 inv_spacing;
-  int gradient = 0;  // GradientUse bits of the composite kernel
+  int use = 0;  // SampleUse bits of the composite kernel
   std::vector<uint8_t> visible;  // per brick: may contribute (transfer function, clip box)
   int threads = 1;
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
@@ -365,7 +365,7 @@ PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc
   int lanes = 0, at[kPacketWidth];  // lanes filled, and each one's accumulator
   auto march = [&] {
     for (int l = lanes; l < kPacketWidth; ++l) p.k0[l] = p.k1[l] = 0;
-    PacketCount c = march_packet_composite(pb, k, p, f.gradient);
+    PacketCount c = march_packet_composite(pb, k, p, f.use);
     count.taken += c.taken;
     count.skipped += c.skipped;
     for (int l = 0; l < lanes; ++l) acc[at[l]] = {p.r[l], p.g[l], p.b[l], p.a[l]};
@@ -629,21 +629,32 @@ void composite_tiles(const std::vector<const BrickTile*>& front_to_back, PixelRe
   }
 }
 
-// The GradientUse bits of a frame's composite kernel.
-static int gradient_use(const RenderSettings& s, const TransferFunction& tf) {
+// The SampleUse bits of a frame's composite kernel.
+static int sample_use(const RenderSettings& s, const TransferFunction& tf) {
   if (s.mode != Mode::composite) return 0;
-  return (s.shading ? kShade : 0) | (tf.gradient_opacity.empty() ? 0 : kGradientOpacity);
+  return (s.shading ? kShade : 0) | (tf.gradient_opacity.empty() ? 0 : kGradientOpacity) |
+         (tf.is_labels() ? kLabels : 0);
+}
+
+// Levels a frame samples from: coarser levels average their voxels, which a label map's ids
+// must never be.
+static int level_count(const BrickedVolume& volume, const TransferFunction& tf,
+                       const RenderSettings& s) {
+  return s.multiresolution && !tf.is_labels() ? std::min(volume.levels(), kMaxLevels) : 1;
 }
 
 template <class F>
 void Renderer::with_kernel(const Frame& f, F&& fn) {
   auto run = [&]<class T>() {
     if (f.s.mode == Mode::mip) return fn.template operator()<T, 0, Mode::mip>();
-    switch (f.gradient) {
+    switch (f.use) {
       case 0: return fn.template operator()<T, 0, Mode::composite>();
       case kShade: return fn.template operator()<T, kShade, Mode::composite>();
       case kGradientOpacity: return fn.template operator()<T, kGradientOpacity, Mode::composite>();
-      default: return fn.template operator()<T, kShade | kGradientOpacity, Mode::composite>();
+      case kShade | kGradientOpacity:
+        return fn.template operator()<T, kShade | kGradientOpacity, Mode::composite>();
+      case kLabels: return fn.template operator()<T, kLabels, Mode::composite>();
+      default: return fn.template operator()<T, kLabels | kShade, Mode::composite>();
     }
   };
   if (volume_.bits() == 8) run.template operator()<uint8_t>();
@@ -676,10 +687,10 @@ std::vector<uint8_t> Renderer::levels(const View& view, int count) const {
   return level;
 }
 
-std::vector<uint8_t> Renderer::levels(const Camera& camera, const RenderSettings& s) const {
+std::vector<uint8_t> Renderer::levels(const Camera& camera, const TransferFunction& tf,
+                                      const RenderSettings& s) const {
   if (!validate(camera).ok() || !validate(s).ok()) return std::vector<uint8_t>(volume_.bricks().size(), 0);
-  return levels(View(camera, s.width, s.height),
-                s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1);
+  return levels(View(camera, s.width, s.height), level_count(volume_, tf, s));
 }
 
 // The ray mask of `s`'s size and level, per pixel and per 4x4 block, unless it is made already.
@@ -706,11 +717,13 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   float voxel = std::min({sp.x, sp.y, sp.z});
   f.inv_spacing = {1 / sp.x, 1 / sp.y, 1 / sp.z};
   f.threads = s.threads > 0 ? s.threads : omp_get_max_threads();
-  f.gradient = gradient_use(s, tf);
-  f.levels = s.multiresolution ? std::min(volume_.levels(), kMaxLevels) : 1;
+  f.use = sample_use(s, tf);
+  f.levels = level_count(volume_, tf, s);
   if (int(level_state_.size()) < f.levels) level_state_.resize(f.levels);
   static const bool cpu_has_packets = packets_supported();
-  const bool packets = rays && s.packets && cpu_has_packets && s.mode == Mode::composite;
+  // The packet kernel interpolates: a label map's rays march one by one.
+  const bool packets = rays && s.packets && cpu_has_packets && s.mode == Mode::composite &&
+                       !tf.is_labels();
   for (int l = 0; l < f.levels; ++l) {
     // Level l takes samples 2^l times as far apart, its table corrected for that step; its
     // voxels are 2^l times as far apart too (shading's gradients).

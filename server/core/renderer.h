@@ -151,9 +151,10 @@ class Renderer {
                              const std::atomic<bool>* cancel = nullptr);
   // The last step, on the assembled frame: MIP colouring and dynamic-resolution upsampling.
   void finish(const TransferFunction& tf, const RenderSettings& s, ImageRGBA& image);
-  // The level each brick is sampled from (all 0 without multiresolution): a cluster worker
-  // loads these bricks of those levels before project().
-  std::vector<uint8_t> levels(const Camera& camera, const RenderSettings& s) const;
+  // The level each brick is sampled from (all 0 without multiresolution, or for a label map):
+  // a cluster worker loads these bricks of those levels before project().
+  std::vector<uint8_t> levels(const Camera& camera, const TransferFunction& tf,
+                              const RenderSettings& s) const;
 
  private:
   struct Frame;  // per-frame constants, see renderer.cpp
@@ -164,7 +165,7 @@ class Renderer {
   template <class T, int G, Mode M>
   void project_queue(const Frame& f, const std::vector<int>& queue, FrameStats& stats);
   // Calls fn.template operator()<T, G, M>() for the frame's voxel type and kernel (G: its
-  // GradientUse bits).
+  // SampleUse bits).
   template <class F>
   void with_kernel(const Frame& f, F&& fn);
   // rays: also make the rays and the kernel's tables (not needed for footprints alone); only:

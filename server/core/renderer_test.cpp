@@ -14,10 +14,8 @@
 namespace ra {
 namespace {
 
+using test::kPartitions;
 using test::random_cameras;
-
-constexpr Partition kPartitions[] = {Partition::image_tiled, Partition::object_blocked,
-                                     Partition::bisection};
 
 Volume filled(Dims d, uint8_t value) {
   Volume v;
@@ -360,7 +358,7 @@ TEST(Renderer, MultiresolutionSamplesFarBricksCoarser) {
       Image8 a = test::render8(b, c, blob_tf(), s, &full);
       s.multiresolution = true;
       Image8 m = test::render8(b, c, blob_tf(), s, &multi);
-      std::vector<uint8_t> levels = Renderer(b).levels(c, s);
+      std::vector<uint8_t> levels = Renderer(b).levels(c, blob_tf(), s);
       int coarsest = *std::max_element(levels.begin(), levels.end());
       if (distance < 2) {
         // Rays about a voxel apart at 96x72 from 1.6 half-diagonals: level 0 or 1 only.

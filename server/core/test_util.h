@@ -1,6 +1,8 @@
 // Helpers shared by the core's tests.
 #pragma once
 
+#include <gtest/gtest.h>
+
 #include <filesystem>
 #include <random>
 #include <string>
@@ -69,6 +71,26 @@ inline std::vector<Camera> random_cameras(int n) {
 
 // A small frame for the agreement tests: 72x56, early termination at full opacity, 2 threads,
 // tiles of 8.
+constexpr Partition kPartitions[] = {Partition::image_tiled, Partition::object_blocked,
+                                     Partition::bisection};
+
+// The picture of `s` by every partition, with packets and with the scalar kernel, each within
+// 1/255 of the first, which is returned.
+inline Image8 agreed(const BrickedVolume& b, const Camera& c, const TransferFunction& tf,
+                     RenderSettings s) {
+  Image8 first;
+  for (Partition p : kPartitions)
+    for (bool packets : {true, false}) {
+      s.partition = p;
+      s.packets = packets;
+      Image8 im = render8(b, c, tf, s);
+      if (first.rgb.empty()) first = im;
+      EXPECT_LE(max_channel_difference(first, im), 1)
+          << partition_name(p) << (packets ? " packets" : " scalar") << (s.shading ? ", shaded" : "");
+    }
+  return first;
+}
+
 inline RenderSettings small_frame() {
   RenderSettings s;
   s.width = 72;

@@ -59,7 +59,34 @@ float interpolate(const std::vector<P>& pts, float v, Get get) {
 
 }  // namespace
 
+static Status validate_labels(const TransferFunction& tf) {
+  if (!tf.opacity.empty() || !tf.color.empty())
+    return Status::error("a label map has no opacity or color curves");
+  if (!tf.gradient_opacity.empty())
+    return Status::error("gradient_opacity does not apply to a label map");
+  if (tf.labels.size() > size_t(kMaxTransferFunctionPoints))
+    return Status::error("label map has more than " + std::to_string(kMaxTransferFunctionPoints) +
+                         " labels");
+  std::vector<int> ids;
+  for (const auto& l : tf.labels) {
+    if (l.id < 0 || l.id > kMaxLabelId)
+      return Status::error("label ids must be within [0, " + std::to_string(kMaxLabelId) + "]");
+    auto in_unit = [](float v) { return v >= 0 && v <= 1; };  // false for NaN
+    if (!in_unit(l.r) || !in_unit(l.g) || !in_unit(l.b) || !in_unit(l.a))
+      return Status::error("label " + std::to_string(l.id) +
+                           ": colour and opacity must be within [0, 1]");
+    ids.push_back(l.id);
+  }
+  std::sort(ids.begin(), ids.end());
+  if (std::adjacent_find(ids.begin(), ids.end()) != ids.end())
+    return Status::error("label ids must be unique");
+  if (!std::isfinite(tf.unit_distance))
+    return Status::error("transfer function unit_distance must be finite");
+  return {};
+}
+
 Status validate(const TransferFunction& tf) {
+  if (tf.is_labels()) return validate_labels(tf);
   if (tf.opacity.empty()) return Status::error("transfer function has no opacity points");
   if (tf.color.empty()) return Status::error("transfer function has no color points");
   if (tf.opacity.size() > size_t(kMaxTransferFunctionPoints) ||
@@ -93,11 +120,35 @@ Status validate(const TransferFunction& tf) {
 }
 
 const std::vector<std::string>& transfer_function_presets() {
-  static const std::vector<std::string> names{"grayscale", "bone", "hot", "viridis", "cool-warm"};
+  static const std::vector<std::string> names{"grayscale", "bone", "hot", "viridis", "cool-warm",
+                                              "labels"};
   return names;
 }
 
+// Distinct colours for ids 1..255: hues a golden angle apart, so neighbouring ids differ most,
+// in three bands of saturation and value so ids a cycle apart differ too.
+static TransferFunction label_palette() {
+  TransferFunction tf;
+  for (int id = 1; id <= 255; ++id) {
+    const float h = std::fmod(float(id) * 0.618034f, 1.f) * 6;
+    const float s = (id % 3 == 0) ? 0.45f : 0.75f, v = (id % 3 == 1) ? 0.95f : 0.8f;
+    const float f = h - std::floor(h), p = v * (1 - s), q = v * (1 - s * f), t = v * (1 - s * (1 - f));
+    float r, g, b;
+    switch (int(h) % 6) {
+      case 0: r = v, g = t, b = p; break;
+      case 1: r = q, g = v, b = p; break;
+      case 2: r = p, g = v, b = t; break;
+      case 3: r = p, g = q, b = v; break;
+      case 4: r = t, g = p, b = v; break;
+      default: r = v, g = p, b = q; break;
+    }
+    tf.labels.push_back({id, r, g, b, 1});
+  }
+  return tf;
+}
+
 Result<TransferFunction> transfer_function_preset(const std::string& name, int value_max) {
+  if (name == "labels") return label_palette();
   const Stops& stops = preset_colors(name);
   if (stops.empty()) {
     std::string known;
@@ -117,31 +168,60 @@ Result<TransferFunction> transfer_function_preset(const std::string& name, int v
   return tf;
 }
 
+// Reads n numbers of a JSON row.
+static bool numbers(const nlohmann::json& row, size_t n, float* out) {
+  if (!row.is_array() || row.size() != n) return false;
+  for (size_t i = 0; i < n; ++i) {
+    if (!row[i].is_number()) return false;
+    out[i] = row[i].get<float>();
+  }
+  return true;
+}
+
+// {"ID": [r, g, b, a], ...}; the ids' range and uniqueness are validate()'s.
+static Status parse_labels(const nlohmann::json& labels, TransferFunction& tf) {
+  if (!labels.is_object() || labels.empty())
+    return Status::error("labels must be {\"ID\": [r, g, b, a], ...}, not empty");
+  if (labels.size() > size_t(kMaxTransferFunctionPoints))
+    return Status::error("label map has more than " + std::to_string(kMaxTransferFunctionPoints) +
+                         " labels");
+  for (const auto& [key, row] : labels.items()) {
+    const bool digits = !key.empty() && key.size() <= 5 &&
+                        std::all_of(key.begin(), key.end(), [](char c) { return c >= '0' && c <= '9'; });
+    if (!digits)
+      return Status::error("label ids must be decimal numbers, not '" + key.substr(0, 16) + "'");
+    float v[4];
+    if (!numbers(row, 4, v)) return Status::error("label " + key + " must be [r, g, b, a]");
+    tf.labels.push_back({std::stoi(key), v[0], v[1], v[2], v[3]});
+  }
+  return {};
+}
+
 Result<TransferFunction> transfer_function_from_json(const std::string& text) {
   nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
   if (j.is_discarded() || !j.is_object()) return Status::error("transfer function is not a JSON object");
   TransferFunction tf;
-  auto numbers = [](const nlohmann::json& row, size_t n, float* out) {
-    if (!row.is_array() || row.size() != n) return false;
-    for (size_t i = 0; i < n; ++i) {
-      if (!row[i].is_number()) return false;
-      out[i] = row[i].get<float>();
+  // A label map needs no curves (validate() refuses non-empty ones); a scalar one needs both.
+  const bool labels = j.contains("labels");
+  if (labels)
+    if (Status s = parse_labels(j["labels"], tf); !s.ok()) return s;
+  if (!labels || j.contains("opacity")) {
+    if (!j.contains("opacity") || !j["opacity"].is_array())
+      return Status::error("transfer function needs \"opacity\": [[value, alpha], ...]");
+    for (const auto& row : j["opacity"]) {
+      float v[2];
+      if (!numbers(row, 2, v)) return Status::error("opacity points must be [value, alpha]");
+      tf.opacity.push_back({v[0], v[1]});
     }
-    return true;
-  };
-  if (!j.contains("opacity") || !j["opacity"].is_array())
-    return Status::error("transfer function needs \"opacity\": [[value, alpha], ...]");
-  for (const auto& row : j["opacity"]) {
-    float v[2];
-    if (!numbers(row, 2, v)) return Status::error("opacity points must be [value, alpha]");
-    tf.opacity.push_back({v[0], v[1]});
   }
-  if (!j.contains("color") || !j["color"].is_array())
-    return Status::error("transfer function needs \"color\": [[value, r, g, b], ...]");
-  for (const auto& row : j["color"]) {
-    float v[4];
-    if (!numbers(row, 4, v)) return Status::error("color points must be [value, r, g, b]");
-    tf.color.push_back({v[0], v[1], v[2], v[3]});
+  if (!labels || j.contains("color")) {
+    if (!j.contains("color") || !j["color"].is_array())
+      return Status::error("transfer function needs \"color\": [[value, r, g, b], ...]");
+    for (const auto& row : j["color"]) {
+      float v[4];
+      if (!numbers(row, 4, v)) return Status::error("color points must be [value, r, g, b]");
+      tf.color.push_back({v[0], v[1], v[2], v[3]});
+    }
   }
   if (j.contains("unit_distance")) {
     if (!j["unit_distance"].is_number()) return Status::error("unit_distance must be a number");
@@ -162,6 +242,12 @@ Result<TransferFunction> transfer_function_from_json(const std::string& text) {
 }
 
 std::string transfer_function_to_json(const TransferFunction& tf) {
+  if (tf.is_labels()) {
+    nlohmann::json j = {{"labels", nlohmann::json::object()}};
+    for (const auto& l : tf.labels) j["labels"][std::to_string(l.id)] = {l.r, l.g, l.b, l.a};
+    if (tf.unit_distance > 0) j["unit_distance"] = tf.unit_distance;
+    return j.dump();
+  }
   nlohmann::json j = {{"opacity", nlohmann::json::array()}, {"color", nlohmann::json::array()}};
   for (const auto& p : tf.opacity) j["opacity"].push_back({p.value, p.alpha});
   for (const auto& p : tf.color) j["color"].push_back({p.value, p.r, p.g, p.b});
@@ -184,12 +270,32 @@ Result<TransferFunction> load_transfer_function(const std::string& path) {
   return tf;
 }
 
+// One entry per id the voxels can hold, opacity-corrected as the curves' are.
+static SampleTable build_label_table(const TransferFunction& tf, int bits, float exponent) {
+  const int n = 1 << bits;
+  SampleTable t;
+  t.scale = 1;
+  t.entries.assign(n, {0, 0, 0, 0});
+  t.raw.assign(n, {0, 0, 0, 0});
+  for (const auto& l : tf.labels) {
+    if (l.id >= n) continue;  // no voxel holds it
+    const float a_step = l.a >= 1 ? 1.f : 1.f - std::pow(1.f - l.a, exponent);
+    t.entries[l.id] = {l.r * a_step, l.g * a_step, l.b * a_step, a_step};
+    t.raw[l.id] = {l.r, l.g, l.b, l.a};
+  }
+  t.visible_prefix.assign(n + 1, 0);
+  for (int i = 0; i < n; ++i)
+    t.visible_prefix[i + 1] = t.visible_prefix[i] + (t.entries[i].a > 0 ? 1 : 0);
+  return t;
+}
+
 SampleTable build_sample_table(const TransferFunction& tf, int bits, int value_max,
                                float step_world, float voxel_world) {
-  const int n = bits == 8 ? 256 : 4096;
-  const float top = bits == 8 ? 255.f : float(std::max(value_max, 1));
   const float unit = tf.unit_distance > 0 ? tf.unit_distance : voxel_world;
   const float exponent = step_world / unit;
+  if (tf.is_labels()) return build_label_table(tf, bits, exponent);
+  const int n = bits == 8 ? 256 : 4096;
+  const float top = bits == 8 ? 255.f : float(std::max(value_max, 1));
   SampleTable t;
   t.scale = float(n - 1) / top;
   t.entries.resize(n);

@@ -1,5 +1,6 @@
 // Transfer function: voxel value -> colour and opacity, piecewise linear between control points,
-// and optionally a second opacity curve over the gradient's magnitude that multiplies it.
+// and optionally a second opacity curve over the gradient's magnitude that multiplies it. Or, for
+// a label map, one colour and opacity per label id.
 #pragma once
 
 #include <string>
@@ -18,22 +19,32 @@ struct TransferFunction {
   std::vector<OpacityPoint> opacity;  // alpha is the opacity over unit_distance of world length
   std::vector<ColorPoint> color;
   std::vector<GradientPoint> gradient_opacity;  // empty: none, and no gradient is taken for it
+  // A label map's categorical transfer function: non-empty makes this one, looked up at the
+  // nearest voxel (no interpolation across ids), ids not listed transparent; opacity, color
+  // and gradient_opacity are then empty. a is the opacity over unit_distance, as alpha.
+  struct LabelColor { int id; float r, g, b, a; };
+  std::vector<LabelColor> labels;
+  bool is_labels() const { return !labels.empty(); }
   // World length over which `alpha` applies; <= 0 means one voxel (the smallest spacing).
   float unit_distance = 0;
 };
 
-constexpr int kMaxTransferFunctionPoints = 4096;
+constexpr int kMaxTransferFunctionPoints = 4096;  // of each curve, and labels
+constexpr int kMaxLabelId = 65535;
 
 // Points sorted by value, finite, colours and opacities within [0, 1], at most
-// kMaxTransferFunctionPoints of each; the message names the problem.
+// kMaxTransferFunctionPoints of each; label ids unique within [0, kMaxLabelId]; the message
+// names the problem.
 Status validate(const TransferFunction& tf);
 
 // Presets, with values given for the value range [0, value_max]:
-// grayscale, bone, hot, viridis, cool-warm.
+// grayscale, bone, hot, viridis, cool-warm; and labels, a label map of ids 1..255 in distinct
+// colours, opaque.
 Result<TransferFunction> transfer_function_preset(const std::string& name, int value_max);
 const std::vector<std::string>& transfer_function_presets();
 // {"opacity": [[value, alpha], ...], "color": [[value, r, g, b], ...], "unit_distance": D,
-//  "gradient_opacity": [[magnitude, factor], ...]}  (the last two optional)
+//  "gradient_opacity": [[magnitude, factor], ...]}  (the last two optional); a label map:
+// {"labels": {"ID": [r, g, b, a], ...}, "unit_distance": D}
 Result<TransferFunction> transfer_function_from_json(const std::string& text);
 std::string transfer_function_to_json(const TransferFunction& tf);  // the same form
 Result<TransferFunction> load_transfer_function(const std::string& path);
@@ -59,7 +70,8 @@ struct SampleTable {
 
 constexpr int kGradientEntries = 256;  // gradient opacity over [0, the last point's magnitude]
 
-// Entries: 256 for 8-bit volumes, 4096 for 16-bit (spanning 0..value_max).
+// Entries: 256 for 8-bit volumes, 4096 for 16-bit (spanning 0..value_max); a label map's, one
+// per id the voxels can hold (256 or 65536), scale 1.
 // step_world: sample spacing in world units; unit_world resolves unit_distance <= 0.
 SampleTable build_sample_table(const TransferFunction& tf, int bits, int value_max,
                                float step_world, float voxel_world);

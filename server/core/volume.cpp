@@ -278,6 +278,8 @@ Result<DatasetMeta> read_meta(const std::string& meta_path) {
   d.name = j.contains("name") && j["name"].is_string() ? j["name"].get<std::string>()
                                                        : dir.filename().string();
   if (Status st = validate_dims(d.dims, d.bits); !st.ok()) return bad(st.message());
+  d.labels = (j.contains("kind") && j["kind"] == "labels") ||
+             (j.contains("labels") && j["labels"].is_array());
   if (j.contains("format")) {
     if (!j["format"].is_string() || j["format"].get<std::string>() != "rendasunder-store/1")
       return bad("unknown format (this build reads rendasunder-store/1)");
@@ -296,6 +298,7 @@ Result<Volume> load_meta(const std::string& meta_path) {
                               : load_raw(d->levels[0].path, d->dims, d->bits, d->spacing);
   if (!v.ok()) return Status::error("meta file '" + meta_path + "': " + v.message());
   v->name = d->name;
+  v->labels = d->labels;
   return v;
 }
 
@@ -442,13 +445,24 @@ Result<Volume> make_synthetic(const std::string& spec) {
         if (std::abs(p[a] - c[a]) > 0.25f * float(dims[a] - 1)) return uint8_t(0);
       return uint8_t(200);
     });
+  } else if (kind == "labels") {
+    v.labels = true;
+    const Vec3 ball{c.x - 0.125f * float(dims[0] - 1), c.y, c.z};
+    const float ball_r = 0.1f * float(std::min({dims[0], dims[1], dims[2]}) - 1);
+    fill_by_position(v, [&](int x, int y, int z) {
+      Vec3 p{float(x), float(y), float(z)};
+      for (int a = 0; a < 3; ++a)
+        if (std::abs(p[a] - c[a]) > 0.25f * float(dims[a] - 1)) return uint8_t(0);
+      if (length(p - ball) <= ball_r) return uint8_t(3);
+      return uint8_t(p.x < c.x ? 1 : 2);
+    });
   } else if (kind == "ramp") {
     fill_by_position(v, [&](int x, int, int) {
       return uint8_t(255 * x / std::max(dims[0] - 1, 1));
     });
   } else if (kind != "empty") {
     return Status::error("unknown synthetic volume kind '" + kind +
-                         "' (blobs, sphere, cube, ramp, empty)");
+                         "' (blobs, sphere, cube, ramp, labels, empty)");
   }
   return v;
 }

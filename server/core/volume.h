@@ -20,6 +20,7 @@ struct Volume {
   Vec3 spacing{1, 1, 1};
   int bits = 8;                // 8 or 16
   std::vector<uint8_t> bytes;  // dims product * bits/8 bytes, X fastest, native byte order
+  bool labels = false;         // a label map: the values are label ids (DatasetMeta::labels)
 
   int64_t voxel_count() const { return int64_t(dims[0]) * dims[1] * dims[2]; }
   int max_value() const { return bits == 8 ? 255 : 65535; }
@@ -61,6 +62,9 @@ struct DatasetMeta {
   int bits = 8;
   Vec3 spacing{1, 1, 1};
   int chunk = 0;  // chunk edge of the brick store; 0 for a plain raw file
+  // A label map (segmentation): "kind": "labels", or a "labels" list of its ids (the form of
+  // ../shared/data). Its values are ids, rendered with a label map's transfer function.
+  bool labels = false;
   std::vector<DatasetLevel> levels;  // levels[0] is full resolution
 };
 Result<DatasetMeta> read_meta(const std::string& meta_path);
@@ -112,7 +116,8 @@ Volume downsample(const Volume& v);
 Dims coarser_dims(const Dims& d);
 
 // Deterministic synthetic volumes, "KIND:N" or "KIND:XxYxZ", KIND one of
-// blobs, sphere, cube, empty, ramp. Always 8-bit with unit spacing.
+// blobs, sphere, cube, empty, ramp, labels. Always 8-bit with unit spacing. labels is a label
+// map: cube's box split at its middle x into ids 1 (low x) and 2, and a ball of id 3 inside 1.
 Result<Volume> make_synthetic(const std::string& spec);
 
 }  // namespace ra

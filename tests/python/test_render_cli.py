@@ -136,6 +136,29 @@ def test_bad_transfer_function_file(tmp_path):
     fails_with(run("--synthetic", "blobs:16", "--tf", tf, "--out", "/tmp/x.png"), "opacity")
 
 
+def test_a_label_map_takes_the_labels_preset_and_refuses_bad_maps(tmp_path):
+    # A label map (meta.json "kind": "labels") renders with the labels preset unless told
+    # otherwise: only the palette's colours of ids 1 and 2 (opaque, unshaded), and black.
+    import numpy as np
+    from PIL import Image
+    ids = np.zeros((16, 16, 16), np.uint8)  # z, y, x
+    ids[4:12, 4:12, 4:8], ids[4:12, 4:12, 8:12] = 1, 2
+    (tmp_path / "ids.raw").write_bytes(ids.tobytes())
+    (tmp_path / "meta.json").write_text(json.dumps(
+        {"raw_file": "ids.raw", "dims": [16, 16, 16], "dtype": "uint8", "spacing_mm": [1, 1, 1],
+         "kind": "labels"}))
+    out = tmp_path / "f.png"
+    r = run("--meta", tmp_path / "meta.json", "--orbit", 20, 10, 2, "--size", "64x48", "--out", out)
+    assert r.returncode == 0, r.stderr
+    preset = json.loads(run("--print-presets", 8).stdout)["labels"]["labels"]
+    palette = {tuple(round(255 * c) for c in preset[i][:3]) for i in ("1", "2")}
+    colours = {tuple(p) for p in np.asarray(Image.open(out).convert("RGB")).reshape(-1, 3)}
+    assert colours - {(0, 0, 0)} == palette
+    tf = tmp_path / "tf.json"
+    tf.write_text('{"labels": {"1": [1, 0, 0, 1], "70000": [0, 1, 0, 1]}}')
+    fails_with(run("--meta", tmp_path / "meta.json", "--tf", tf, "--out", out), "label ids")
+
+
 @pytest.mark.parametrize("args,fragment", [
     (("--size", "0x10"), "image size"),
     (("--size", "100000x100000"), "image size"),
