@@ -92,6 +92,24 @@ TEST(Labels, PartitionsAgreeAndCoarserLevelsAreNeverSampled) {
   EXPECT_GT(lit, 6 * 72 * 56);
 }
 
+// Empty macrocells (the background, hidden labels) are jumped, not sampled: fewer samples, the
+// same picture.
+TEST(Labels, EmptySpaceIsSkippedExactly) {
+  auto v = make_synthetic("labels:64");
+  BrickedVolume b(*v, 32);
+  const Camera c = orbit_camera(volume_box(v->dims, v->spacing), 30, 20, 1.8f);
+  for (bool shading : {false, true}) {
+    RenderSettings s = test::small_frame();
+    s.shading = shading;
+    FrameStats skipping, every;
+    const Image8 a = test::render8(b, c, *transfer_function_preset("labels", 255), s, &skipping);
+    s.skip_empty = false;
+    const Image8 im = test::render8(b, c, *transfer_function_preset("labels", 255), s, &every);
+    EXPECT_EQ(max_channel_difference(a, im), 0);
+    EXPECT_LT(skipping.samples * 2, every.samples);
+  }
+}
+
 // Shading: the cut face of the opaque box (id 1 and 2, flat) is lit as a surface facing the
 // light, and the box's silhouette darker, not one flat colour everywhere.
 TEST(Labels, ShadingFollowsTheVisibleLabels) {

@@ -179,6 +179,36 @@ struct BrickSampler {
     int iz = std::clamp(int(p.z + 0.5f), 0, max_i[2] + 1);
     return base[ix + sx * iy + sxy * iz];
   }
+
+  // Empty-space skipping for label maps (set by skip_empty()): one byte per macrocell, zero
+  // where no voxel of the macrocell's corners shows, as the packet kernel reads it. A sample's
+  // nearest voxel is a corner of its cell, so a sample in an empty macrocell shows nothing.
+  const uint8_t* occupancy = nullptr;
+  int mx = 0, mxy = 0, max_m[3] = {};
+
+  void skip_empty(const uint8_t* cells, const Dims& macrocells) {
+    occupancy = cells;
+    mx = macrocells[0];
+    mxy = macrocells[0] * macrocells[1];
+    for (int a = 0; a < 3; ++a) max_m[a] = macrocells[a] - 1;
+  }
+  // The macrocell of the cell at p on one axis: stored coordinates [8m + 1, 8m + 9).
+  int macrocell(Vec3 p, int a) const {
+    return std::min(std::max(std::clamp(int(p[a]), 0, max_i[a]) - 1, 0) / kMacrocell, max_m[a]);
+  }
+  // Steps of dp from p in an empty macrocell to the first sample past it (>= 1), or 0 if p's
+  // macrocell shows something.
+  int empty_steps(Vec3 p, Vec3 dp) const {
+    const int m[3] = {macrocell(p, 0), macrocell(p, 1), macrocell(p, 2)};
+    if (occupancy[m[0] + mx * m[1] + mxy * m[2]]) return 0;
+    float steps = 1e9f;
+    for (int a = 0; a < 3; ++a) {
+      if (dp[a] == 0) continue;
+      const float lower = float(m[a] * kMacrocell + 1);
+      steps = std::min(steps, ((dp[a] > 0 ? lower + kMacrocell : lower) - p[a]) / dp[a]);
+    }
+    return std::max(1, int(std::ceil(steps)));
+  }
 };
 
 // Constants of one frame that the kernel reads.
@@ -193,7 +223,19 @@ struct KernelParams {
   // Gradient opacity (SampleTable::gradient_factor), read only by kernels built with it.
   const float* gradient_factor = nullptr;
   float gradient_scale = 0;
+  // Label maps: the level's macrocell occupancy (Brick::macrocell_offset indexes it), for the
+  // scalar kernel's empty-space skipping; none: every sample is taken.
+  const uint8_t* occupancy = nullptr;
 };
+
+// A brick's sampler for kernel G, skipping empty macrocells where the kernel does.
+template <class T, int G>
+BrickSampler<T> sampler_for(const BrickedVolume& v, const Brick& b, const KernelParams& k) {
+  BrickSampler<T> s(v, b);
+  if constexpr ((G & kLabels) != 0)
+    if (k.occupancy) s.skip_empty(k.occupancy + b.macrocell_offset, b.macrocells);
+  return s;
+}
 
 // The gradient opacity factor at a world-unit gradient (value per unit length).
 inline float gradient_factor(Vec3 g, const KernelParams& k) {
@@ -227,10 +269,20 @@ inline int march_composite(const BrickSampler<T>& s, const Ray& r, SampleRange r
   const auto label_opacity = [&k](T id) { return k.table[id].a; };
   int taken = 0;
   for (int i = range.k0; i < range.k1; ++i, p = p + dp) {
-    ++taken;
     Rgba c;
-    if constexpr ((G & kLabels) != 0) c = k.table[s.nearest(p)];
-    else c = k.table[int(s.sample(p) * k.scale + 0.5f)];
+    if constexpr ((G & kLabels) != 0) {
+      if (s.occupancy)
+        if (const int n = s.empty_steps(p, dp); n > 1) {  // jump to the sample past the cell
+          i += n - 1;
+          p = p + dp * float(n - 1);
+          continue;
+        }
+      ++taken;
+      c = k.table[s.nearest(p)];
+    } else {
+      ++taken;
+      c = k.table[int(s.sample(p) * k.scale + 0.5f)];
+    }
     if (c.a <= 0) continue;
     if constexpr ((G & (kShade | kGradientOpacity)) != 0) {
       // Value (or, for labels, opacity) per unit of world length.

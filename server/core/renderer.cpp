@@ -174,7 +174,7 @@ static Rgba trace(const BrickedVolume* const* volume, const KernelParams* k, con
       const int l = level[b];
       SampleRange range = sample_range(t0, t1, r, k[l].inv_step);
       if (range.k0 < range.k1) {
-        BrickSampler<T> sampler(*volume[l], volume[l]->bricks()[b]);
+        const BrickSampler<T> sampler = sampler_for<T, G>(*volume[l], volume[l]->bricks()[b], k[l]);
         const Ray rl = at_level(r, l);
         int n = M == Mode::mip ? march_mip(sampler, rl, range, k[l], acc)
                                : march_composite<T, G>(sampler, rl, range, k[l], acc);
@@ -564,8 +564,8 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
         t.skipped += count.skipped;
       } else {
         const int l = f.level[b];
-        const BrickSampler<T> sampler(*f.volume[l], f.volume[l]->bricks()[b]);
         const KernelParams& k = f.k[l];
+        const BrickSampler<T> sampler = sampler_for<T, G>(*f.volume[l], f.volume[l]->bricks()[b], k);
         for (int y = r.y0; y < r.y1 && !f.cancelled(); ++y)
           for (int x = r.x0; x < r.x1; ++x) {
             if (!f.cast[size_t(y) * W + x]) continue;
@@ -743,6 +743,9 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
       half_table(f.table[l], level_state_[l].half_table);
       k.half_table = level_state_[l].half_table.data();
       update_occupancy(l, f.table[l], s.skip_empty);
+    } else if (tf.is_labels() && s.skip_empty) {
+      update_occupancy(l, f.table[l], true);
+      k.occupancy = level_state_[l].occupancy.data();
     }
   }
   make_ray_mask(s);
