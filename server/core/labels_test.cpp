@@ -1,4 +1,4 @@
-// Label maps: ids looked up at the nearest voxel, one colour each, shaded from the boundaries of
+// Label maps: ids never interpolated (the corner id weighing most), one colour each, shaded from the boundaries of
 // the visible labels; every partition and kernel agree.
 #include <gtest/gtest.h>
 

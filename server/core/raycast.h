@@ -23,7 +23,7 @@ enum class Mode { composite, mip };
 
 // What a composite sample does: the bits of the kernels' template flag, so a frame pays only for
 // the code it uses (without kShade and kGradientOpacity it takes no gradient). kLabels: the
-// voxels are label ids, looked up at the nearest voxel, never interpolated; with kShade a label
+// voxels are label ids, never interpolated (BrickSampler::label); with kShade a label
 // is shaded by the gradient of the visible labels' opacity, so the boundaries of what shows are
 // smooth surfaces.
 enum SampleUse : int { kShade = 1, kGradientOpacity = 2, kLabels = 4 };
@@ -172,17 +172,35 @@ struct BrickSampler {
   float sample(Vec3 p) const { return trilinear(p, value); }  // the trilinear value
   Vec3 gradient(Vec3 p) const { return gradient(p, value); }   // in value per voxel
 
-  // The nearest stored voxel's value: a label id, never interpolated.
-  int nearest(Vec3 p) const {
-    int ix = std::clamp(int(p.x + 0.5f), 0, max_i[0] + 1);
-    int iy = std::clamp(int(p.y + 0.5f), 0, max_i[1] + 1);
-    int iz = std::clamp(int(p.z + 0.5f), 0, max_i[2] + 1);
-    return base[ix + sx * iy + sxy * iz];
+  // The label at p, never an interpolated id: of the eight corner ids of p's cell, the one whose
+  // trilinear weights sum highest. Where the cell holds one id that is it; where two meet, the
+  // boundary is the smooth surface where each weighs half, not the stairs of the nearest voxel.
+  int label(Vec3 p) const {
+    int ix = std::clamp(int(p.x), 0, max_i[0]);
+    int iy = std::clamp(int(p.y), 0, max_i[1]);
+    int iz = std::clamp(int(p.z), 0, max_i[2]);
+    const T* c = base + ix + sx * iy + sxy * iz;
+    const T id[8] = {c[0], c[1], c[sx], c[sx + 1], c[sxy], c[sxy + 1], c[sxy + sx], c[sxy + sx + 1]};
+    bool one = true;
+    for (int i = 1; i < 8; ++i) one &= id[i] == id[0];
+    if (one) return id[0];
+    const float wx = p.x - float(ix), wy = p.y - float(iy), wz = p.z - float(iz);
+    const float ux = 1 - wx, uy = 1 - wy, uz = 1 - wz;
+    const float w[8] = {ux * uy * uz, wx * uy * uz, ux * wy * uz, wx * wy * uz,
+                        ux * uy * wz, wx * uy * wz, ux * wy * wz, wx * wy * wz};
+    int best = 0;
+    float best_weight = -1;
+    for (int j = 0; j < 8; ++j) {
+      float sum = 0;
+      for (int i = 0; i < 8; ++i) sum += id[i] == id[j] ? w[i] : 0.f;
+      if (sum > best_weight) best = j, best_weight = sum;
+    }
+    return id[best];
   }
 
   // Empty-space skipping for label maps (set by skip_empty()): one byte per macrocell, zero
   // where no voxel of the macrocell's corners shows, as the packet kernel reads it. A sample's
-  // nearest voxel is a corner of its cell, so a sample in an empty macrocell shows nothing.
+  // label is a corner of its cell, so a sample in an empty macrocell shows nothing.
   const uint8_t* occupancy = nullptr;
   int mx = 0, mxy = 0, max_m[3] = {};
 
@@ -278,7 +296,7 @@ inline int march_composite(const BrickSampler<T>& s, const Ray& r, SampleRange r
           continue;
         }
       ++taken;
-      c = k.table[s.nearest(p)];
+      c = k.table[s.label(p)];
     } else {
       ++taken;
       c = k.table[int(s.sample(p) * k.scale + 0.5f)];

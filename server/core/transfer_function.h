@@ -20,7 +20,8 @@ struct TransferFunction {
   std::vector<ColorPoint> color;
   std::vector<GradientPoint> gradient_opacity;  // empty: none, and no gradient is taken for it
   // A label map's categorical transfer function: non-empty makes this one, looked up at the
-  // nearest voxel (no interpolation across ids), ids not listed transparent; opacity, color
+  // corner id of its cell weighing most (no interpolation across ids), ids not listed
+  // transparent; opacity, color
   // and gradient_opacity are then empty. a is the opacity over unit_distance, as alpha.
   struct LabelColor { int id; float r, g, b, a; };
   std::vector<LabelColor> labels;
