@@ -45,7 +45,7 @@ def main():
         parts = {s: s.split("+") for s in SWEEP[kind] if not args.settings or s in args.settings}
         settings = {setting: ["--suite", "axisorbit", "--frames", args.frames, "--size",
                               "400x300", "--threads", 1, "--ert", 1, "--no-skip-empty",
-                              "--bricks", bricks, "--tf", "grayscale",
+                              "--partition", "object-blocked", "--bricks", bricks, "--tf", "grayscale",
                               *[f"--{o}" for o in options]]
                     for setting, (bricks, *options) in parts.items()}
         commands, fastest = fastest_of_rounds(args.rounds, source, settings)

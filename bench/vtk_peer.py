@@ -349,7 +349,7 @@ def psnr(a, b):
 
 def run_ours(input_args, tf_path, size, step, threads, ert, frames, repeat, prefix, partition):
     cmd = [str(RENDER), *input_args, "--suite", "axisorbit", "--frames", str(frames),
-           "--partition", partition,
+           *(["--partition", partition] if partition else []),
            "--size", f"{size[0]}x{size[1]}", "--step", str(step), "--threads", str(threads),
            "--ert", f"{ert:.4f}", "--tf", str(tf_path), "--repeat", str(repeat + 1), "--stats",
            "--out", str(OUT / f"{prefix}_ours_%03d.png")]
@@ -450,9 +450,7 @@ def main():
                     help="interleaved rounds; each times every frame once on each side (5)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--size", default="800x600")
-    ap.add_argument("--partition", default="image-tiled",
-                    help="our partition (image-tiled: with packets and global early termination "
-                         "the fastest of ours on both datasets, see chapter5.py)")
+    ap.add_argument("--partition", help="our partition (default: the CLI's, image-tiled)")
     ap.add_argument("--step", type=float, default=1.0, help="sample distance in voxels (1)")
     ap.add_argument("--tf", help="transfer function JSON (ours format) instead of the default")
     ap.add_argument("--tf-to-max", action="store_true",

@@ -44,7 +44,7 @@ camera (world units; voxel (i,j,k) is at (i*sx, j*sy, k*sz)):
   --near D                           near clipping plane distance (default 0)
 rendering:
   --size WxH (800x600)  --step VOXELS (1)  --threads N (all)  --ert OPACITY (0.98; 1 = off)
-  --partition image-tiled|object-blocked|bisection (object-blocked)
+  --partition image-tiled|object-blocked|bisection (image-tiled)
   --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (16)  --no-skip-empty
   --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
   --no-prefetch                      leave each brick to its rays (the object partition reads
@@ -81,7 +81,14 @@ struct Options {
   std::optional<std::array<float, 3>> orbit;
   std::optional<std::string> orientation;  // anatomical axes code; none: the volume's own
   float fov = 30, ortho = 0, near = 0;
-  ra::RenderSettings render;
+  // The core's defaults but the image partition: in one process the fastest on every volume
+  // measured (bench/RESULTS.md, 2026-12-15), with the same picture. A cluster's workers always
+  // project bricks.
+  ra::RenderSettings render = [] {
+    ra::RenderSettings s;
+    s.partition = ra::Partition::image_tiled;
+    return s;
+  }();
   std::string bricks = "auto";
   ra::Vec3 background{0, 0, 0};
   std::string tf;  // empty: labels for a label map, grayscale otherwise

@@ -57,6 +57,9 @@ def test_stats_lines_for_a_suite(tmp_path):
         assert line["rays"] == 40 * 30
         assert 0 < line["load_balance"] <= 1
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"f{i:03d}.png" for i in range(1, 6)]
+    # Without --partition, the fastest in one process (issue 18, item 8): the image partition.
+    r = run("--synthetic", "blobs:32", "--size", "40x30", "--stats", "--out", tmp_path / "d.png")
+    assert json.loads(r.stdout)["partition"] == "image-tiled", r.stdout
 
 
 def test_whole_suites_have_their_frame_counts():
