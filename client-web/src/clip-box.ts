@@ -176,16 +176,22 @@ export class ClipBox {
     this.draw();
   }
 
-  // On with `box` (cut to the volume, as a link's view gives it), or off.
+  // On with `box` (cut to the volume, as a link's view gives it), or off; not sent: a link's box
+  // is set before the hello, which sends it.
   setBox(box: Box | null): void {
     byId<HTMLInputElement>("clip-box").checked = box !== null;
-    this.set(box);
+    this.place(box);
+    this.draw();
   }
 
   private set(box: Box | null): void {
+    this.place(box);
+    this.changed();
+  }
+
+  private place(box: Box | null): void {
     const volume = (this.volume = this.volumeBox());
     this.box = box && volume ? within(box, volume) : null;
-    this.changed();
   }
 
   // A new dataset: the box starts over as its whole volume.

@@ -56,6 +56,7 @@ export function withGradient(p: TransferFunction, tf: GradientJson): TransferFun
 
 export class GradientEditor extends CurveEditor {
   state: GradientState = { on: false, points: [] };
+  private linked = false; // the curve is a link's: the histogram that follows it keeps it
 
   protected get points(): Point[] {
     return this.state.points;
@@ -65,12 +66,21 @@ export class GradientEditor extends CurveEditor {
     this.state.points = p;
   }
 
-  // A dataset's histogram: the axis spans its range, and the curve starts over.
+  // A dataset's histogram: the axis spans its range, and the curve starts over (but for a link's,
+  // set for this dataset before its histogram came).
   setHistogram(h: GradientHistogram): void {
     this.histogram = Array.isArray(h.counts) ? h.counts.filter(Number.isFinite) : [];
     const top = h.range?.[1];
     this.xMax = Number.isFinite(top) && top > 0 ? top : 1;
-    this.state.points = defaultGradient(this.xMax);
+    if (!this.linked) this.state.points = defaultGradient(this.xMax);
+    this.linked = false;
+    this.draw();
+  }
+
+  // A link's curve, on (checked points: urlstate.ts), for the dataset whose histogram is coming.
+  setLinked(points: Point[]): void {
+    this.state = { on: true, points: points.map(([m, f]) => [m, f] as Point) };
+    this.linked = true;
     this.draw();
   }
 }

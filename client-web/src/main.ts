@@ -43,7 +43,7 @@ function start(): void {
     share: (s) => share.shared(s),
     watching: (info) => share.watching(info),
   });
-  const share = new SharePanel({ session, viewer, editor, clip, hud, toast });
+  const share = new SharePanel({ session, viewer, editor, clip, clipBox, gradient: tf.gradient, labels: tf.labels, hud, toast });
   const frames = new Frames({ viewer, hud, tint, shown: (f, camera) => session.shown(f, camera), toast });
   const paths = new PathsPanel(session, viewer, toast);
   const loop = new Loop({ viewer, input, session, paths, frames, hud });

@@ -7,11 +7,14 @@
 import { datasets, token } from "./api";
 import type { Box } from "./camera";
 import { clipOffset } from "./clip";
+import type { ClipBox } from "./clip-box";
 import { byId, checked, numberIn } from "./dom";
+import { type GradientEditor, gradientJson } from "./gradient-editor";
 import { orientation, showOrientation } from "./panel-dataset";
 import { Mode as RenderMode } from "./gen/rendasunder/v1/render_pb";
 import type { SessionInfo, ShareState } from "./gen/rendasunder/v1/session_pb";
 import type { Hud } from "./hud";
+import type { LabelsPanel } from "./panel-labels";
 import type { Session } from "./session";
 import type { TfEditor } from "./tfeditor";
 import { checkView, encodeFragment, INLINE_LIMIT, Mode, parseFragment, throttle, ViewState } from "./urlstate";
@@ -30,6 +33,9 @@ export interface ShareParts {
   viewer: Viewer;
   editor: TfEditor;
   clip: { normal: [number, number, number] | null };
+  clipBox: Pick<ClipBox, "box" | "setBox">;
+  gradient: Pick<GradientEditor, "state" | "setLinked">;
+  labels: Pick<LabelsPanel, "link" | "restore">;
   hud: Hud;
   toast: (m: string) => void;
 }
@@ -97,22 +103,28 @@ export class SharePanel {
         editor.draw();
       } else toast(`the link's colour map "${v.tf.preset}" is not served here: showing the default`);
     }
+    if (v.tf?.gradient_opacity) this.setGradient(v.tf.gradient_opacity);
     byId<HTMLInputElement>("shading").checked = v.shading;
     this.mode = v.mode;
     this.setClip(v.clip, session.box);
+    if (v.clip_box) this.parts.clipBox.setBox({ lo: v.clip_box.min, hi: v.clip_box.max });
+    if (v.labels) this.parts.labels.restore(v.labels);
     if (v.layout) this.layout?.set(v.layout);
   }
 
   // The view on screen, or null before a dataset (or while watching).
   view(): ViewState | null {
-    const { session, viewer, editor, clip } = this.parts;
+    const { session, viewer, editor, clip, clipBox, gradient } = this.parts;
     if (!session.dataset || session.watchToken) return null;
     const { preset, window, level, opacity } = editor.state;
     const v: ViewState = {
       v: 1, dataset: session.dataset.id, camera: viewer.cam, shading: checked("shading"), mode: this.mode,
-      tf: { preset, window, level, opacity },
+      tf: { preset, window, level, opacity, ...gradientJson(gradient.state) }, // the curve as the renderer has it
     };
     if (clip.normal) v.clip = { normal: clip.normal, depth: numberIn("clip-depth") / 100 };
+    if (clipBox.box) v.clip_box = { min: clipBox.box.lo, max: clipBox.box.hi };
+    const labels = this.parts.labels.link();
+    if (labels) v.labels = labels;
     const layout = this.layout?.get();
     if (layout) v.layout = layout;
     return v;
@@ -135,7 +147,8 @@ export class SharePanel {
     const base = location.origin + location.pathname; // never the page's ?token=: that is the user's own
     const inline = encodeFragment(v);
     if (inline.length <= INLINE_LIMIT) return `${base}#${inline}`;
-    const { id } = (await views("", JSON.stringify(v))) as { id: string };
+    const f = parseFragment(inline); // the view to the digits a link keeps: half the JSON
+    const { id } = (await views("", JSON.stringify(f && "view" in f ? f.view : v))) as { id: string };
     return `${base}#view=${id}`;
   }
 
@@ -193,6 +206,13 @@ export class SharePanel {
       () => this.parts.toast(`${what} copied`),
       () => this.parts.toast(`copy the ${what} from the box`),
     );
+  }
+
+  // A link's gradient-opacity curve, on (the panel's switch and canvas as its change shows them).
+  private setGradient(points: [number, number][]): void {
+    byId<HTMLInputElement>("gradient").checked = true;
+    byId("gradient-tf").hidden = false;
+    this.parts.gradient.setLinked(points);
   }
 
   private setClip(c: ViewState["clip"], box: Box): void {

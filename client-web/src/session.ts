@@ -13,6 +13,7 @@ import { Connection, State } from "./connection";
 import { ErrorCode } from "./gen/rendasunder/v1/render_pb";
 import type { FlightPathControlSchema, Frame, ServerMessage, SessionInfo, SessionSettingsSchema, ShareState } from "./gen/rendasunder/v1/session_pb";
 import { type GradientJson, withGradient } from "./gradient-editor";
+import { type LabelsJson, withLabels } from "./panel-labels";
 import type { Viewer } from "./viewer";
 
 export type Settings = MessageInitShape<typeof SessionSettingsSchema>;
@@ -20,7 +21,7 @@ export type PathControl = MessageInitShape<typeof FlightPathControlSchema>;
 
 // What the session sends besides the camera, read when it is sent.
 export interface Scene {
-  tf(): TfJson & GradientJson;
+  tf(): TfJson & GradientJson & LabelsJson;
   settings(): Settings;
 }
 
@@ -43,6 +44,7 @@ export class Session {
   watchToken = ""; // opened from a watch link: the session watched
   mayTakeOver = false; // a watcher: the driver lets watchers steer
   beforeHello = () => {}; // the page puts a linked view on screen before its first hello
+  private greeting = false; // in beforeHello
   onSent = () => {}; // the camera, transfer function or settings went out: the URL follows
   private sequence = 0n;
   private steeredAt = -Infinity; // a watcher's last camera sent
@@ -69,7 +71,12 @@ export class Session {
   hello(): void {
     if (this.watchToken) return this.connection.send({ case: "watch", value: { token: this.watchToken } });
     if (!this.dataset) return;
-    this.beforeHello();
+    this.greeting = true; // the view's size goes in the hello: a viewport before it is refused
+    try {
+      this.beforeHello();
+    } finally {
+      this.greeting = false;
+    }
     const { width, height } = this.viewer.resize();
     this.connection.send({ case: "hello", value: { dataset: this.dataset.id, width, height, camera: cameraToProto(this.viewer.cam) } });
     this.sendTf();
@@ -78,7 +85,7 @@ export class Session {
 
   resized(): void {
     const { width, height } = this.viewer.resize();
-    if (!this.watchToken) this.connection.send({ case: "viewport", value: { width, height } });
+    if (!this.watchToken && !this.greeting) this.connection.send({ case: "viewport", value: { width, height } });
   }
 
   // Watches the session shared by a watch link's token (before start()).
@@ -108,7 +115,7 @@ export class Session {
   sendTf(): void {
     if (this.watchToken) return;
     const tf = this.scene.tf();
-    this.connection.send({ case: "transferFunction", value: { body: withGradient(tfToProto(tf), tf) } });
+    this.connection.send({ case: "transferFunction", value: { body: withLabels(withGradient(tfToProto(tf), tf), tf) } });
     this.onSent();
   }
 

@@ -2,8 +2,9 @@
 the short ids that stand for the long ones (a curve of many points) in the store.
 
 A view is validated in full before it is kept: known keys only, finite numbers, the core's rules
-for a camera, a curve and a clip plane. Its id is a digest of its canonical JSON, so the same view
-saved twice is one row and one id; the store keeps the MAX_VIEWS used last (store.py).
+for a camera, the curves (opacity and gradient opacity), a clip plane and a clip box. Its id is a
+digest of its canonical JSON, so the same view saved twice is one row and one id; the store keeps
+the MAX_VIEWS used last (store.py).
 """
 from __future__ import annotations
 
@@ -21,8 +22,11 @@ from .errors import ApiError, invalid
 from .protocol import finite_float, render
 from .store import Store
 
-MAX_VIEW_BYTES = 128 << 10  # a request body; a curve of the core's 4096 points is ~70 KB
+# A request body: the opacity and gradient-opacity curves of the core's 4096 points each, with the
+# digits the client keeps (urlstate.ts), are ~170 KB.
+MAX_VIEW_BYTES = 256 << 10
 MAX_POINTS = 4096           # the core's limit of points per curve (CoreDefaults)
+MAX_LABELS, MAX_LABEL_ID = 4096, 65535  # the core's label maps (kMaxLabelId)
 ID = re.compile(r"[A-Za-z0-9_-]{16}")  # 12 bytes of SHA-256, base64url
 
 
@@ -49,11 +53,13 @@ class ViewCamera(Strict):
 
 class ViewTf(Strict):
     """The transfer-function editor's state: a preset's colour map placed by window and level,
-    and the opacity curve, [[value, alpha], ...] by increasing value."""
+    the opacity curve, [[value, alpha], ...] by increasing value, and the gradient-opacity curve,
+    [[magnitude, factor], ...] by increasing magnitude (none: gradient opacity off)."""
     preset: str = Field(max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
     window: Number = Field(1.0, gt=0, le=1)
     level: Number = Field(0.5, ge=0, le=1)
     opacity: list[tuple[Number, Number]] = Field(min_length=1, max_length=MAX_POINTS)
+    gradient_opacity: list[tuple[Number, Number]] | None = Field(None, min_length=1, max_length=MAX_POINTS)
 
 
 class ViewClip(Strict):
@@ -63,6 +69,7 @@ class ViewClip(Strict):
 
 
 class ViewClipBox(Strict):
+    """The clip box: what is kept, in world units."""
     min: Vec3
     max: Vec3
 
@@ -77,24 +84,41 @@ class View(Strict):
     clip: ViewClip | None = None
     clip_box: ViewClipBox | None = None
     layout: str | None = Field(None, max_length=32, pattern=r"^[A-Za-z0-9_.+-]+$")
+    # A label map as edited, by decimal id: [r, g, b, a] (panel-labels.ts).
+    labels: dict[Annotated[str, Field(pattern=r"^[0-9]{1,5}$")],
+                 tuple[Number, Number, Number, Number]] | None = Field(None, max_length=MAX_LABELS)
+
+
+def _check_curve(points: list[tuple[float, float]], where: str, x: str, y: str) -> None:
+    """A curve's y within [0, 1] and its x in order."""
+    if not all(0 <= b <= 1 for _, b in points):
+        raise invalid(f"{where}: {y}s must be within [0, 1]")
+    if any(q[0] < p[0] for p, q in zip(points, points[1:])):
+        raise invalid(f"{where}: {x}s must not decrease")
 
 
 def check(view: View) -> View:
-    """The rules a schema cannot say: a camera the core takes, a curve in order, a plane with a
+    """The rules a schema cannot say: a camera the core takes, curves in order, a plane with a
     normal, a box with min <= max."""
     check_id(view.dataset, "dataset")
     c = view.camera
     cameras.validate(cameras.make(c.eye, c.center, c.up, c.fov))
     if view.tf is not None:
-        points = view.tf.opacity
-        if not all(0 <= a <= 1 for _, a in points):
-            raise invalid("tf.opacity: alphas must be within [0, 1]")
-        if any(b[0] < a[0] for a, b in zip(points, points[1:])):
-            raise invalid("tf.opacity: values must not decrease")
+        _check_curve(view.tf.opacity, "tf.opacity", "value", "alpha")
+        gradient = view.tf.gradient_opacity
+        if gradient is not None:
+            if any(m < 0 for m, _ in gradient):
+                raise invalid("tf.gradient_opacity: magnitudes must not be negative")
+            _check_curve(gradient, "tf.gradient_opacity", "magnitude", "factor")
     if view.clip is not None and not any(view.clip.normal):
         raise invalid("clip.normal must not be zero (leave clip out for no clip plane)")
     if view.clip_box is not None and not all(a <= b for a, b in zip(view.clip_box.min, view.clip_box.max)):
         raise invalid("clip_box: min must not exceed max on any axis")
+    for key, rgba in (view.labels or {}).items():
+        if int(key) > MAX_LABEL_ID or str(int(key)) != key:
+            raise invalid(f"labels: '{key}' is not a label id (0..{MAX_LABEL_ID}, no leading zeros)")
+        if not all(0 <= x <= 1 for x in rgba):
+            raise invalid(f"labels.{key}: colour and opacity must be within [0, 1]")
     return view
 
 

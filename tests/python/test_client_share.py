@@ -41,13 +41,13 @@ class Tab:
     def frames(self) -> int:
         return self.page.evaluate("window.rendasunder.frames")
 
-    def settle(self):
-        """Until the last frame is refined and no more come for a second (the accumulated one)."""
+    def settle(self, quiet=1.0):
+        """Until the last frame is refined and no more come for `quiet` seconds (the accumulated one)."""
         self.page.wait_for_function("window.rendasunder.last && window.rendasunder.last.refined", timeout=30_000)
         n = -1
         while n != self.frames():
             n = self.frames()
-            time.sleep(1.0)
+            time.sleep(quiet)
 
     def pixels(self) -> np.ndarray:
         url = self.page.evaluate("document.querySelector('#viewport canvas').toDataURL('image/png')")
@@ -91,6 +91,12 @@ def a_view(tab: Tab, curve_points=1) -> None:
 
 def same_frame(a: Tab, b: Tab, name: str, lossless=False) -> None:
     pa, pb = a.pixels(), b.pixels()
+    if pa.shape == pb.shape and np.abs(pa - pb).max() > 1:
+        # The accumulated frame is the mean of several renders (planner.py): on a loaded machine it
+        # may come more than a quiet second after the refined one. Both pages wait longer, once.
+        a.settle(quiet=5.0)
+        b.settle(quiet=5.0)
+        pa, pb = a.pixels(), b.pixels()
     diff = np.abs(pa - pb)
     if diff.max() > 1:
         Image.fromarray(pa.astype(np.uint8)).save(SHOTS / f"{name}_expected.png")
@@ -134,6 +140,68 @@ def test_a_link_opens_the_same_frame_in_a_fresh_browser(stack):  # noqa: F811
                 assert not a.errors and not b.errors, a.errors + b.errors
 
 
+def fields(url: str) -> dict[str, str]:
+    """A link's fragment, key by key (urlstate.ts)."""
+    return dict(f.split("=", 1) for f in url.split("#", 1)[1].split("&"))
+
+
+def gradient_and_box(tab: Tab) -> None:
+    """Gradient opacity on, its curve's knee (the second point, at a fifth of the magnitudes)
+    dragged right, and the clip box on, its leftmost face dragged 40% of the way in."""
+    frames = tab.frames()
+    tab.page.check("#gradient")
+    tab.page.wait_for_function(f"window.rendasunder.frames > {frames}")
+    tab.settle()
+    box = tab.page.locator("#gradient-tf").bounding_box()
+    m = tab.page.mouse
+    m.move(box["x"] + box["width"] * 0.2, box["y"] + 1)
+    m.down()
+    m.move(box["x"] + box["width"] * 0.45, box["y"] + box["height"] * 0.3, steps=6)
+    m.up()
+    tab.page.check("#clip-box")
+    handles = tab.page.evaluate("document.querySelector('#clip-box').handles")
+    grab = min(handles, key=lambda h: h["x"])
+    other = next(h for h in handles if h["axis"] == grab["axis"] and h["side"] != grab["side"])
+    tab.drag(grab["x"], grab["y"], 0.4 * (other["x"] - grab["x"]), 0.4 * (other["y"] - grab["y"]), steps=10)
+    tab.page.wait_for_function("location.hash.includes('clip_box=') && location.hash.includes('gradient_opacity=')")
+    tab.settle()
+
+
+def test_a_link_with_a_gradient_curve_and_a_clip_box_opens_the_same_frame(stack):  # noqa: F811
+    _, gw = stack
+    with playwright.sync_playwright() as p:
+        with browser_context(p, viewport=VIEWPORT) as first:
+            a = Tab(first, gw.url + "/")
+            a.page.check("#lossless")
+            a_view(a)
+            gradient_and_box(a)
+            link = a.link()
+            sent = fields(link)
+            assert "gradient_opacity" in sent and "clip_box" in sent, link
+            a.page.screenshot(path=str(SHOTS / "share_04_gradient_and_box.png"))
+            with browser_context(p, viewport=VIEWPORT) as second:
+                b = Tab(second, link)
+                b.page.check("#lossless")
+                b.settle()
+                b.page.screenshot(path=str(SHOTS / "share_05_gradient_and_box_opened.png"))
+                assert not b.toasts(), b.toasts()
+                assert b.page.is_checked("#gradient") and b.page.is_visible("#gradient-tf")
+                assert b.page.is_checked("#clip-box")
+                # The page's own link says the same curve and box (after the histogram came).
+                b.page.wait_for_function("location.hash.includes('clip_box=')")
+                mine = fields(b.page.evaluate("location.href"))
+                assert (mine["gradient_opacity"], mine["clip_box"]) == (sent["gradient_opacity"], sent["clip_box"])
+                same_frame(a, b, "share_gradient_and_box", lossless=True)
+                # Each part counts: the link without it opens another picture.
+                for key in ("gradient_opacity", "clip_box"):
+                    c = Tab(second, link.replace(f"&{key}={sent[key]}", ""))
+                    c.page.check("#lossless")
+                    c.settle()
+                    assert np.mean(np.abs(c.pixels() - a.pixels()).max(axis=2) > 1) > 0.01, f"{key} changes nothing"
+                    c.page.close()
+                assert not a.errors and not b.errors, a.errors + b.errors
+
+
 def test_a_long_curve_goes_through_the_gateway(stack):  # noqa: F811
     _, gw = stack
     with playwright.sync_playwright() as p:
@@ -141,13 +209,19 @@ def test_a_long_curve_goes_through_the_gateway(stack):  # noqa: F811
             a = Tab(first, gw.url + "/")
             a.page.check("#lossless")
             a_view(a, curve_points=140)
+            gradient_and_box(a)  # the gateway keeps them too (views.py)
             link = a.link()
             assert "#view=" in link and len(link) < 200, link
             with browser_context(p, viewport=VIEWPORT) as second:
                 b = Tab(second, link)
                 b.page.check("#lossless")
                 b.settle()
+                assert b.page.is_checked("#gradient") and b.page.is_checked("#clip-box") and not b.toasts()
                 same_frame(a, b, "share_stored_link", lossless=True)
+
+
+# A link that is valid as far as it goes: what is added to it decides.
+VALID = "dataset=ct&camera=400,400,300,128,128,54,0,0,1,30&tf=bone,1,0.5&opacity=0,0;255,1"
 
 
 def test_a_hostile_link_falls_back_to_the_default_view(stack):  # noqa: F811
@@ -158,7 +232,11 @@ def test_a_hostile_link_falls_back_to_the_default_view(stack):  # noqa: F811
         default = plain.page.evaluate("window.rendasunder.camera")
         for hash_, says in (("#dataset=ct&camera=NaN,0,0,1,1,1,0,0,1,30", "camera"),
                             ("#dataset=ct&camera=1,2,3&evil=%3Cimg%20src=x%20onerror=alert(1)%3E", "unknown key"),
-                            ("#view=AAAAAAAAAAAAAAAA", "cannot be had")):
+                            ("#view=AAAAAAAAAAAAAAAA", "cannot be had"),
+                            (f"#{VALID}&gradient_opacity=5,0;1,1", "magnitudes decrease"),
+                            (f"#{VALID}&gradient_opacity=-1,1", "gradient-opacity point"),
+                            (f"#{VALID}&clip_box=5,0,0,1,1,1", "clip box"),
+                            (f"#{VALID}&clip_box=0,0,0,1,1,Infinity", "clip box")):
             t = Tab(ctx, gw.url + "/" + hash_)
             t.page.wait_for_function("document.querySelector('#toasts').innerText.length > 0")
             assert says in t.toasts() and "default view" in t.toasts(), t.toasts()

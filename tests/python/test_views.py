@@ -48,8 +48,35 @@ def test_a_view_is_kept_under_a_short_id(client):
         "v": 1, "dataset": "ct", "camera": CAMERA, "shading": False, "mode": "composite"}
 
 
+def test_a_view_with_a_gradient_curve_and_a_clip_box_is_kept(client):
+    # Both curves at the core's 4096 points: a body beyond 128 KB, within MAX_VIEW_BYTES.
+    gradient = [[round(i * 0.0734, 4), round((i * 37 % 1000) / 1000, 3)] for i in range(4096)]
+    view = {**VIEW, "tf": {**VIEW["tf"], "gradient_opacity": gradient},
+            "clip_box": {"min": [10.5, 0, 20.25], "max": [200, 150.125, 160]}}
+    body = json.dumps(view)
+    assert 128 << 10 < len(body) <= MAX_VIEW_BYTES
+    r = client.post("/api/v1/views", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 201, r.text
+    got = client.get(f"/api/v1/views/{r.json()['id']}").json()
+    assert got == view
+    # Without them it is another view: gradient opacity off, no clip box.
+    assert client.post("/api/v1/views", json=VIEW).json()["id"] != r.json()["id"]
+
+
+def test_a_view_with_a_label_map_is_kept(client):
+    # Before: "labels: extra inputs", so a long link of a label map's view was refused.
+    view = {**VIEW, "labels": {str(i): [i % 2, 0.5, 0.25, 0 if i % 3 else 1] for i in range(300)}}
+    r = client.post("/api/v1/views", json=view)
+    assert r.status_code == 201, r.text
+    assert client.get(f"/api/v1/views/{r.json()['id']}").json() == view
+
+
 def bad(**changes):
     return {**VIEW, **changes}
+
+
+def gradient(points):
+    return bad(tf={**VIEW["tf"], "gradient_opacity": points})
 
 
 BAD_VIEWS = [
@@ -70,7 +97,41 @@ BAD_VIEWS = [
      bad(tf={**VIEW["tf"], "opacity": [[i, 0] for i in range(4097)]}), "tf.opacity"),
     ("a zero clip normal", bad(clip={"normal": [0, 0, 0], "depth": 0}), "clip.normal"),
     ("clip depth beyond the volume", bad(clip={"normal": [0, 0, 1], "depth": 3}), "clip.depth"),
+    ("a negative gradient magnitude", gradient([[-1, 0], [5, 1]]), "magnitudes must not be negative"),
+    ("a gradient factor above 1", gradient([[0, 0], [5, 1.5]]), "factors must be within [0, 1]"),
+    ("a negative gradient factor", gradient([[0, -0.1], [5, 1]]), "factors must be within [0, 1]"),
+    ("gradient magnitudes out of order", gradient([[5, 0], [1, 1]]), "magnitudes must not decrease"),
+    ("NaN in the gradient curve", gradient([[0, float("nan")]]),
+     "tf.gradient_opacity.0.1: input should be a finite"),
+    ("infinity in the gradient curve", gradient([[float("inf"), 1]]),
+     "tf.gradient_opacity.0.0: input should be a finite"),
+    ("an empty gradient curve", gradient([]), "tf.gradient_opacity: list should have at least 1"),
+    ("more gradient points than the core takes", gradient([[i, 0] for i in range(4097)]),
+     "tf.gradient_opacity: list should have at most 4096"),
+    ("a gradient point of three numbers", gradient([[0, 0, 1]]),
+     "tf.gradient_opacity.0: tuple should have at most 2"),
+    ("a string for a gradient factor", gradient([[0, "1"]]),
+     "tf.gradient_opacity.0.1: input should be a valid number"),
+    ("a gradient curve as an object", gradient({"0": 1}),
+     "tf.gradient_opacity: input should be a valid array"),
     ("a clip box inside out", bad(clip_box={"min": [5, 0, 0], "max": [1, 1, 1]}), "clip_box"),
+    ("NaN in the clip box", bad(clip_box={"min": [0, 0, float("nan")], "max": [1, 1, 1]}),
+     "clip_box.min.2: input should be a finite"),
+    ("beyond a 32-bit float in the clip box", bad(clip_box={"min": [0, 0, 0], "max": [1, 1, 1e39]}),
+     "clip_box.max.2: value error"),
+    ("a clip box corner of two numbers", bad(clip_box={"min": [0, 0], "max": [1, 1, 1]}), "clip_box.min"),
+    ("a clip box without max", bad(clip_box={"min": [0, 0, 0]}), "clip_box.max: field required"),
+    ("an unknown key in the clip box", bad(clip_box={"min": [0, 0, 0], "max": [1, 1, 1], "mid": 0}),
+     "clip_box.mid: extra inputs"),
+    ("a clip box as a list", bad(clip_box=[[0, 0, 0], [1, 1, 1]]), "clip_box: input should be an object"),
+    ("a label id past 65535", bad(labels={"65536": [1, 0, 0, 1]}), "not a label id"),
+    ("a label id with a leading zero", bad(labels={"01": [1, 0, 0, 1]}), "not a label id"),
+    ("a label id that is not a number", bad(labels={"skin": [1, 0, 0, 1]}), "labels.skin"),
+    ("a label colour above 1", bad(labels={"3": [1, 0, 2, 1]}), "within [0, 1]"),
+    ("a label of three numbers", bad(labels={"3": [1, 0, 0]}), "labels.3"),
+    ("NaN in a label", bad(labels={"3": [1, 0, 0, float("nan")]}), "labels.3.3"),
+    ("more labels than the core takes", bad(labels={str(i): [1, 1, 1, 1] for i in range(4097)}),
+     "labels: dictionary should have at most 4096"),
     ("an unknown mode", bad(mode="xray"), "mode"),
     ("a future version", bad(v=2), "v"),
     ("no camera", {"dataset": "ct"}, "camera"),
