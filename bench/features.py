@@ -1,6 +1,9 @@
 """What the viewer features of issue 19 cost, side by side on the CT head: gradient opacity off
 and on (unshaded and shaded, where shading's gradient is reused), and a clip box at half the
-volume, over the axisorbit suite in one process, 400x300, one thread, the bone preset.
+volume, over the axisorbit suite in one process, 400x300, one thread, the bone preset. And label
+maps: the frog's labels (../shared/data; without it the synthetic labels:256) with the labels
+preset, against the same volume drawn as a scalar one (every id > 0 opaque white, interpolated),
+by the packet kernel and by the scalar one.
 
 With --baseline BINARY (a rendasunder-render built from the code before the features), the frame
 without them is measured with that binary too: what the absent features cost.
@@ -38,9 +41,13 @@ def transfer_functions(binary: Path) -> dict[str, Path]:
     return files
 
 
-def run(binary: Path, meta: Path, args: list) -> tuple[list, float, list]:
+# A label map drawn as a scalar volume: every id above 0 opaque white.
+LABELS_AS_SCALAR = {"opacity": [[0, 0], [0.5, 0], [1, 1], [255, 1]], "color": [[0, 1, 1, 1], [255, 1, 1, 1]]}
+
+
+def run(binary: Path, source, args: list) -> tuple[list, float, list]:
     """One CLI run with --stats: (its frames' statistics, its CPU seconds, the command)."""
-    cmd = [str(binary), *input_args(meta), *map(str, args), "--stats"]
+    cmd = [str(binary), *input_args(source), *map(str, args), "--stats"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     out = proc.stdout.read()
     _, status, usage = os.wait4(proc.pid, 0)
@@ -65,29 +72,40 @@ def main():
     tf = transfer_functions(a.render)
     view = ["--suite", "axisorbit", "--frames", a.frames, "--size", "400x300", "--threads", 1]
     # A baseline runs right after its counterpart: the pair meets the same neighbours.
-    settings = {"gradient opacity off": (a.render, ["--tf", tf["off"]])}
+    settings = {"gradient opacity off": (a.render, meta, ["--tf", tf["off"]])}
     if a.baseline:
-        settings["before the features"] = (a.baseline, ["--tf", tf["off"]])
-    settings["gradient opacity on"] = (a.render, ["--tf", tf["on"]])
-    settings["shaded, gradient opacity off"] = (a.render, ["--tf", tf["off"], "--shading"])
+        settings["before the features"] = (a.baseline, meta, ["--tf", tf["off"]])
+    settings["gradient opacity on"] = (a.render, meta, ["--tf", tf["on"]])
+    settings["shaded, gradient opacity off"] = (a.render, meta, ["--tf", tf["off"], "--shading"])
     if a.baseline:
-        settings["shaded, before the features"] = (a.baseline, ["--tf", tf["off"], "--shading"])
-    settings["shaded, gradient opacity on"] = (a.render, ["--tf", tf["on"], "--shading"])
-    settings["clip box at half the volume"] = (a.render, ["--tf", tf["off"], "--clip-box", *half])
+        settings["shaded, before the features"] = (a.baseline, meta, ["--tf", tf["off"], "--shading"])
+    settings["shaded, gradient opacity on"] = (a.render, meta, ["--tf", tf["on"], "--shading"])
+    settings["clip box at half the volume"] = (a.render, meta, ["--tf", tf["off"], "--clip-box", *half])
+    frog = real_datasets(["pyvista_frog_tissues_labels"])[0]
+    labels = frog if frog.parent.name == "pyvista_frog_tissues_labels" else "labels:256"
+    scalar = OUT / "features_labels_as_scalar.json"
+    scalar.write_text(json.dumps(LABELS_AS_SCALAR))
+    for shaded in ([], ["--shading"]):
+        name = ", shaded" if shaded else ""
+        settings[f"label map{name}"] = (a.render, labels, ["--tf", "labels", *shaded])
+        settings[f"as a scalar volume{name}"] = (a.render, labels, ["--tf", scalar, *shaded])
+        settings[f"as a scalar volume, scalar kernel{name}"] = (
+            a.render, labels, ["--tf", scalar, "--no-packets", *shaded])
     pairs = {"unshaded": ("gradient opacity off", "before the features"),
              "shaded": ("shaded, gradient opacity off", "shaded, before the features")}
     commands, fastest = {}, {key: {} for key in settings}
     cpu = {key: [] for key in settings}  # per round
     for _ in range(a.rounds):
-        for key, (binary, args) in settings.items():
-            _, short, _ = run(binary, meta, [*view, *args, "--repeat", 1])
-            frames, long, commands[key] = run(binary, meta, [*view, *args, "--repeat", 1 + a.repeat])
+        for key, (binary, source, args) in settings.items():
+            _, short, _ = run(binary, source, [*view, *args, "--repeat", 1])
+            frames, long, commands[key] = run(binary, source, [*view, *args, "--repeat", 1 + a.repeat])
             cpu[key].append((long - short) / (a.repeat * a.frames))
             best = fastest[key]
             for f in frames:
                 if f["frame"] not in best or f["ms"] < best[f["frame"]]["ms"]:
                     best[f["frame"]] = f
-    print(f"features: {meta.parent.name}, axisorbit {a.frames} frames, 400x300, 1 thread, bone; "
+    print(f"features: {meta.parent.name} (bone) and {common.source_name(labels)} (labels), "
+          f"axisorbit {a.frames} frames, 400x300, 1 thread; "
           f"least of {a.rounds} rounds (CPU), fastest of {a.rounds} x {1 + a.repeat} renderings per view (wall)")
     print("| setting | CPU ms per frame | CPU ns per sample | wall ms per frame (median view) "
           "| samples per frame | bricks rendered | bricks clipped |")
