@@ -13,6 +13,10 @@ Each dataset also has a first view. One with an anatomical orientation (meta.jso
 `orientation.axes`, FORMAT.md) is seen from the front, superior up, and orbits about its superior
 axis; otherwise by the one rule for it (`Dataset.is_ct`): a CT is shown with the bone preset and
 z up, anything else in grayscale with y up.
+
+A dataset is a scalar volume or a label map (`"kind": "labels"` with `"labels": [ids present]`, or
+a "labels" list alone, as ../shared/data's frog has): a label map is shown with the labels preset
+and shading on.
 """
 from __future__ import annotations
 
@@ -41,6 +45,7 @@ _HISTOGRAM_SAMPLES = 16 << 20
 MAX_DIM = 1 << 15
 MAX_VOXELS = 1 << 36
 MAX_CHUNK = 1024
+KINDS = ("scalar", "labels")
 # An orientation code names, for +x, +y, +z in turn, one letter of each pair (FORMAT.md); the
 # second letter of a pair is the first's opposite.
 _AXIS_PAIRS = ("LR", "PA", "IS")
@@ -66,6 +71,7 @@ class Dataset:
     level0: Path | None = None  # a brick store's full-resolution chunk file
     chunk: int = 0              # and its chunk edge, in voxels
     axes: str | None = None     # the anatomical orientation code ("RAS", "LPS"...), if known
+    labels: list[int] | None = None  # a label map's ids present, in order; None: a scalar volume
 
     @property
     def value_max(self) -> int:
@@ -77,8 +83,19 @@ class Dataset:
         return "ct" in self.id.lower()
 
     @property
+    def kind(self) -> str:
+        return "scalar" if self.labels is None else "labels"
+
+    @property
     def default_preset(self) -> str:
+        if self.labels is not None:
+            return "labels"
         return "bone" if self.is_ct else "grayscale"
+
+    @property
+    def default_shading(self) -> bool:
+        """Label maps are seen by the shading of their labels' boundaries; scalars unshaded."""
+        return self.labels is not None
 
     def anatomical(self, letter: str) -> np.ndarray:
         """The unit vector of the volume frame that points to the anatomical direction `letter`
@@ -134,8 +151,11 @@ class Dataset:
         return self._histogram
 
     def summary(self) -> dict:
-        return {"id": self.id, "dims": list(self.dims), "spacing": list(self.spacing),
-                "bits": self.bits, "bytes": self.bytes, "modality": self.modality}
+        out = {"id": self.id, "dims": list(self.dims), "spacing": list(self.spacing),
+               "bits": self.bits, "bytes": self.bytes, "modality": self.modality, "kind": self.kind}
+        if self.labels is not None:
+            out["labels"] = self.labels
+        return out
 
     def details(self, orbit: Orbit) -> dict:
         """What GET /api/v1/datasets says of it; `orbit` is the core's first view."""
@@ -144,7 +164,8 @@ class Dataset:
                 "box": {"lo": lo.tolist(), "hi": hi.tolist()},
                 "histogram": {"bins": HISTOGRAM_BINS, "range": [0, self.value_max + 1],
                               "counts": self.histogram()},
-                "default_preset": self.default_preset, "orientation": self.axes,
+                "default_preset": self.default_preset, "default_shading": self.default_shading,
+                "orientation": self.axes,
                 "default_camera": self.default_camera(orbit).model_dump(include={"eye", "center", "up", "fov"})}
 
 
@@ -175,11 +196,11 @@ def read_dataset(folder: Path) -> Dataset:
             all(isinstance(s, (int, float)) and s > 0 and math.isfinite(s) for s in spacing)):
         raise ValueError(f"{meta_path}: spacing must be 3 positive numbers")
     expected = dims[0] * dims[1] * dims[2] * bits // 8
-    axes = _axes(meta, meta_path)
+    axes, labels = _axes(meta, meta_path), _labels(meta, meta_path, bits)
     if store:
         ds = _store_dataset(folder, meta, tuple(dims), tuple(float(s) for s in spacing), bits,
                             expected)
-        ds.axes = axes
+        ds.axes, ds.labels = axes, labels
         return ds
     raw = folder / meta["raw_file"]
     size = raw.stat().st_size if raw.exists() else -1
@@ -187,7 +208,22 @@ def read_dataset(folder: Path) -> Dataset:
         raise ValueError(f"{raw}: {size} bytes on disk, {expected} expected from dims and dtype"
                          if size >= 0 else f"{raw}: missing")
     return Dataset(folder.name, tuple(dims), tuple(float(s) for s in spacing), bits, raw, expected,
-                   str(meta.get("modality", "")), axes=axes)
+                   str(meta.get("modality", "")), axes=axes, labels=labels)
+
+
+def _labels(meta: dict, meta_path: Path, bits: int) -> list[int] | None:
+    """A label map's ids (`kind` "labels", or a "labels" list without a kind), or None."""
+    kind, ids = meta.get("kind"), meta.get("labels")
+    if kind is not None and kind not in KINDS:
+        raise ValueError(f"{meta_path}: 'kind' must be \"scalar\" or \"labels\", not "
+                         f"{json.dumps(kind)[:32]}")
+    if kind == "scalar" or (kind is None and ids is None):
+        return None
+    if not (isinstance(ids, list) and all(_is_int(i) and 0 <= i < (1 << bits) for i in ids)
+            and len(set(ids)) == len(ids)):
+        raise ValueError(f"{meta_path}: a label map's 'labels' must list its label ids, each once,"
+                         f" integers within {bits} bits")
+    return sorted(ids)
 
 
 def _axes(meta: dict, meta_path: Path) -> str | None:

@@ -134,8 +134,11 @@ class Ingestions:
         self.data_dir.mkdir(parents=True, exist_ok=True)
 
     def _arguments(self, body: IngestionBody) -> list[str]:
-        args = ["--out", body.name, "--bits", str(body.bits), "--progress-json", "--quiet",
-                "--root", ".", "--inputs-from", "-"]
+        args = ["--out", body.name, "--progress-json", "--quiet", "--root", ".", "--inputs-from", "-"]
+        if body.bits:
+            args += ["--bits", str(body.bits)]
+        if body.labels:
+            args.append("--labels")
         if body.window:
             args += ["--window", *map(str, body.window)]
         if body.dims or body.dtype:

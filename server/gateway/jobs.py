@@ -105,9 +105,11 @@ class Jobs:
         if self.outputs.full():
             raise conflict(f"the render jobs take {gib(self.outputs.used)}, their whole disk quota "
                            f"(RENDASUNDER_JOBS_QUOTA): delete finished jobs to start another")
+        settings = body.settings.model_dump(mode="json", exclude_unset=True)
+        if ds.default_shading:  # a label map is shaded unless asked otherwise (datasets.py)
+            settings.setdefault("shading", True)
         spec = {"path": body.path, "dataset": ds.id, "width": width, "height": height, "fps": fps,
-                "tf": tf, "settings": body.settings.model_dump(mode="json", exclude_unset=True),
-                "duration": duration}
+                "tf": tf, "settings": settings, "duration": duration}
         job = s.store.create_job(spec, total, c.max_jobs, c.max_queued_jobs)
         self._wake.set()
         return self.describe(job)

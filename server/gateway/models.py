@@ -81,8 +81,9 @@ class IngestionBody(BaseModel):
     name: str = Field(description="the new dataset's id")
     inputs: list[str] = Field(min_length=1, max_length=100_000,
                               description="paths relative to the data directory")
-    bits: Literal[8, 16] = 8
+    bits: Literal[8, 16] | None = Field(None, description="8 unless a label map's ids need 16")
     window: list[float] | None = Field(None, min_length=2, max_length=2, description="[lo, hi]")
+    labels: bool = Field(False, description="a label map: ids copied unchanged, no window")
     dims: list[int] | None = Field(None, min_length=3, max_length=3, description="raw input")
     dtype: Literal["uint8", "int8", "uint16", "int16", "uint32", "int32", "float32",
                    "float64"] | None = None

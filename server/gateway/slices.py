@@ -13,6 +13,10 @@ the grayscale preset and the window 0..255 an 8-bit voxel v is the pixel (v, v, 
 that places a preset by window and level (client-web's tfeditor) sends the values its first and
 last colour points land on, and sees the colours of its 3D view.
 
+A label map's preset (such as `labels`) colours each voxel by its id, exactly: a listed id of
+some opacity its colour, any other id (and a hidden one, of opacity 0) black. A window means
+nothing to it: one given is checked and unused.
+
 Voxels are read through numpy memmaps, so the gateway holds only the plane: from a brick store
 (server/ingest/FORMAT.md) only the chunks the plane crosses; from a raw file the pages it
 crosses (for an x plane a byte of every row, which is most of the file, from the page cache once
@@ -101,6 +105,26 @@ def window(text: str | None, colors: list) -> tuple[float, float]:
     return lo, hi
 
 
+def colouring(preset: dict, text: str | None) -> tuple[list | dict, tuple[float, float] | None]:
+    """What a preset colours a slice with: its colour points and the window they spread over, or
+    a label map's colours by id and no window."""
+    if "labels" in preset:
+        if text is not None:
+            window(text, [])  # checked, so that a bad one is refused whatever the preset
+        return preset["labels"], None
+    return preset["color"], window(text, preset["color"])
+
+
+def label_map(labels: dict[str, list], bits: int) -> np.ndarray:
+    """RGB bytes for every voxel value: each listed label id of some opacity its colour, any
+    other id black."""
+    lut = np.zeros((1 << bits, 3), np.uint8)
+    for key, (r, g, b, a) in labels.items():
+        if int(key) < len(lut) and a > 0:
+            lut[int(key)] = np.rint(np.clip([r, g, b], 0, 1) * 255)
+    return lut
+
+
 def colour_map(colors: list, lo: float, hi: float, bits: int) -> np.ndarray:
     """RGB bytes for every voxel value: the preset's colour points spread over [lo, hi]."""
     points = np.asarray(colors, float)
@@ -141,9 +165,11 @@ def encode(pixels: np.ndarray, fmt: str, quality: int) -> bytes:
     return out.getvalue()
 
 
-def make(voxels: np.ndarray, ds: Dataset, p: Plane, colors: list, span: tuple[float, float],
-         fmt: str, quality: int) -> bytes:
-    lut = colour_map(colors, *span, ds.bits)
+def make(voxels: np.ndarray, ds: Dataset, p: Plane, colors: list | dict,
+         span: tuple[float, float] | None, fmt: str, quality: int) -> bytes:
+    """`colors` and `span` as colouring() gives them: colour points over a window, or a label
+    map's colours by id (span None)."""
+    lut = label_map(colors, ds.bits) if span is None else colour_map(colors, *span, ds.bits)
     plane_voxels = store_plane(voxels, ds.dims, p) if ds.raw is None else raw_plane(voxels, p)
     pixels = lut[np.asarray(plane_voxels)]
     if (lut[:, 0] == lut[:, 1]).all() and (lut[:, 1] == lut[:, 2]).all():
@@ -181,8 +207,9 @@ class Slicer:
             raise ApiError(render.ERROR_CODE_UNAVAILABLE,
                            f"dataset '{ds.id}': cannot read its voxels ({why})")
 
-    async def image(self, ds: Dataset, p: Plane, colors: list, span: tuple[float, float], fmt: str,
-                    quality: int, max_pixels: int) -> bytes:
+    async def image(self, ds: Dataset, p: Plane, colors: list | dict,
+                    span: tuple[float, float] | None, fmt: str, quality: int,
+                    max_pixels: int) -> bytes:
         across, down = p.axes()
         if ds.dims[across] * ds.dims[down] > max_pixels:
             raise ApiError(render.ERROR_CODE_TOO_LARGE,

@@ -72,9 +72,13 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--root", metavar="DIR",
                    help="every input, and every file a DICOM folder holds, must lead inside DIR")
     p.add_argument("--out", required=True, metavar="DIR/NAME", help="the dataset folder to write")
-    p.add_argument("--bits", type=int, choices=(8, 16), default=8)
+    p.add_argument("--bits", type=int, choices=(8, 16),
+                   help="stored bits: 8 where not given (with --labels: 8 if every id fits, else 16)")
     p.add_argument("--window", type=float, nargs=2, metavar=("LO", "HI"),
                    help="map source values LO..HI to 0..max (overrides DICOM window and percentiles)")
+    p.add_argument("--labels", action="store_true",
+                   help="a label map (segmentation): ids 0..65535 copied unchanged, coarser levels"
+                        " by picking voxels, the ids present listed in meta.json")
     p.add_argument("--force", action="store_true", help="replace an existing dataset NAME")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no final line")
     p.add_argument("--progress-json", action="store_true",
@@ -145,20 +149,28 @@ def run(a: argparse.Namespace) -> str:
         root = Path(a.root).resolve()
         if not root.is_dir():
             raise InputError(f"{a.root}: the input root is not a directory")
+    if a.labels and a.window is not None:
+        raise InputError("--window does not apply to --labels: label ids are copied unchanged")
     volume = open_inputs(a.inputs, raw, root)
-    sampled = 0
-    if a.window is None and volume.window is None:
-        sampled = len(rescaling.sample_slices(volume))
-    progress = Progress(sampled + total_steps(volume.dims), a.quiet, a.progress_json)
     t0 = time.monotonic()
-    r = rescaling.choose(volume, a.bits, a.window, on_slice=lambda i, n: progress.step("sampling"))
-    if r.method != "percentile":  # the sample was not needed after all (uint8 kept as is)
-        progress.total -= sampled
+    if a.labels:
+        progress = Progress(len(rescaling.label_slabs(volume, a.bits)) + total_steps(volume.dims),
+                            a.quiet, a.progress_json)
+        r = rescaling.labels(volume, a.bits, on_slab=lambda i, n: progress.step("checking"))
+    else:
+        sampled = 0
+        if a.window is None and volume.window is None:
+            sampled = len(rescaling.sample_slices(volume))
+        progress = Progress(sampled + total_steps(volume.dims), a.quiet, a.progress_json)
+        r = rescaling.choose(volume, a.bits or 8, a.window,
+                             on_slice=lambda i, n: progress.step("sampling"))
+        if r.method != "percentile":  # the sample was not needed after all (uint8 kept as is)
+            progress.total -= sampled
 
     partial = out.parent / f".{out.name}.partial-{os.getpid()}"
     partial.mkdir()
     try:
-        meta = write_store(volume, r, partial, out.name, progress.step)
+        meta = write_store(volume, r, partial, out.name, progress.step, labels=a.labels)
         with signals_ignored():
             publish(partial, out, a.force)
     except BaseException:
@@ -166,8 +178,9 @@ def run(a: argparse.Namespace) -> str:
             shutil.rmtree(partial, ignore_errors=True)
         raise
     x, y, z = volume.dims
+    what = f"{len(meta['labels'])} labels" if a.labels else f"rescale {r.method}"
     line = (f"{PROG}: wrote {out}: {x}x{y}x{z} {meta['dtype']}, {len(meta['levels'])} levels, "
-            f"rescale {r.method}, {time.monotonic() - t0:.1f} s")
+            f"{what}, {time.monotonic() - t0:.1f} s")
     progress.finish(line)
     return line
 

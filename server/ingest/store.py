@@ -3,7 +3,8 @@
 Level 0 comes from the source through the rescale; each coarser level is computed from the level
 file just written, read back a slab (plus the filter's one-slice halo) at a time. Chunk rows are
 written in file order, so the sha256 is taken on the way out, and each row's ranges wait only for
-the first slice of the next row.
+the first slice of the next row. A label map's coarser levels pick voxels instead of filtering
+them (an average of two ids is a third id).
 """
 from __future__ import annotations
 
@@ -178,6 +179,17 @@ def coarse_slabs(path: Path, fine: tuple[int, int, int], coarse: tuple[int, int,
         yield out
 
 
+def picked_slabs(path: Path, fine: tuple[int, int, int], coarse: tuple[int, int, int],
+                 dtype: np.dtype) -> Iterator[np.ndarray]:
+    """A label map's next level, a slab of CHUNK coarse slices at a time: coarse voxel i is fine
+    voxel 2i (clamped to the fine grid), so it holds only ids the fine level holds."""
+    picks = [np.minimum(2 * np.arange(c), f - 1) for f, c in zip(fine, coarse)]  # x, y, z
+    for s in range(slabs(coarse[2])):
+        zs = picks[2][s * CHUNK:(s + 1) * CHUNK]
+        f = read_slices(path, fine, dtype, int(zs[0]), int(zs[-1]) + 1)
+        yield f[np.ix_(zs - zs[0], picks[1], picks[0])]
+
+
 def histogram(counts: np.ndarray) -> tuple[int, list[int]]:
     """value_max (the largest value present) and 256 bins over [0, value_max + 1)."""
     present = np.flatnonzero(counts)
@@ -189,8 +201,8 @@ def histogram(counts: np.ndarray) -> tuple[int, list[int]]:
 
 
 def write_store(volume: Volume, rescale: Rescale, folder: Path, name: str,
-                progress: Progress = lambda stage: None) -> dict:
-    """Every level file, then meta.json (returned), into `folder`."""
+                progress: Progress = lambda stage: None, labels: bool = False) -> dict:
+    """Every level file, then meta.json (returned), into `folder`; `labels`: of a label map."""
     dims_all = level_dims(volume.dims)
     dtype = rescale.dtype
     levels = []
@@ -201,7 +213,8 @@ def write_store(volume: Volume, rescale: Rescale, folder: Path, name: str,
                 source = (rescale.apply(volume.read(z, min(z + CHUNK, dims[2])))
                           for z in range(0, dims[2], CHUNK))
             else:
-                source = coarse_slabs(folder / levels[-1]["file"], dims_all[k - 1], dims, dtype)
+                coarser = picked_slabs if labels else coarse_slabs
+                source = coarser(folder / levels[-1]["file"], dims_all[k - 1], dims, dtype)
             for slab in source:
                 writer.add(slab)
                 progress(f"level {k}")
@@ -220,11 +233,14 @@ def write_store(volume: Volume, rescale: Rescale, folder: Path, name: str,
         "spacing_mm": list(volume.spacing), "chunk": CHUNK, "levels": levels,
         "value_max": value_max,
         "histogram": {"bins": HISTOGRAM_BINS, "range": [0, value_max + 1], "counts": bins},
+        "kind": "labels" if labels else "scalar",
         "rescale": rescale.record(volume),
         "orientation": {"frame": volume.frame, "axes": volume.axes, "direction": volume.direction,
                         "origin_mm": list(volume.origin)},
         "source": {"format": volume.format, "files": volume.files},
     }
+    if labels:
+        meta["labels"] = np.flatnonzero(counts).tolist()
     if volume.modality:
         meta["modality"] = volume.modality
     (folder / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")

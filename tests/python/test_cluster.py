@@ -91,9 +91,15 @@ class Cluster:
         self.log.close()
 
 
+# What the cluster's workers do in one process: the object partition, bricks projected and their
+# tiles composited (the CLI's default image partition terminates rays across bricks, within
+# 1 - ert of the remaining light of this).
+ONE_PROCESS = ("--partition", "object-blocked")
+
+
 def local(out, *args):
     r = subprocess.run([str(BIN / "rendasunder-render"), "--meta", str(ct_head() / "meta.json"),
-                        "--tf", "bone", "--out", str(out), *map(str, args)],
+                        "--tf", "bone", *ONE_PROCESS, "--out", str(out), *map(str, args)],
                        capture_output=True, text=True, env=ENV, timeout=120)
     assert r.returncode == 0, r.stderr
     return out
@@ -226,9 +232,13 @@ def test_workers_keep_their_budget_while_bricks_move(tmp_path):
             done.set()
             sampler.join()
         assert moved > 0, "no bricks moved: the test shows nothing"
+        # Besides its bricks a worker holds a frame's working set, which the baseline (before the
+        # first frame) leaves out: 160x120 rays and tiles, tables, under 1 MiB (seen: 0.5 MiB).
+        working_set = 1 << 20
         for pid in pids:
             grown = peak[pid] - baseline[pid]
-            assert grown <= budget, f"worker {pid} grew by {grown >> 20} MiB, budget {budget >> 20} MiB"
+            assert grown <= budget + working_set, \
+                f"worker {pid} grew by {grown / 2**20:.1f} MiB, budget {budget >> 20} MiB + 1 MiB of frame"
     finally:
         c.stop()
 
@@ -254,7 +264,7 @@ def test_a_brick_store_renders_alike_with_and_without_multiresolution(tmp_path):
                 c.render(got, *args)
                 want = tmp_path / f"l{i}{len(extra)}.ppm"
                 r = subprocess.run([str(BIN / "rendasunder-render"), "--meta", str(data / "ct" / "meta.json"),
-                                    "--tf", "bone", "--out", str(want), *map(str, args)],
+                                    "--tf", "bone", *ONE_PROCESS, "--out", str(want), *map(str, args)],
                                    capture_output=True, text=True, env=ENV, timeout=120)
                 assert r.returncode == 0, r.stderr
                 assert max_difference(got, want) <= 1, (cam, extra)

@@ -10,7 +10,7 @@ import pytest
 
 from gateway_harness import CAM, CT_CENTRE, cluster_and_gateway, rpb, spb
 from gateway_inprocess import gateway
-from test_cluster import BIN, ENV
+from test_cluster import BIN, ENV, ONE_PROCESS
 
 SNAPSHOT = "/api/v1/datasets/ct/snapshot"
 TF = {"opacity": [[0, 0], [70, 0], [120, 0.3], [255, 0.8]], "color": [[0, 1, 1, 1], [255, 1, 0.8, 0.6]]}
@@ -158,7 +158,7 @@ def stack(tmp_path_factory):
 def one_process(cluster, out, *args) -> bytes:
     """The CLI's picture, rendered in its own process from the dataset's files."""
     subprocess.run([str(BIN / "rendasunder-render"), "--meta", str(cluster.data / "ct" / "meta.json"),
-                    "--out", str(out), *map(str, args)], check=True, env=ENV, timeout=120)
+                    *ONE_PROCESS, "--out", str(out), *map(str, args)], check=True, env=ENV, timeout=120)
     return out.read_bytes()
 
 

@@ -96,7 +96,7 @@ def test_datasets_are_listed_with_their_histogram(gw):
 
 def test_presets_come_from_the_core(gw):
     presets = gw.get("/api/v1/presets").json()["presets"]
-    assert set(presets) == {"grayscale", "bone", "hot", "viridis", "cool-warm"}
+    assert set(presets) == {"grayscale", "bone", "hot", "viridis", "cool-warm", "labels"}
     out = subprocess.run([str(BIN / "rendasunder-render"), "--print-presets", "16"],
                          capture_output=True, text=True, check=True).stdout
     assert gw.get("/api/v1/presets?bits=16").json()["presets"] == json.loads(out)

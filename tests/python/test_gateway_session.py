@@ -68,7 +68,7 @@ def planner(moving_sessions=1):
                               moving_sessions=lambda: moving_sessions)
     scene = Scene(service, "s", on_change=lambda: None)
     scene.dataset, scene.width, scene.height = SimpleNamespace(id="ct"), 320, 240
-    scene.tf = object()
+    scene.tf = TransferFunction("t", 1, render.TransferFunction())
     scene.set_camera(make((0, 0, 10), (0, 0, 0), (0, 1, 0)), moving=False)
     return Planner(service, scene), scene
 
@@ -88,6 +88,17 @@ def test_a_still_scene_gets_its_full_frame_then_the_mean_of_jittered_ones():
     scene.lossless = True
     scene.changed()
     assert p.next(in_flight=0, playback=None).quality == 0  # PNG
+
+
+def test_label_maps_and_gradient_opacity_learn_costs_of_their_own():
+    # Before: a label map's frames (3x a scalar's) taught the costs of the scalar scene's kind.
+    _, scene = planner()
+    scalar = scene.kind()
+    scene.tf = TransferFunction("l", 1, render.TransferFunction(labels=[render.TransferFunction.LabelColor(id=1, a=1)]))
+    labels = scene.kind()
+    scene.tf = TransferFunction("g", 1, render.TransferFunction(
+        gradient_opacity=[render.TransferFunction.GradientPoint(magnitude=1, factor=1)]))
+    assert len({scalar, labels, scene.kind()}) == 3
 
 
 def test_moving_frames_come_from_the_ladder_then_refine_in_steps():
@@ -181,8 +192,8 @@ def test_rung_costs_are_kept_for_the_256_kinds_of_frame_used_last(tmp_path):
         scene.width = 1
         planner.costs()  # in use all along: kept
     assert len(service.rung_costs) == 256
-    kept = {w: service.rung_costs[("ct", w, 8, None, False, "composite")].ms[0]
-            for w in (1, 45, 46, 300) if ("ct", w, 8, None, False, "composite") in service.rung_costs}
+    kinds = {w: ("ct", w, 8, None, False, "composite", (False, False)) for w in (1, 45, 46, 300)}
+    kept = {w: service.rung_costs[k].ms[0] for w, k in kinds.items() if k in service.rung_costs}
     assert kept == {1: 1.0, 46: 46.0, 300: 300.0}  # the 44 used longest ago are forgotten
     service.store.close()
 

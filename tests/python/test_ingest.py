@@ -548,6 +548,28 @@ def test_rest_ingests_a_nifti(stack):
     assert any(i["id"] == done["id"] for i in gw.get("/api/v1/ingestions").json()["ingestions"])
 
 
+def test_rest_ingests_a_label_map(stack):
+    # Before: the body had no "labels", so a segmentation came in windowed to 0..255 as a scalar
+    # volume (its ids 300 and 700 to other values), and "bits" was always sent as 8.
+    cluster, gw = stack
+    incoming = cluster.data / "incoming"
+    incoming.mkdir(exist_ok=True)
+    v = np.zeros((24, 20, 16), np.int16)
+    v[4:12], v[12:20] = 300, 700
+    nib.save(nib.Nifti1Image(v, np.eye(4)), incoming / "seg.nii.gz")
+    r = gw.post("/api/v1/ingestions", {"name": "seg", "inputs": ["incoming/seg.nii.gz"], "labels": True})
+    assert r.status_code == 202, r.text
+    assert wait_for(gw, r.headers["location"])["state"] == "done"
+    details = gw.get("/api/v1/datasets/seg").json()
+    assert details["kind"] == "labels" and details["labels"] == [0, 300, 700], details
+    assert details["bits"] == 16 and details["default_preset"] == "labels"
+    r = gw.post("/api/v1/ingestions", {"name": "seg2", "inputs": ["incoming/seg.nii.gz"], "labels": True,
+                                       "window": [0, 100]})
+    assert r.status_code == 202, r.text  # the ingester refuses it, naming --window
+    failed = wait_for(gw, r.headers["location"])
+    assert failed["state"] == "failed" and "--window" in failed["error"], failed
+
+
 def test_rest_rejects_paths_outside_the_data_directory(stack, tmp_path):
     cluster, gw = stack
     outside = tmp_path / "secret.nii"

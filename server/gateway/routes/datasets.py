@@ -42,15 +42,16 @@ async def get_slice(dataset_id: str, service: ServiceDep, axis: str = "z", index
     middle one where neither is given), one pixel a voxel: columns along the lower in-plane axis,
     rows down the higher. The headers say the plane and the spacing across and down, which is
     the image's aspect. Colours: the preset `tf`'s colour map spread over `window` LO,HI (voxel
-    values; the preset's own span where not given)."""
+    values; the preset's own span where not given), or a label map preset's colour of each id."""
     ds = service.datasets.get(dataset_id)
     p = slices.plane(ds, axis, index, position)
     if format not in slices.IMAGE_TYPES:
         raise invalid(f"format must be png or jpeg, not '{format[:16]}'")
     service.check_quality(quality)
-    colors = service.presets.get(tf, ds.bits)["color"]
-    lo, hi = slices.window(window, colors)
-    image = await slicer.image(ds, p, colors, (lo, hi), format, quality,
+    colors, span = slices.colouring(service.presets.get(tf, ds.bits), window)
+    image = await slicer.image(ds, p, colors, span, format, quality,
                                service.config.max_width * service.config.max_height)
-    return Response(image, media_type=slices.IMAGE_TYPES[format],
-                    headers={**p.headers(ds), "X-Slice-Window": f"{lo:g},{hi:g}"})
+    headers = p.headers(ds)
+    if span is not None:
+        headers["X-Slice-Window"] = f"{span[0]:g},{span[1]:g}"
+    return Response(image, media_type=slices.IMAGE_TYPES[format], headers=headers)

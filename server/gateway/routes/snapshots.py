@@ -21,10 +21,13 @@ IMAGE_RESPONSES = {200: {"content": {t: {} for t in IMAGE_TYPES.values()}}}
 
 async def snapshot(service: Service, dataset_id: str, camera: Camera, tf: TransferFunctionField,
                    width: int | None, height: int | None, fmt: str, quality: int,
-                   step: float | None = None, shading: bool = False, mode: str = "composite",
-                   clip: Clip | None = None, accumulate: int = 1,
+                   step: float | None = None, shading: bool | None = None,
+                   mode: str = "composite", clip: Clip | None = None, accumulate: int = 1,
                    clip_box: ClipBox | None = None) -> Response:
     ds = service.datasets.get(dataset_id)
+    if ds.labels is not None:  # a label map unless asked otherwise: its labels, shaded
+        tf = ds.default_preset if tf is None else tf
+        shading = ds.default_shading if shading is None else shading
     camera = cameras.validate(camera)
     if fmt not in IMAGE_TYPES:
         raise invalid(f"format must be png or jpeg, not '{str(fmt)[:16]}'")
@@ -44,13 +47,15 @@ async def snapshot(service: Service, dataset_id: str, camera: Camera, tf: Transf
 async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | None = None,
                        elevation: float | None = None, distance: float | None = None,
                        fov: float = 30, width: int | None = None, height: int | None = None,
-                       format: str = "png", quality: int = 90, tf: str = "grayscale",
-                       shading: bool = False, mode: str = "composite", step: float | None = None,
+                       format: str = "png", quality: int = 90, tf: str | None = None,
+                       shading: bool | None = None, mode: str = "composite",
+                       step: float | None = None,
                        accumulate: int = 1):
     """An orbit view: azimuth about +Y from +Z, elevation towards +Y (about superior from
     anterior, towards superior, for a dataset with an orientation), distance in half
     diagonals of the volume (the CLI's --orbit); the core's first view and image size where
-    not given. `accumulate` N: the mean of N jittered frames, without sampling grain."""
+    not given. `accumulate` N: the mean of N jittered frames, without sampling grain. Without
+    `tf` and `shading`: grayscale unshaded, or for a label map its labels preset, shaded."""
     o = service.core.orbit
     azimuth = o.azimuth if azimuth is None else azimuth
     elevation = o.elevation if elevation is None else elevation
@@ -68,6 +73,7 @@ async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | No
 @router.post("/{dataset_id}/snapshot", response_class=Response, responses=IMAGE_RESPONSES)
 async def snapshot_post(dataset_id: str, body: SnapshotBody, service: ServiceDep):
     """A full camera (world units, the CLI's --eye/--center/--up/--fov) and transfer function."""
+    shading = body.shading if "shading" in body.model_fields_set else None  # the dataset's default
     return await snapshot(service, dataset_id, body.camera, body.tf, body.width, body.height,
-                          body.format, body.quality, body.step, body.shading, body.mode, body.clip,
+                          body.format, body.quality, body.step, shading, body.mode, body.clip,
                           body.accumulate, body.clip_box)

@@ -28,6 +28,7 @@ class Scene:
         self.tf_version = 0
         self.step: float | None = None
         self.shading = False
+        self.shading_chosen = False  # by the client; until then the dataset's default
         self.mode = "composite"
         self.target_fps = service.config.target_fps
         self.still_quality = 90
@@ -45,6 +46,8 @@ class Scene:
         already chosen is kept."""
         self.dataset, self.width, self.height = dataset, width, height
         self.tf = self.tf or self.service.preset(dataset.default_preset, dataset)
+        if not self.shading_chosen:
+            self.shading = dataset.default_shading
 
     def set_camera(self, camera: Camera, moving: bool, sequence: int = 0,
                    client_time_ms: float = 0.0) -> None:
@@ -74,7 +77,7 @@ class Scene:
             self.service.settings(1, 1, step=s.step)  # validates
             self.step = s.step
         if s.HasField("shading"):
-            self.shading = s.shading
+            self.shading, self.shading_chosen = s.shading, True
         if s.mode != render.MODE_UNSPECIFIED:
             if s.mode not in (render.MODE_COMPOSITE, render.MODE_MIP):
                 raise invalid(f"unknown mode {s.mode}")
@@ -105,7 +108,10 @@ class Scene:
     def kind(self) -> tuple:
         """What a frame's cost depends on, besides its rung: sessions that render the same kind
         of frame share what they learn of the costs."""
-        return (self.dataset.id, self.width, self.height, self.step, self.shading, self.mode)
+        # A label map's frames cost ~3x a scalar's, gradient opacity's ~1.5x (bench/RESULTS.md).
+        body = self.tf.body if self.tf else None  # None before the first hello
+        costly = (bool(body and body.labels), bool(body and body.gradient_opacity))
+        return (self.dataset.id, self.width, self.height, self.step, self.shading, self.mode, costly)
 
     def render_settings(self, width: int, height: int, level: int,
                         multiresolution: bool) -> render.RenderSettings:
