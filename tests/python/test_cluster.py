@@ -47,7 +47,8 @@ def free_port_pair():
 
 class Cluster:
     def __init__(self, tmp_path, workers=3, replication=1, threshold=0.8, memory_budget=0,
-                 renders=True, curve_key=None):
+                 renders=True, curve_key=None, extra=()):
+        """`extra`: more rendasunder-cluster options."""
         self.data = tmp_path / "data"
         self.data.mkdir(exist_ok=True)
         link = self.data / "ct"
@@ -59,7 +60,7 @@ class Cluster:
             [str(BIN / "rendasunder-cluster"), "--workers", str(workers), "--threads", "1",
              "--replication", str(replication), "--lb-threshold", str(threshold),
              "--memory-budget", str(memory_budget), "--data", str(self.data), "--port", str(self.port),
-             *(["--curve-key", str(curve_key)] if curve_key else [])],
+             *(["--curve-key", str(curve_key)] if curve_key else []), *extra],
             stdout=self.log, stderr=subprocess.STDOUT, env=ENV)
         self.url = f"tcp://127.0.0.1:{self.port}"
         deadline = time.time() + 30

@@ -3,6 +3,7 @@
 would."""
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -328,6 +329,28 @@ def test_a_still_scene_is_refined_then_accumulated_and_a_change_drops_what_is_st
         assert all(f.camera_sequence == 7 for f in seen), [(f.camera_sequence, f.refined) for f in seen]
     finally:
         live.close()
+
+
+def test_a_viewport_too_large_to_accumulate_ends_at_its_full_frame(tmp_path):
+    # Before: the mean of 4 frames of a large viewport passed the cluster's sample limit, and the
+    # client got a too_large error after its refined frame (the frog at 3840x2160, DPR 2).
+    from test_cluster import Cluster
+    cluster = Cluster(tmp_path, workers=1, extra=("--max-frame-samples", "6e7"))  # 1 frame, not 4
+    gateway = Gateway(tmp_path, cluster.url, cluster.data)
+    live = Live(gateway.ws_url)
+    try:
+        live.hello(width=320, height=240)
+        live.send(camera=spb.CameraUpdate(camera=camera((40, 60, 300), CT_CENTRE, (0, 1, 0)), sequence=5))
+        live.until("frame", timeout=20, accept=lambda f: f.camera_sequence == 5 and f.refined)
+        after = []
+        with contextlib.suppress(TimeoutError):
+            while True:
+                after.append(live.recv(timeout=3).WhichOneof("body"))
+        assert "error" not in after, after
+    finally:
+        live.close()
+        gateway.stop()
+        cluster.stop()
 
 
 def test_a_burst_drops_extra_messages_but_not_the_last_camera(gw):

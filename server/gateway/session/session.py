@@ -195,6 +195,10 @@ class Session:
                     await self.error(e)
                 self.planner.pause()
                 self._tg.start_soon(self._retry_later)
+            elif e.code == render.ERROR_CODE_TOO_LARGE and order.accumulate > 1:
+                # The mean of several frames of a large viewport can pass the cluster's sample
+                # limit; the full frame before it is on screen, which is the refinement's end.
+                log.info("session %s: no accumulation (%s)", self.id, e)
             else:
                 await self.error(e)
             return
