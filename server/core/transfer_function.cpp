@@ -5,6 +5,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <utility>
 
 namespace ra {
 namespace {
@@ -178,6 +179,20 @@ static bool numbers(const nlohmann::json& row, size_t n, float* out) {
   return true;
 }
 
+// j[key], rows of N numbers each ("form" names them), into `out`.
+template <size_t N, class P>
+static Status parse_rows(const nlohmann::json& j, const char* key, const char* form,
+                         std::vector<P>& out) {
+  if (!j.contains(key) || !j[key].is_array())
+    return Status::error(std::string("transfer function needs \"") + key + "\": [" + form + ", ...]");
+  for (const auto& row : j[key]) {
+    float v[N];
+    if (!numbers(row, N, v)) return Status::error(std::string(key) + " points must be " + form);
+    [&]<size_t... I>(std::index_sequence<I...>) { out.push_back({v[I]...}); }(std::make_index_sequence<N>{});
+  }
+  return {};
+}
+
 // {"ID": [r, g, b, a], ...}; the ids' range and uniqueness are validate()'s.
 static Status parse_labels(const nlohmann::json& labels, TransferFunction& tf) {
   if (!labels.is_object() || labels.empty())
@@ -205,38 +220,18 @@ Result<TransferFunction> transfer_function_from_json(const std::string& text) {
   const bool labels = j.contains("labels");
   if (labels)
     if (Status s = parse_labels(j["labels"], tf); !s.ok()) return s;
-  if (!labels || j.contains("opacity")) {
-    if (!j.contains("opacity") || !j["opacity"].is_array())
-      return Status::error("transfer function needs \"opacity\": [[value, alpha], ...]");
-    for (const auto& row : j["opacity"]) {
-      float v[2];
-      if (!numbers(row, 2, v)) return Status::error("opacity points must be [value, alpha]");
-      tf.opacity.push_back({v[0], v[1]});
-    }
-  }
-  if (!labels || j.contains("color")) {
-    if (!j.contains("color") || !j["color"].is_array())
-      return Status::error("transfer function needs \"color\": [[value, r, g, b], ...]");
-    for (const auto& row : j["color"]) {
-      float v[4];
-      if (!numbers(row, 4, v)) return Status::error("color points must be [value, r, g, b]");
-      tf.color.push_back({v[0], v[1], v[2], v[3]});
-    }
-  }
+  if (!labels || j.contains("opacity"))
+    if (Status s = parse_rows<2>(j, "opacity", "[value, alpha]", tf.opacity); !s.ok()) return s;
+  if (!labels || j.contains("color"))
+    if (Status s = parse_rows<4>(j, "color", "[value, r, g, b]", tf.color); !s.ok()) return s;
   if (j.contains("unit_distance")) {
     if (!j["unit_distance"].is_number()) return Status::error("unit_distance must be a number");
     tf.unit_distance = j["unit_distance"].get<float>();
   }
-  if (j.contains("gradient_opacity")) {
-    if (!j["gradient_opacity"].is_array())
-      return Status::error("gradient_opacity must be [[magnitude, factor], ...]");
-    for (const auto& row : j["gradient_opacity"]) {
-      float v[2];
-      if (!numbers(row, 2, v))
-        return Status::error("gradient opacity points must be [magnitude, factor]");
-      tf.gradient_opacity.push_back({v[0], v[1]});
-    }
-  }
+  if (j.contains("gradient_opacity"))
+    if (Status s = parse_rows<2>(j, "gradient_opacity", "[magnitude, factor]", tf.gradient_opacity);
+        !s.ok())
+      return s;
   if (Status s = validate(tf); !s.ok()) return s;
   return tf;
 }

@@ -34,15 +34,22 @@ def difference(a, b) -> float:
     return sum(abs(x - y) for x, y in zip(a, b)) / len(a)
 
 
-@pytest.fixture(scope="module")
-def stack(tmp_path_factory):
-    work = tmp_path_factory.mktemp("client")
+def client_stack(work: Path):
+    """A cluster of 2 workers over work/data (the CT head, and what the caller put there) and a
+    gateway serving the built client: (cluster, gateway), stopped after."""
     cluster = Cluster(work, workers=2)
     gateway = Gateway(work, cluster.url, cluster.data, env={"RENDASUNDER_CLIENT": str(DIST)})
     SHOTS.mkdir(parents=True, exist_ok=True)
-    yield cluster, gateway
-    gateway.stop()
-    cluster.stop()
+    try:
+        yield cluster, gateway
+    finally:
+        gateway.stop()
+        cluster.stop()
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    yield from client_stack(tmp_path_factory.mktemp("client"))
 
 
 @pytest.fixture

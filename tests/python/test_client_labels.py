@@ -13,11 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from browser_harness import DIST, browser_context
-from gateway_harness import Gateway
-from test_client import SHOTS, Page, playwright  # noqa: F401
+from test_client import Page, browser, client_stack, playwright  # noqa: F401 (browser: a fixture)
 from test_client_orientation import open_dataset
-from test_cluster import Cluster
 from test_slices import write_raw
 
 FROG = Path("/work/shared/data/pyvista_frog_tissues_labels")
@@ -83,18 +80,7 @@ def stack(tmp_path_factory):
     label_map(data / "labels3")
     if FROG.exists():
         (data / "frog").symlink_to(FROG)
-    cluster = Cluster(work, workers=2)
-    gateway = Gateway(work, cluster.url, cluster.data, env={"RENDASUNDER_CLIENT": str(DIST)})
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    yield cluster, gateway
-    gateway.stop()
-    cluster.stop()
-
-
-@pytest.fixture
-def browser():
-    with playwright.sync_playwright() as p, browser_context(p, viewport={"width": 1000, "height": 640}) as ctx:
-        yield ctx
+    yield from client_stack(work)
 
 
 def listed(p: Page) -> list[int]:

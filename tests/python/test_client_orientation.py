@@ -15,10 +15,7 @@ import nibabel as nib
 import numpy as np
 import pytest
 
-from browser_harness import DIST
-from gateway_harness import Gateway
-from test_client import SHOTS, Page, browser, difference, playwright  # noqa: F401 (browser: a fixture)
-from test_cluster import Cluster
+from test_client import SHOTS, Page, browser, client_stack, difference, playwright  # noqa: F401 (browser: a fixture)
 from test_ingest import converted
 from test_orientation import ODD_AFFINE, toward
 
@@ -61,12 +58,7 @@ def stack(tmp_path_factory):
     converted(synthetic_head(work / "head.nii.gz"), "--out", data / "head")
     if MNI.exists():
         converted(mni_head(work / "mni.nii"), "--out", data / "mni")
-    cluster = Cluster(work, workers=2)
-    gateway = Gateway(work, cluster.url, cluster.data, env={"RENDASUNDER_CLIENT": str(DIST)})
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    yield cluster, gateway
-    gateway.stop()
-    cluster.stop()
+    yield from client_stack(work)
 
 
 def open_dataset(ctx, gw, dataset: str) -> Page:
