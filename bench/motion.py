@@ -40,32 +40,15 @@ from common import (OUT, ROOT, command_text, decode_image, local_cluster, percen
 
 sys.path.insert(0, str(ROOT / "tests" / "python"))
 from gateway_harness import Gateway, rpb, spb  # noqa: E402
+sys.path.insert(0, str(ROOT / "server"))
+from gateway.session.quality import footprint_psnr  # noqa: E402  (the one the sessions learn by)
 
 DATASETS = ("mricron_ch2better_t1", "nilearn_mni152_2009a_t1", "invesalius_cranium_ct")
 UPDATES_PER_S = 60
 DEGREES_PER_UPDATE = 1.5
 SETTLE_S = 1.0
-# A pixel is background when every channel is within this of black: JPEG leaves a few levels of
-# noise on black, which would otherwise add near-perfect pixels to the footprint.
-BACKGROUND_TOLERANCE = 4
 STAGES = ("plan", "bricks_in", "project", "tile_exchange", "composite", "assemble", "encode",
           "rest", "cluster", "gateway", "wait")
-
-
-def footprint_psnr(moving, still, tolerance=BACKGROUND_TOLERANCE):
-    """PSNR in dB of `moving` against `still` (H x W x 3 uint8) over the volume's footprint: the
-    pixels where either image is not background (black, within `tolerance` in some channel).
-    Background pixels would only flatter the figure. inf when the images agree there, or when
-    neither shows the volume."""
-    def shows(image):
-        return np.maximum(np.maximum(image[..., 0], image[..., 1]), image[..., 2]) > tolerance
-    footprint = shows(moving) | shows(still)
-    n = int(np.count_nonzero(footprint))
-    if not n:
-        return math.inf
-    d = moving.astype(np.float32) - still
-    mse = float(np.einsum("ijk,ijk->ij", d, d)[footprint].sum(dtype=np.float64)) / (3 * n)
-    return math.inf if mse == 0 else 10 * math.log10(255.0 ** 2 / mse)
 
 
 def orbit(start, degrees):

@@ -156,8 +156,9 @@ class Cluster:
                 raise ApiError(render.ERROR_CODE_UNAVAILABLE,
                                f"the render cluster at {self.endpoint} is not reachable")
             try:
-                result = await asyncio.wait_for(future, timeout_s)
-            except asyncio.TimeoutError:
+                async with asyncio.timeout(timeout_s):  # not wait_for: see jobs.py
+                    result = await future
+            except TimeoutError:
                 raise ApiError(render.ERROR_CODE_UNAVAILABLE,
                                f"the render cluster did not answer within {timeout_s:g} s")
             return result, (time.perf_counter() - t0) * 1e3

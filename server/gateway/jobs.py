@@ -174,8 +174,11 @@ class Jobs:
                 job = None
             if job is None:
                 every = max(0.5, min(SWEEP_S, self.service.config.job_retention_s))
+                # Not asyncio.wait_for: in Python 3.11 it can swallow a cancellation that comes as
+                # its timeout expires, and stop() then waited for ever (seen once in the tests).
                 try:
-                    await asyncio.wait_for(self._wake.wait(), every)
+                    async with asyncio.timeout(every):
+                        await self._wake.wait()
                 except TimeoutError:
                     pass
                 self._wake.clear()

@@ -27,6 +27,9 @@ class Metrics:
         self.bytes_moved = Counter("rendasunder_bytes_moved", "Bytes moved between workers",
                                    ["kind"], registry=r)
         self.errors = Counter("rendasunder_errors", "Errors answered, by code", ["code"], registry=r)
+        self.rung_psnr = Gauge("rendasunder_rung_psnr_db",
+                               "What a rung's moving frames look like: footprint PSNR against the "
+                               "still frame of their camera, as learned", ["dataset", "rung"], registry=r)
 
     def frame(self, kind: str, seconds: float, stats) -> None:
         self.frames.labels(kind).inc()

@@ -353,6 +353,30 @@ def test_a_viewport_too_large_to_accumulate_ends_at_its_full_frame(tmp_path):
         cluster.stop()
 
 
+def test_a_stop_teaches_the_session_what_its_moving_rung_looks_like(gw):
+    # Before: a rung's quality was the MRIs' order, never what this dataset's stills said of it.
+    live = Live(gw.ws_url)
+    try:
+        live.hello(width=320, height=240)
+        eye = (40, 60, 300)
+        for seq in range(1, 6):
+            live.send(camera=spb.CameraUpdate(camera=camera(eye, CT_CENTRE, (0, 1, 0)), sequence=seq,
+                                              moving=True))
+            live.until("frame", timeout=20, accept=lambda f, seq=seq: f.camera_sequence == seq)
+            eye = (eye[0] + 8, eye[1], eye[2])
+        live.send(camera=spb.CameraUpdate(camera=camera((eye[0] - 8, *eye[1:]), CT_CENTRE, (0, 1, 0)),
+                                          sequence=6, moving=False))
+        live.until("frame", timeout=20, accept=lambda f: f.camera_sequence == 6 and f.refined)
+        deadline, learned = time.time() + 10, []
+        while not learned and time.time() < deadline:
+            learned = [float(line.split()[-1]) for line in gw.get("/metrics").text.splitlines()
+                       if line.startswith('rendasunder_rung_psnr_db{dataset="ct"')]
+            time.sleep(0.2)
+        assert learned and all(20 < db <= 99 for db in learned), learned
+    finally:
+        live.close()
+
+
 def test_a_burst_drops_extra_messages_but_not_the_last_camera(gw):
     live = Live(gw.ws_url)
     try:

@@ -17,7 +17,7 @@ from gateway_harness import ROOT
 
 sys.path.insert(0, str(ROOT / "server"))
 from gateway.cameras import make  # noqa: E402
-from gateway.domain import Frame  # noqa: E402
+from gateway.domain import Frame, TransferFunction  # noqa: E402
 from gateway.lru import LruDict  # noqa: E402
 from gateway.protocol import render  # noqa: E402
 from gateway.session import ladder as ladder_module  # noqa: E402
@@ -247,7 +247,7 @@ def planner(step=None):
         width=w, height=h, resolution_level=level, **({} if step is None else {"step": step}))
     scene = Scene(service, "s", on_change=lambda: None)
     scene.dataset, scene.width, scene.height, scene.step = SimpleNamespace(id="ct"), 800, 600, step
-    scene.tf = object()
+    scene.tf = TransferFunction("t", 1, render.TransferFunction())
     scene.set_camera(make((0, 0, 10), (0, 0, 0), (0, 1, 0)), moving=True)
     return Planner(service, scene), scene
 
@@ -273,3 +273,30 @@ def test_the_planner_teaches_the_rung_its_cost_and_the_overhead():
     p.learn(order, frame, round_trip_ms=16.0)
     assert p.costs().measured() == [12.0] and p.costs().overhead_ms == 4.0
     assert p.costs() is order.costs
+
+
+# -- what the rungs look like ---------------------------------------------------------------------
+
+def test_a_rung_that_looks_no_better_than_a_cheaper_one_is_passed_over():
+    # Before: the ladder took the first rung that fits in the MRIs' order, whatever a dataset's
+    # stills said of it.
+    cost = linear(2, 10, 120)
+    target = best_fitting(cost, BUDGET_MS)
+    costs = RungCosts(RAY_SHARE)
+    assert Counter(fly(Ladder(), costs, cost, 140)[-40:]).most_common(1)[0][0] == target
+    costs.learn_quality(target, 31.0)
+    costs.learn_quality(target + 1, 33.0)  # cheaper, and measured to look better
+    ladder = Ladder()
+    last = fly(ladder, costs, cost, 140, start=10.0)[-40:]
+    assert target not in last and Counter(last).most_common(1)[0][0] == target + 1
+    # A rung not measured is not passed over, and a measurement moves a rung's figure halfway.
+    assert not costs.dominated(target - 1) and not costs.dominated(CHEAPEST)
+    costs.learn_quality(target, 37.0)
+    assert costs.quality_db[target] == 34.0 and not costs.dominated(target)
+
+
+def test_a_broken_quality_teaches_nothing():
+    costs = RungCosts(RAY_SHARE)
+    for rung, db in ((0, math.nan), (0, math.inf), (-1, 30.0), (len(RUNGS), 30.0)):
+        costs.learn_quality(rung, db)
+    assert all(math.isnan(q) for q in costs.quality_db)

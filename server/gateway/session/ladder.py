@@ -11,6 +11,9 @@ budget.
 - `RungCosts` is what one kind of frame costs, shared by the sessions that render it: each
   rung's measured time, and a model fitted over them that predicts the rungs not measured
   recently, so after a few frames every rung has a cost.
+- `RungCosts` also keeps what each rung looks like, as the sessions learn it when the user stops
+  (quality.py): a rung measured to look no better than a cheaper one is passed over, since the
+  order above is the MRIs' and the CT's, and a dataset may disagree.
 - `Ladder` is one session's choice: it steps down as soon as its rung is slow, steps up only
   with a margin (noise around a boundary must not flip it every frame), and now and then probes
   the rung above, when frames come at twice the target rate or that rung's cost is a guess.
@@ -61,6 +64,7 @@ RIDGE = np.array([1e-2, 1e-6, 1e-6])
 TERMS = [list(t) for n in (3, 2, 1) for t in combinations(range(3), n)]
 
 UP_MARGIN = 0.85  # a better rung is taken when predicted within this share of the budget
+QUALITY_WEIGHT = 0.5  # of a rung's newest PSNR against what it measured before
 PROBE_REACH = 1.5  # a guessed rung above is probed when predicted within this many budgets
 PROBE_EVERY_S = 1.0  # at most this often, per session
 
@@ -78,6 +82,7 @@ class RungCosts:
         self.ms = [math.nan] * len(RUNGS)  # measured, nan until a frame of the rung comes back
         self.at = [-math.inf] * len(RUNGS)
         self.overheads: deque[float] = deque(maxlen=OVERHEAD_FRAMES)
+        self.quality_db = [math.nan] * len(RUNGS)  # footprint PSNR against the still frame
         self._model: np.ndarray | None = None
         self._fitted = True  # the model is of the measurements as they are
 
@@ -93,6 +98,18 @@ class RungCosts:
         if math.isfinite(overhead_ms):
             self.overheads.append(max(0.0, overhead_ms))
         self._fitted = False
+
+    def learn_quality(self, rung: int, db: float) -> None:
+        """A frame of `rung` measured `db` against the still frame of its camera."""
+        if not 0 <= rung < len(RUNGS) or not math.isfinite(db):
+            return
+        old = self.quality_db[rung]
+        self.quality_db[rung] = db if math.isnan(old) else old + QUALITY_WEIGHT * (db - old)
+
+    def dominated(self, rung: int) -> bool:
+        """Whether a cheaper rung is measured to look at least as good as this one."""
+        q = self.quality_db[rung]
+        return not math.isnan(q) and any(c >= q for c in self.quality_db[rung + 1:])
 
     def fresh(self, rung: int, now: float) -> bool:
         return now - self.at[rung] < FRESH_S
@@ -161,17 +178,20 @@ class Ladder:
         budget = interval_ms - costs.overhead_ms
         predicted = costs.predicted(now)
         current = self.rung
-        if current is None or predicted[current] > budget:
-            # Too slow (or the first frame): down to the best rung that fits, the cheapest if none.
+        taken = [not costs.dominated(r) for r in range(len(RUNGS))]  # the cheapest always is
+        if current is None or predicted[current] > budget or not taken[current]:
+            # Too slow, passed over (or the first frame): down to the best rung that fits, the
+            # cheapest if none.
             start = 0 if current is None else current + 1
-            choice = next((r for r in range(start, CHEAPEST) if predicted[r] <= budget), CHEAPEST)
+            choice = next((r for r in range(start, CHEAPEST) if taken[r] and predicted[r] <= budget),
+                          CHEAPEST)
         else:
-            choice = next((r for r in range(current) if predicted[r] <= UP_MARGIN * budget),
-                          current)
+            choice = next((r for r in range(current)
+                           if taken[r] and predicted[r] <= UP_MARGIN * budget), current)
         # Neighbouring rungs differ by at most 2.25 times in pixels and in samples, so the rung
         # above one whose frames come at twice the target rate costs about the budget at most,
         # whatever the model guesses.
-        above = choice - 1
+        above = next((r for r in range(choice - 1, -1, -1) if taken[r]), -1)
         at_twice_the_rate = (costs.fresh(choice, now) and
                              predicted[choice] + costs.overhead_ms <= interval_ms / 2)
         if (above >= 0 and not costs.fresh(above, now) and now - self.probed_at >= PROBE_EVERY_S

@@ -15,6 +15,7 @@ from ..protocol import render, session as spb
 from ..service import Service
 from .ladder import RUNGS, Ladder, RungCosts
 from .playback import Playback
+from .quality import QualityProbe
 from .scene import Scene
 
 # JPEG quality while moving: at 60, reduced frames lost 3-8 dB to JPEG's blocks once stretched
@@ -75,6 +76,7 @@ class Planner:
         self.finalised = -1           # version whose last step was asked for
         self.rung = 0                # the last moving frame's
         self.unavailable = False     # the cluster is down: nothing is asked until a retry
+        self.probe = QualityProbe()  # the last moving frame, for the still frame to judge
 
     def costs(self) -> RungCosts:
         """What each rung costs, shared by every session that renders the same kind of frame (a

@@ -26,6 +26,7 @@ from ..service import Service
 from .flood import FloodGuard
 from .planner import FrameOrder, Planner
 from .playback import Playback, control
+from .quality import judge
 from .scene import Scene
 from .share import Share, Watcher, share_control, watch
 
@@ -55,6 +56,7 @@ class Session:
         self._send_lock = anyio.Lock()
         self._closing = False
         self._ticking = False
+        self._judging = False  # a moving frame is being judged against its still frame
 
     @property
     def moving(self) -> bool:
@@ -217,6 +219,10 @@ class Session:
         if self.share:
             self.share.broadcast(self.last_frame)
         await self.send_bytes(self.last_frame)
+        pair = self.planner.probe.pair(order.camera, order.rung, order.final, order.accumulate, frame)
+        if pair and not self._judging:
+            self._judging = True
+            self._tg.start_soon(self._learn_quality, order, *pair)
         self.service.metrics.overhead.observe(out.gateway_ms / 1e3)
         self.service.last_live_frame = time.time()
         now = time.monotonic()
@@ -227,6 +233,17 @@ class Session:
                 order.playback.frame_exact and order.playback.time_s == pb.time):
             pb.advance_frame()
             scene.set_camera(pb.path.at(pb.time), moving=False)
+
+    async def _learn_quality(self, order: FrameOrder, rung: int, moving: bytes, still: bytes) -> None:
+        """What the moving frame of `rung` looked like against the still frame (quality.py)."""
+        try:
+            order.costs.learn_quality(rung, await anyio.to_thread.run_sync(judge, moving, still))
+            self.service.metrics.rung_psnr.labels(self.scene.dataset.id, str(rung)).set(
+                order.costs.quality_db[rung])
+        except Exception:  # an image that does not decode teaches nothing
+            log.exception("session %s: judging a moving frame", self.id)
+        finally:
+            self._judging = False
 
     async def _retry_later(self) -> None:
         await anyio.sleep(0.5)
