@@ -49,4 +49,7 @@ def test_the_still_frame_of_the_last_moving_frames_camera_is_paired_with_it():
     probe.pair(a, 7, False, 1, frame(b"moving"))
     assert probe.pair(a, 0, True, 4, frame(b"mean")) is None
     assert probe.pair(a, 0, True, 1, frame(b"still")) is None  # the accumulation used it up
+    probe.pair(a, 7, False, 1, frame(b"moving"))
+    huge = Frame(b"still", render.IMAGE_FORMAT_PNG, 7680, 4320, render.FrameStats(), 1.0)
+    assert probe.pair(a, 0, True, 1, huge) is None  # too costly to decode and judge
     assert not math.isnan(judge(disk(32), disk(32)))

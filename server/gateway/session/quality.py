@@ -17,6 +17,7 @@ from ..domain import Camera, Frame
 # noise on black, which would otherwise add near-perfect pixels to the footprint.
 BACKGROUND_TOLERANCE = 4
 MAX_DB = 99.0  # equal pictures: a finite figure, so that it averages
+MAX_PIXELS = 3840 * 2160  # larger still frames are not judged: decoding them costs too much
 
 
 def footprint_psnr(moving: np.ndarray, still: np.ndarray, tolerance=BACKGROUND_TOLERANCE) -> float:
@@ -66,4 +67,6 @@ class QualityProbe:
         moving, self._moving = self._moving, None
         if moving is None or accumulate != 1 or moving[0] != camera:
             return None  # an accumulated frame is finer than the stills the rungs are judged by
+        if frame.width * frame.height > MAX_PIXELS:
+            return None
         return moving[1], moving[2], frame.image

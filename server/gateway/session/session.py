@@ -240,8 +240,8 @@ class Session:
             order.costs.learn_quality(rung, await anyio.to_thread.run_sync(judge, moving, still))
             self.service.metrics.rung_psnr.labels(self.scene.dataset.id, str(rung)).set(
                 order.costs.quality_db[rung])
-        except Exception:  # an image that does not decode teaches nothing
-            log.exception("session %s: judging a moving frame", self.id)
+        except Exception as e:  # an image that does not decode teaches nothing
+            log.warning("session %s: a moving frame could not be judged: %s", self.id, e)
         finally:
             self._judging = False
 
