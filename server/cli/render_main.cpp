@@ -527,6 +527,7 @@ int render_through_cluster(const Options& o) {
       j["bricks_moved"] = c.bricks_moved;
       j["estimated_balance"] = c.estimated_balance;
       j["measured_balance"] = c.measured_balance;
+      j["cluster_partition"] = ra::partition_name(c.partition);
       nlohmann::json workers = nlohmann::json::array();
       for (const ra::WorkerStats& w : c.workers)
         workers.push_back({{"worker", w.worker}, {"project_ms", w.project_ms},

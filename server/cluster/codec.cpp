@@ -270,6 +270,8 @@ void to_proto(const ClusterStats& s, pb::FrameStats* out) {
   out->set_bricks_moved(s.bricks_moved);
   out->set_estimated_balance(s.estimated_balance);
   out->set_measured_balance(s.measured_balance);
+  out->set_partition(s.partition == Partition::image_tiled ? pb::PARTITION_IMAGE_TILED
+                                                            : pb::PARTITION_OBJECT_BLOCKED);
   out->clear_footprints();
   for (const BrickFootprint& f : s.footprints) {
     auto* x = out->add_footprints();
@@ -306,6 +308,8 @@ ClusterStats cluster_stats_from_proto(const pb::FrameStats& s) {
   out.bricks_moved = s.bricks_moved();
   out.estimated_balance = s.estimated_balance();
   out.measured_balance = s.measured_balance();
+  out.partition = s.partition() == pb::PARTITION_IMAGE_TILED ? Partition::image_tiled
+                                                              : Partition::object_blocked;
   for (const auto& f : s.footprints()) out.footprints.push_back({f.brick(), f.worker(), from_proto(f.rect())});
   return out;
 }
@@ -691,7 +695,8 @@ Result<RegionResult> get_region(const pb::RegionImage& msg) {
                          std::to_string(msg.brick_cost_ns_size()) + " costs");
   if (Status st = check_bricks(msg.bricks(), "the region"); !st.ok()) return st;
   for (double ns : msg.brick_cost_ns())
-    if (!std::isfinite(ns) || ns < 0) return Status::error("a brick cost is not a finite time");
+    if (!std::isfinite(ns) || ns < 0 || ns > kMaxTimeoutMs * 1e6)
+      return Status::error("a brick cost is not a time within an hour");
   r.bricks.assign(msg.bricks().begin(), msg.bricks().end());
   r.brick_cost_ns.assign(msg.brick_cost_ns().begin(), msg.brick_cost_ns().end());
   r.stats = frame_stats_from_proto(msg.stats());

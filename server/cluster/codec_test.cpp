@@ -206,6 +206,7 @@ TEST(Codec, FrameStatsRoundTrip) {
   c.bricks_moved = 4;
   c.estimated_balance = 0.97;
   c.measured_balance = 0.91;
+  c.partition = Partition::image_tiled;
   c.footprints = {{7, 1, {0, 16, 128, 96}}, {3, 0, {40, 0, 200, 150}}};
 
   pb::FrameStats msg;
@@ -252,6 +253,7 @@ TEST(Codec, FrameStatsRoundTrip) {
   EXPECT_EQ(d.bricks_moved, c.bricks_moved);
   EXPECT_EQ(d.estimated_balance, c.estimated_balance);
   EXPECT_EQ(d.measured_balance, c.measured_balance);
+  EXPECT_EQ(d.partition, c.partition);
 }
 
 TEST(Codec, PixelRectRoundTrip) {
@@ -616,7 +618,9 @@ TEST(CodecMessages, RegionRoundTripAndRefusals) {
   costs.brick_cost_ns.pop_back();
   expect_error(decode_worker_message(encode(WorkerMessage{costs})).status(), "2 bricks and 1 costs");
   costs.brick_cost_ns = {1, NAN};
-  expect_error(decode_worker_message(encode(WorkerMessage{costs})).status(), "finite");
+  expect_error(decode_worker_message(encode(WorkerMessage{costs})).status(), "within an hour");
+  costs.brick_cost_ns = {1, 1e300};  // finite, and would swamp the planner's sums
+  expect_error(decode_worker_message(encode(WorkerMessage{costs})).status(), "within an hour");
 }
 
 TEST(CodecMessages, TileBatchesAndBrickTransfers) {

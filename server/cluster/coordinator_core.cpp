@@ -352,7 +352,17 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
     refuse(ErrorCode::invalid_request, fp.message());
     return;
   }
-  f->plan = plan_frame(*fp, area, d.history, d.holdings, o_.lb_threshold);
+  // The image partition where the request asks for one and every worker holds what the frame
+  // samples: no tiles between workers, no composition, early termination across bricks. Else
+  // the object partition, which moves bricks as the balance needs.
+  if (f->settings.partition != Partition::object_blocked && replicated(*fp, d.holdings)) {
+    f->settings.partition = f->cluster.partition = Partition::image_tiled;
+    f->plan = plan_image_frame(*fp, area, d.history, int(f->workers.size()));
+    f->brick_cost.assign(d.data.volume->bricks().size(), 0);
+  } else {
+    f->settings.partition = Partition::object_blocked;
+    f->plan = plan_frame(*fp, area, d.history, d.holdings, o_.lb_threshold);
+  }
   const Assignment& a = f->plan.assignment;
   for (int b : f->plan.front_to_back)
     if (a.worker[b] >= 0) f->cluster.footprints.push_back({b, a.worker[b], fp->rect[b]});
@@ -436,14 +446,22 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
   f.received[w] = true;
   std::vector<double>& cost = datasets_.at(f.request.request.dataset).history.cost;  // sized by the plan
   for (size_t i = 0; i < r.bricks.size(); ++i)
-    if (int b = r.bricks[i]; b < int(cost.size()))
-      cost[b] = full_resolution_cost(r.brick_cost_ns[i], f.plan.level[b]);
+    if (int b = r.bricks[i]; b < int(cost.size())) {
+      if (f.plan.partition == Partition::object_blocked)
+        cost[b] = full_resolution_cost(r.brick_cost_ns[i], f.plan.level[b]);
+      else
+        f.brick_cost[b] += r.brick_cost_ns[i];  // a band's part of the brick
+    }
   f.stats.samples += r.stats.samples;
   f.stats.samples_skipped += r.stats.samples_skipped;
   f.stats.bricks_rendered += r.stats.bricks_rendered;
   f.cluster.workers.push_back(r.worker_stats);
   f.cluster.tile_bytes += r.worker_stats.tile_bytes;
-  if (std::all_of(f.received.begin(), f.received.end(), [](bool b) { return b; })) finish(now);
+  if (!std::all_of(f.received.begin(), f.received.end(), [](bool b) { return b; })) return;
+  if (f.plan.partition != Partition::object_blocked)
+    for (int b : f.plan.front_to_back)  // a brick behind opaque ones costs little, not nothing
+      cost[b] = full_resolution_cost(std::max(f.brick_cost[b], 1.0), f.plan.level[b]);
+  finish(now);
 }
 
 // Worker w's region of the frame in flight, finished alone (at full density each pixel is).
@@ -512,6 +530,7 @@ void CoordinatorCore::finish(double now) {
   c.brick_bytes += f.cluster.brick_bytes;
   c.bricks_moved += f.cluster.bricks_moved;
   c.estimated_balance = f.cluster.estimated_balance;
+  c.partition = f.cluster.partition;
   c.footprints.insert(c.footprints.end(), f.cluster.footprints.begin(), f.cluster.footprints.end());
   for (const WorkerStats& w : f.cluster.workers) {
     auto same = std::find_if(c.workers.begin(), c.workers.end(),

@@ -165,6 +165,7 @@ class CoordinatorCore {
     TransferFunctionCache::Key tf_key;  // as the workers know it: (id, serial)
     RenderSettings settings;  // the request's, with the window and jitter of its pass
     std::vector<std::vector<uint16_t>> regions;  // each worker's region, half precision
+    std::vector<double> brick_cost;  // the image partition's: the bands' parts of each brick's
     std::vector<bool> received;
     ClusterStats cluster;
     FrameStats stats;

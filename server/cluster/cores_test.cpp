@@ -25,6 +25,72 @@ TEST(ClusterCores, FramesEqualTheSingleProcessRender) {
   }
 }
 
+// The image partition where every worker holds every brick: each traces its band, no tile goes
+// between workers, and the frame is the single process's image partition. With fewer copies
+// than workers the object partition serves the same request.
+TEST(ClusterCores, ReplicatedDatasetsArePartitionedByImage) {
+  DataDir data("blobs:64");
+  RenderSettings s = small();
+  s.partition = Partition::image_tiled;
+  for (int n : {1, 2, 3, 7}) {  // 7 bands over 72 rows: 5 runs of 16, and 2 bands empty
+    CoordinatorCoreOptions o;
+    o.replication = n;
+    Cluster cluster(data, n, o);
+    std::vector<Partition> planned;
+    cluster.on_plan = [&](int, const WorkerPlan& p) { planned.push_back(p.settings.partition); };
+    uint64_t id = 0;
+    for (const Camera& c : cameras(data.volume, 4)) {
+      Image8 got = cluster.frame(++id, c, s);
+      ASSERT_LE(max_channel_difference(single_process(data.volume, c, s), got), 1) << n << " workers";
+      const ClusterStats& stats = cluster.results.back().cluster;
+      EXPECT_EQ(int(stats.workers.size()), n);
+      EXPECT_EQ(stats.partition, Partition::image_tiled);
+      EXPECT_EQ(stats.tile_bytes, 0);
+      EXPECT_EQ(stats.bricks_moved, 0);
+    }
+    EXPECT_EQ(planned, std::vector<Partition>(planned.size(), Partition::image_tiled));
+    EXPECT_EQ(cluster.coordinator.counters().malformed, 0);
+  }
+  CoordinatorCoreOptions o;
+  o.replication = 1;
+  Cluster cluster(data, 2, o);
+  std::vector<Partition> planned;
+  cluster.on_plan = [&](int, const WorkerPlan& p) { planned.push_back(p.settings.partition); };
+  const Camera c = cameras(data.volume, 1)[0];
+  Image8 got = cluster.frame(1, c, s);
+  RenderSettings object = s;
+  object.partition = Partition::object_blocked;
+  EXPECT_LE(max_channel_difference(single_process(data.volume, c, object), got), 1);
+  EXPECT_GT(cluster.results.back().cluster.tile_bytes, 0);
+  EXPECT_EQ(cluster.results.back().cluster.partition, Partition::object_blocked);
+  EXPECT_EQ(planned, std::vector<Partition>(2, Partition::object_blocked));
+}
+
+// The bands follow the work: with the volume low on the screen, the top band reaches below the
+// middle, before any cost is measured (by footprints) and after (by the bands' measured costs).
+TEST(ClusterCores, ImageBandsFollowTheWork) {
+  DataDir data("blobs:64");
+  RenderSettings s = small();
+  s.partition = Partition::image_tiled;
+  Cluster cluster(data, 2);
+  std::vector<std::vector<PixelRect>> regions;
+  cluster.on_plan = [&](int w, const WorkerPlan& p) {
+    if (w == 0) regions.push_back(p.regions);
+  };
+  Camera c = orbit_camera(volume_box(data.volume.dims, data.volume.spacing), 20, 10, 1.5f);
+  const Vec3 lift = c.up * 30.f;  // the eye above the volume's centre: it shows low
+  c.eye = c.eye + lift, c.center = c.center + lift;
+  for (uint64_t id = 1; id <= 3; ++id) cluster.frame(id, c, s);
+  ASSERT_EQ(regions.size(), 3u);
+  for (const auto& r : regions) {
+    EXPECT_GT(r[0].y1, s.height / 2);
+    EXPECT_EQ(r[0].y1 % kBandRows, 0);
+    EXPECT_EQ(r[0].y0, 0);
+    EXPECT_EQ(r[0].y1, r[1].y0);
+    EXPECT_EQ(r[1].y1, s.height);
+  }
+}
+
 // A worker that dies after its plan came: the coordinator hears nothing from it for `liveness`
 // intervals, removes it and plans the frame again over the others.
 TEST(ClusterCores, AWorkerLostMidFrameIsPlannedAround) {
@@ -43,6 +109,16 @@ TEST(ClusterCores, AWorkerLostMidFrameIsPlannedAround) {
   // The next frame needs no re-plan.
   cluster.frame(2, c, small());
   EXPECT_EQ(cluster.coordinator.counters().replans, 1);
+  // So with the image partition.
+  RenderSettings s = small();
+  s.partition = Partition::image_tiled;
+  cluster.request(3, c, s);
+  cluster.alive[0] = false;
+  cluster.run(3);
+  ASSERT_EQ(cluster.results.size(), 3u);
+  expect_right(cluster.results[2], data.volume, c, s);
+  EXPECT_EQ(cluster.coordinator.workers(), 1);
+  EXPECT_EQ(cluster.coordinator.counters().replans, 2);
 }
 
 // A worker that forgot the transfer functions it was sent (its cache is new) answers

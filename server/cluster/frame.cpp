@@ -137,22 +137,28 @@ std::vector<PixelRect> composition_regions(PixelRect a, int workers) {
   return r;
 }
 
-FramePlan plan_frame(const Renderer::Footprints& fp, PixelRect area,
-                     BrickHistory& history, Holdings& holdings, double threshold) {
-  const int bricks = int(fp.rect.size()), workers = holdings.workers;
+namespace {
+
+// What both partitions' plans start from: the visibility order, ranks and levels.
+FramePlan plan_order(const Renderer::Footprints& fp, BrickHistory& history) {
+  const int bricks = int(fp.rect.size());
   FramePlan plan;
-  plan.regions = composition_regions(area, workers);
   plan.front_to_back = fp.front_to_back;
   plan.rank.assign(bricks, -1);
   for (size_t i = 0; i < fp.front_to_back.size(); ++i) plan.rank[fp.front_to_back[i]] = int(i);
   plan.level = fp.level;
   plan.level.resize(bricks, 0);
-  // Frame coherence (§2.1.5): last frame's cost predicts this one's, at this frame's level; a
-  // brick never measured costs in proportion to its footprint, at the time per pixel of the
-  // bricks measured.
   history.cost.resize(bricks, 0);
   history.reader.resize(bricks, -1);
   history.level.resize(bricks, 0);
+  return plan;
+}
+
+// Frame coherence (§2.1.5): last frame's cost predicts this one's, at this frame's level; a
+// brick never measured costs in proportion to its footprint, at the time per pixel of the
+// bricks measured. Per brick, 0 for those without a footprint.
+std::vector<double> estimated_costs(const Renderer::Footprints& fp, const FramePlan& plan,
+                                    const BrickHistory& history) {
   auto measured = [&](int b) { return history.cost[b] > 0; };
   auto predicted = [&](int b) { return std::ldexp(history.cost[b], -plan.level[b]); };
   auto pixels = [&](int b) { return double(fp.rect[b].width()) * fp.rect[b].height(); };
@@ -160,10 +166,87 @@ FramePlan plan_frame(const Renderer::Footprints& fp, PixelRect area,
   for (int b : fp.front_to_back)
     if (measured(b)) measured_cost += predicted(b), measured_area += pixels(b);
   const double per_pixel = measured_area > 0 ? measured_cost / measured_area : 1;
+  std::vector<double> cost(fp.rect.size(), 0);
+  for (int b : fp.front_to_back) cost[b] = measured(b) ? predicted(b) : pixels(b) * per_pixel;
+  return cost;
+}
+
+}  // namespace
+
+bool replicated(const Renderer::Footprints& fp, const Holdings& holdings) {
+  for (int b : fp.front_to_back) {
+    if (b < int(fp.level.size()) && fp.level[b] > 0) continue;
+    if (b >= holdings.bricks() || holdings.copies(b) < holdings.workers) return false;
+  }
+  return holdings.workers > 0;
+}
+
+FramePlan plan_image_frame(const Renderer::Footprints& fp, PixelRect area, BrickHistory& history,
+                           int workers) {
+  FramePlan plan = plan_order(fp, history);
+  plan.partition = Partition::image_tiled;
+  const std::vector<double> cost = estimated_costs(fp, plan, history);
+  // Each brick's cost spread over its footprint's rows, summed over runs of kBandRows rows
+  // aligned to the screen: bands cut only between runs keep the packet kernel's squares whole,
+  // so every ray marches with the same neighbours, to the same rounding, as in one process.
+  const int first = area.y0 / kBandRows, runs = std::max((area.y1 + kBandRows - 1) / kBandRows - first, 0);
+  std::vector<double> run_cost(size_t(runs), 0);
+  double total = 0;
+  for (int b : fp.front_to_back) {
+    const PixelRect r = intersect(fp.rect[b], area);
+    if (r.empty()) continue;
+    for (int y = r.y0; y < r.y1; ++y) run_cost[size_t(y / kBandRows - first)] += cost[b] / r.height();
+    total += cost[b];
+  }
+  // cut[w]: the first run of band w. Band w - 1 ends after the run whose middle passes the w-th
+  // share (of the cost, or of the runs when nothing shows), after at least one run of its own,
+  // and leaves a run to each band after it; with fewer runs than bands, a run each while they
+  // last.
+  if (total <= 0) std::fill(run_cost.begin(), run_cost.end(), 1.0), total = runs;
+  std::vector<int> cut(size_t(workers) + 1, runs);
+  cut[0] = 0;
+  double sum = 0;  // the cost of runs [0, u)
+  for (int w = 1, u = 0; w < workers; ++w) {
+    const double share = total * w / workers;
+    const int own = u;
+    while (u < runs - (workers - w) && (u == own || sum + run_cost[size_t(u)] / 2 < share))
+      sum += run_cost[size_t(u++)];
+    cut[size_t(w)] = std::min(std::max(u, own + 1), runs);
+    u = cut[size_t(w)];
+  }
+  auto row = [&](int c) { return std::clamp((first + c) * kBandRows, area.y0, area.y1); };
+  for (int w = 0; w < workers; ++w)
+    plan.regions.push_back({area.x0, row(cut[size_t(w)]), area.x1, row(cut[size_t(w) + 1])});
+  plan.projects.assign(workers, {});
+  plan.assignment.worker.assign(fp.rect.size(), -1);
+  plan.assignment.work.assign(workers, 0);
+  for (int b : fp.front_to_back) {
+    const PixelRect& r = fp.rect[b];
+    int most = 0;  // rows of its footprint in the band with the most
+    for (int w = 0; w < workers; ++w) {
+      const PixelRect part = intersect(r, plan.regions[w]);
+      if (part.empty()) continue;
+      plan.projects[w].push_back(b);
+      plan.assignment.work[w] += cost[b] * part.height() / r.height();
+      if (part.height() > most) most = part.height(), plan.assignment.worker[b] = w;
+    }
+  }
+  const double mx = *std::max_element(plan.assignment.work.begin(), plan.assignment.work.end());
+  const double mean = total / workers;
+  plan.assignment.estimated_balance = mx > 0 ? mean / mx : 1;
+  return plan;
+}
+
+FramePlan plan_frame(const Renderer::Footprints& fp, PixelRect area,
+                     BrickHistory& history, Holdings& holdings, double threshold) {
+  const int bricks = int(fp.rect.size()), workers = holdings.workers;
+  FramePlan plan = plan_order(fp, history);
+  plan.regions = composition_regions(area, workers);
+  const std::vector<double> cost = estimated_costs(fp, plan, history);
   std::vector<BrickDemand> demand(bricks);
   for (int b : fp.front_to_back) {
     const PixelRect& r = fp.rect[b];
-    demand[b].cost = measured(b) ? predicted(b) : pixels(b) * per_pixel;
+    demand[b].cost = cost[b];
     for (int w = 0; w < workers; ++w)
       if (!intersect(r, plan.regions[w]).empty()) demand[b].compositors.push_back(w);
     demand[b].anywhere = plan.level[b] > 0;

@@ -22,7 +22,11 @@ std::vector<PixelRect> composition_regions(PixelRect area, int workers);
 
 // What the coordinator decides for one frame.
 struct FramePlan {
-  std::vector<PixelRect> regions;  // regions[w]: the screen part worker w composites
+  // object_blocked: workers project bricks and composite regions from each other's tiles;
+  // image_tiled: each worker traces the rays of its region across every brick (see
+  // plan_image_frame).
+  Partition partition = Partition::object_blocked;
+  std::vector<PixelRect> regions;  // regions[w]: the screen part worker w composites (or traces)
   std::vector<int> front_to_back;  // visibility order of the bricks with a footprint
   std::vector<int> rank;           // rank[b]: position of brick b in front_to_back, -1 if none
   Assignment assignment;           // who projects which brick, transfers, evictions
@@ -50,6 +54,24 @@ struct BrickHistory {
 // `area` is the part of the image rendered: all of it, or the strip of a frame in strips.
 FramePlan plan_frame(const Renderer::Footprints& footprints, PixelRect area,
                      BrickHistory& history, Holdings& holdings, double threshold);
+
+// Whether every worker holds every brick the frame samples at full resolution (coarser levels
+// come from the brick store, which every worker reads): then any worker can trace a ray across
+// all the bricks, and the frame may be partitioned by image (chapter 6's image partition with
+// the dataset replicated).
+bool replicated(const Renderer::Footprints& footprints, const Holdings& holdings);
+
+// The image partition's plan: one band of `area`'s rows per worker, cut where the estimated cost
+// (each brick's, as plan_frame estimates it, spread evenly over its footprint) reaches equal
+// shares, so the bands balance as the thesis' recursive bisection does (Fig. 6.2), from last
+// frame's measured costs. projects[w]: the bricks whose footprint meets band w, which worker w
+// loads; no brick moves. Rays end by early termination across bricks, no tile goes between
+// workers and nothing is composited, so a frame costs what one process's costs, split.
+// Bands are cut at multiples of kBandRows rows from the top of the screen, where the packet
+// kernel's squares of rays end (with fewer such runs than workers, the later bands are empty).
+constexpr int kBandRows = 16;
+FramePlan plan_image_frame(const Renderer::Footprints& footprints, PixelRect area,
+                           BrickHistory& history, int workers);
 
 // A piece of a tile as it travels to a compositing worker: its non-empty part within one
 // region, premultiplied RGBA in half precision (8 bytes a pixel: compositing 500 of them shows no

@@ -143,6 +143,102 @@ TEST(ClusterFrame, ModesAndDynamicResolution) {
     }
 }
 
+// The image partition across workers (the dataset on every one): each traces its band's rays
+// across all bricks, its region goes to the coordinator in half precision, and the assembled,
+// finished frame is the single process's image partition, early termination and all.
+TEST(ClusterFrame, ImageFramesMatchTheSingleProcessImagePartition) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  const std::vector<Camera> views = cameras(volume_box(v->dims, v->spacing), 8);
+  for (int workers : {1, 2, 3, 7}) {
+    Renderer coordinator(b);
+    std::vector<std::unique_ptr<Renderer>> renderers;
+    for (int w = 0; w < workers; ++w) renderers.push_back(std::make_unique<Renderer>(b));
+    BrickHistory history;
+    for (Mode mode : {Mode::composite, Mode::mip})
+      for (int level : {0, 2})
+        for (const Camera& c : views) {
+          RenderSettings s;
+          s.width = 96, s.height = 72;
+          s.mode = mode;
+          s.resolution_level = level;
+          s.partition = Partition::image_tiled;
+          s.threads = 1;
+          auto fp = coordinator.footprints(c, tf(), s);
+          ASSERT_TRUE(fp.ok());
+          FramePlan plan = plan_image_frame(*fp, {0, 0, s.width, s.height}, history, workers);
+          ImageRGBA image;
+          image.resize(s.width, s.height);
+          std::fill(history.cost.begin(), history.cost.end(), 0);
+          for (int w = 0; w < workers; ++w) {
+            RenderSettings mine = s;
+            mine.window = plan.regions[w];
+            if (mine.window.empty()) continue;
+            ImageRGBA region;
+            auto st = renderers[w]->render_window(c, tf(), mine, region);
+            ASSERT_TRUE(st.ok()) << st.message();
+            for (int brick : plan.projects[w]) history.cost[brick] += st->brick_cost_ns[brick];
+            decode_region_into(encode_region(region, mode), plan.regions[w], mode, image);
+          }
+          coordinator.finish(tf(), s, image);
+          ASSERT_LE(max_channel_difference(single_process(b, c, s), to_rgb8(image, {0, 0, 0})), 1)
+              << workers << " workers, mode " << int(mode) << " level " << level;
+        }
+  }
+}
+
+// The bands cover the area in order, cut at multiples of kBandRows rows where the estimated cost
+// reaches equal shares, each at least a run of them while they last; each worker loads the
+// bricks that meet its band. The image partition needs every full-resolution brick on every
+// worker.
+TEST(ClusterFrame, ImageBandsBalanceTheEstimatedCost) {
+  Renderer::Footprints fp;
+  // Brick 0: costly, over the top 40 rows; bricks 1..3 cheap, below it.
+  fp.rect = {{0, 0, 100, 40}, {0, 40, 100, 60}, {0, 60, 100, 80}, {0, 80, 100, 100}};
+  fp.front_to_back = {0, 1, 2, 3};
+  fp.level = {0, 0, 0, 0};
+  BrickHistory history{{9000, 1000, 1000, 1000}, {}, {}};
+  FramePlan plan = plan_image_frame(fp, {0, 0, 100, 100}, history, 2);
+  EXPECT_EQ(plan.partition, Partition::image_tiled);
+  ASSERT_EQ(plan.regions.size(), 2u);
+  // Half of 12000: rows 0..16 hold 3600, 16..32 as much, and 32..48 2200 (its middle at 8300).
+  EXPECT_EQ(plan.regions[0], (PixelRect{0, 0, 100, 32}));
+  EXPECT_EQ(plan.regions[1], (PixelRect{0, 32, 100, 100}));
+  EXPECT_EQ(plan.projects[0], (std::vector<int>{0}));
+  EXPECT_EQ(plan.projects[1], (std::vector<int>{0, 1, 2, 3}));
+  EXPECT_NEAR(plan.assignment.estimated_balance, 6000.0 / 7200, 1e-9);
+  EXPECT_TRUE(plan.assignment.transfers.empty());
+  // A strip of a frame in strips (rows 50..100): cuts still at multiples of 16 from the top.
+  plan = plan_image_frame(fp, {0, 50, 100, 100}, history, 3);
+  for (int w = 0; w < 3; ++w) {
+    EXPECT_FALSE(plan.regions[w].empty()) << w;
+    if (w > 0) EXPECT_EQ(plan.regions[w].y0 % kBandRows, 0) << w;
+  }
+  EXPECT_EQ(plan.regions[0].y0, 50);
+  EXPECT_EQ(plan.regions[2].y1, 100);
+  // Three workers over three rows: one band, the others empty.
+  fp.rect = {{0, 0, 100, 1}};
+  fp.front_to_back = {0};
+  fp.level = {0};
+  history = {{5000}, {}, {}};
+  plan = plan_image_frame(fp, {0, 0, 100, 3}, history, 3);
+  EXPECT_EQ(plan.regions[0], (PixelRect{0, 0, 100, 3}));
+  for (int w = 1; w < 3; ++w) EXPECT_TRUE(plan.regions[w].empty()) << w;
+  // Replicated: every brick with a footprint on every worker, except those of coarser levels.
+  Holdings h = *initial_placement(4, 2, 1.0);
+  fp.rect = {{0, 0, 9, 9}, {}, {0, 0, 9, 9}, {}};
+  fp.front_to_back = {0, 2};
+  fp.level = {0, 0, 0, 0};
+  EXPECT_FALSE(replicated(fp, h));
+  for (int b : {0, 2}) h.held[0][b] = h.held[1][b] = 1;
+  EXPECT_TRUE(replicated(fp, h));
+  h.held[1][2] = 0;
+  EXPECT_FALSE(replicated(fp, h));
+  fp.level[2] = 1;
+  EXPECT_TRUE(replicated(fp, h));
+}
+
 // Half precision keeps 500 stacked faint tiles free of banding.
 TEST(ClusterFrame, HalfPrecisionTilesDoNotBand) {
   BrickTile t;

@@ -114,6 +114,9 @@ struct ClusterStats {
   int bricks_moved = 0;
   double estimated_balance = 1, measured_balance = 1;
   std::vector<BrickFootprint> footprints;  // front to back
+  // How the frame went across the workers: image_tiled, each traced a band of rows across every
+  // brick; object_blocked, they projected bricks and composited each other's tiles.
+  Partition partition = Partition::object_blocked;
 };
 
 // The coordinator's answer to a FrameRequest: the encoded frame, or an error.

@@ -14,6 +14,9 @@ bool ready(const std::future<Result<FrameStats>>& f) {
   return f.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
 }
 
+// A plan of the image partition: the worker traces its region across every brick.
+bool by_image(const WorkerPlan& plan) { return plan.settings.partition != Partition::object_blocked; }
+
 }  // namespace
 
 WorkerCore::WorkerCore(WorkerCoreOptions options, std::string tile_endpoint)
@@ -127,7 +130,10 @@ void WorkerCore::drop_oldest_early() {
 }
 
 void WorkerCore::end_frame() {
-  if (frame_ && frame_->projected) spare_tiles_ = std::move(frame_->tiles);
+  if (frame_ && frame_->projected) {
+    spare_tiles_ = std::move(frame_->tiles);
+    spare_traced_ = std::move(frame_->traced);
+  }
   frame_.reset();  // waits for a projection in flight
 }
 
@@ -158,10 +164,12 @@ void WorkerCore::start_frame(WorkerPlan plan, double now) {
       }
   auto f = std::make_unique<Frame>();
   f->tiles = std::move(spare_tiles_);
+  f->traced = std::move(spare_traced_);
   f->started_ms = now;
   f->tf = tf->body;
   f->settings = plan.settings;
   f->settings.threads = o_.threads;
+  if (by_image(plan)) f->settings.window = plan.regions[plan.worker];
   f->layout.regions = plan.regions;
   f->layout.rank.assign(size_t(bricks), -1);
   for (size_t i = 0; i < plan.front_to_back.size(); ++i) f->layout.rank[plan.front_to_back[i]] = int(i);
@@ -277,10 +285,13 @@ void WorkerCore::launch_if_ready(double now) {
   BrickedVolume* v = f.dataset->volume.get();
   auto projection = [r, v, camera = f.plan.camera, tf = f.tf, s = f.settings,
                      loads = std::move(f.loads), projects = f.plan.projects, tiles = &f.tiles,
+                     traced = &f.traced, image = by_image(f.plan),
                      cancel = &f.cancel]() -> Result<FrameStats> {
     for (auto [level, b] : loads)
       if (Status st = v->level(level).load(b); !st.ok()) return st;
-    return r->project(camera, tf, s, projects, *tiles, cancel);
+    if (!image) return r->project(camera, tf, s, projects, *tiles, cancel);
+    if (s.window.empty()) return FrameStats{};  // a band of no rows (an image lower than the cluster)
+    return r->render_window(camera, tf, s, *traced, cancel);
   };
   f.projection = std::async(std::launch::async, [projection = std::move(projection),
                                                  done = o_.projected]() {
@@ -304,6 +315,10 @@ void WorkerCore::send_tiles(double now) {
   f.projected_ms = now;
   f.stats = *stats;
   const int n = int(f.plan.regions.size());
+  if (by_image(f.plan)) {  // nothing to exchange: the region is done
+    for (int w = 0; w < n; ++w) f.lasts.insert(w);
+    return;
+  }
   const TileBatch empty{f.plan.frame_id, f.plan.worker, {}, false};
   std::vector<TileBatch> batches(static_cast<size_t>(n), empty);
   std::vector<int64_t> bytes(static_cast<size_t>(n), 0);
@@ -333,16 +348,27 @@ void WorkerCore::send_tiles(double now) {
 void WorkerCore::send_region(double now) {
   Frame& f = *frame_;
   const double t0 = now_ms();
-  ImageRGBA region = composite_region(f.tiles, f.pieces, f.layout, f.plan.worker, f.settings.mode,
-                                      f.settings.threads);
   RegionResult r;
   r.frame_id = f.plan.frame_id;
   r.worker = f.plan.worker;
   r.rect = f.layout.regions[f.plan.worker];
-  r.rgba = encode_region(region, f.settings.mode);
-  for (const BrickTile& t : f.tiles) {
-    r.bricks.push_back(t.brick);
-    r.brick_cost_ns.push_back(t.cost_ns);
+  if (by_image(f.plan)) {
+    f.traced.reshape(r.rect.width(), r.rect.height());  // a band of no rows traced nothing
+    r.rgba = encode_region(f.traced, f.settings.mode);
+    // Each brick's part in this band; the coordinator adds the bands' parts.
+    for (int b : f.plan.projects)
+      if (b < int(f.stats.brick_cost_ns.size())) {
+        r.bricks.push_back(b);
+        r.brick_cost_ns.push_back(f.stats.brick_cost_ns[b]);
+      }
+  } else {
+    r.rgba = encode_region(composite_region(f.tiles, f.pieces, f.layout, f.plan.worker,
+                                            f.settings.mode, f.settings.threads),
+                           f.settings.mode);
+    for (const BrickTile& t : f.tiles) {
+      r.bricks.push_back(t.brick);
+      r.brick_cost_ns.push_back(t.cost_ns);
+    }
   }
   r.stats = f.stats;
   r.worker_stats.worker = f.plan.worker;
@@ -351,7 +377,7 @@ void WorkerCore::send_region(double now) {
   r.worker_stats.exchange_ms = now - f.projected_ms;
   r.worker_stats.composite_ms = now_ms() - t0;
   r.worker_stats.tile_bytes = f.tile_bytes;
-  r.worker_stats.bricks = int(f.tiles.size());
+  r.worker_stats.bricks = by_image(f.plan) ? int(f.plan.projects.size()) : int(f.tiles.size());
   out_.to_coordinator.push_back(std::move(r));
   end_frame();
 }

@@ -14,6 +14,9 @@
 //   peer         pieces for this worker's region are kept; pieces and bricks that come before
 //                their plan wait for it (a bounded number of frames)
 //   step         once every worker's last batch is here the region is composited and sent
+// A plan of the image partition (settings.partition image_tiled: every worker holds every brick)
+// has no tiles: the worker traces its region's rays across the bricks that meet it and sends the
+// region as soon as that ends.
 // A plan that arrives while a projection runs stops it and waits for it to end (it may evict the
 // bricks that projection reads); a frame that has not ended after kFrameTimeoutMs fails.
 #pragma once
@@ -99,6 +102,7 @@ class WorkerCore {
     // future's destructor waits for the projection before they are freed. A frame that goes
     // (failed, replaced by a new plan, the coordinator gone) tells its projection to stop first.
     std::vector<BrickTile> tiles;
+    ImageRGBA traced;  // the image partition's region, traced across every brick
     std::atomic<bool> cancel{false};
     std::future<Result<FrameStats>> projection;
     ~Frame() { cancel = true; }
@@ -135,6 +139,7 @@ class WorkerCore {
   uint64_t last_plan_ = 0;   // the newest plan's frame id
   std::unique_ptr<Frame> frame_;
   std::vector<BrickTile> spare_tiles_;  // the last projection's, whose buffers the next reuses
+  ImageRGBA spare_traced_;               // and the last traced region's
   std::optional<WorkerPlan> next_plan_;  // came while a projection ran
   int id_ = -1;
   double heard_ms_ = 0, heartbeat_sent_ms_ = -1e300;

@@ -1,4 +1,5 @@
 #include "bricks.h"
+#include "test_util.h"
 
 #include <gtest/gtest.h>
 
@@ -60,18 +61,11 @@ TEST(Bricks, AutoEdgeFitsHalfOfL2) {
 namespace ra {
 namespace {
 
-std::string write_raw(const Volume& v, const std::string& name) {
-  auto p = std::filesystem::temp_directory_path() / ("ra_bricks_test_" + name + ".raw");
-  std::ofstream(p, std::ios::binary)
-      .write(reinterpret_cast<const char*>(v.bytes.data()), std::streamsize(v.bytes.size()));
-  return p.string();
-}
-
 TEST(Bricks, OpenedFileKnowsEveryRangeAndLoadsOnDemand) {
   auto v = make_synthetic("blobs:30x26x22");
   ASSERT_TRUE(v.ok());
   BrickedVolume memory(*v, 8);
-  auto opened = BrickedVolume::open_raw(write_raw(*v, "lazy"), v->dims, 8, v->spacing, 8);
+  auto opened = BrickedVolume::open_raw(test::write_raw(*v, "lazy"), v->dims, 8, v->spacing, 8);
   ASSERT_TRUE(opened.ok()) << opened.message();
   BrickedVolume& lazy = **opened;
   ASSERT_EQ(lazy.bricks().size(), memory.bricks().size());
@@ -102,7 +96,7 @@ TEST(Bricks, OpenRejectsMissingAndTruncatedFiles) {
   EXPECT_FALSE(BrickedVolume::open_raw("/no/such.raw", {4, 4, 4}, 8, {1, 1, 1}, 2).ok());
   auto v = make_synthetic("sphere:8");
   ASSERT_TRUE(v.ok());
-  auto r = BrickedVolume::open_raw(write_raw(*v, "short"), {8, 8, 9}, 8, {1, 1, 1}, 4);
+  auto r = BrickedVolume::open_raw(test::write_raw(*v, "short"), {8, 8, 9}, 8, {1, 1, 1}, 4);
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.message().find("bytes"), std::string::npos);
 }

@@ -91,7 +91,7 @@ struct Renderer::Frame {
   const uint16_t* block_cast = nullptr;  // the same per 4x4 block (Renderer::block_cast_)
   PixelRect window;               // what is rendered: the settings' window, or the whole image
   const Ray* rays = nullptr;      // every window pixel's ray, made once: it meets many bricks
-  const std::atomic<bool>* cancel = nullptr;  // set: stop (project() only)
+  const std::atomic<bool>* cancel = nullptr;  // set: stop (project(), render_window())
   bool cancelled() const { return cancel && cancel->load(std::memory_order_relaxed); }
 
   Frame(const RenderSettings& settings, const Camera& c)
@@ -213,7 +213,12 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
   }
   std::vector<ThreadTally> tally(f.threads);
   for (auto& t : tally) t.brick_samples.assign(volume_.bricks().size(), 0);
-  std::vector<double> new_cost(cell_cost_.size(), 0);
+  // The cells the window meets; the others keep their cost for a later window that has them.
+  const PixelRect& w = f.window;
+  std::vector<int> cells;
+  for (int y = w.y0 / ts; y * ts < w.y1; ++y)
+    for (int x = w.x0 / ts; x * ts < w.x1; ++x) cells.push_back(y * cx + x);
+  std::vector<double> new_cost = cell_cost_;
 
   // With packets a cell is rendered brick by brick in visibility order, its rays' accumulators
   // carried from brick to brick, so early termination stays global to the ray.
@@ -224,10 +229,13 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
       if (!footprints_[b].empty()) front_to_back.push_back(int(b));
     sort_front_to_back(f, front_to_back);
   }
+  // `image` covers the window: pixel (x, y) of the screen is its (x - w.x0, y - w.y0).
   auto render_cell = [&](int cell, ThreadTally& t) {
+    if (f.cancelled()) return;
     auto t0 = Clock::now();
-    int x0 = (cell % cx) * ts, y0 = (cell / cx) * ts;
-    int x1 = std::min(x0 + ts, W), y1 = std::min(y0 + ts, H);
+    int x0 = std::max((cell % cx) * ts, w.x0), y0 = std::max((cell / cx) * ts, w.y0);
+    int x1 = std::min((cell % cx) * ts + ts, std::min(W, w.x1));
+    int y1 = std::min((cell / cx) * ts + ts, std::min(H, w.y1));
     if (use_packets) {
       thread_local std::vector<Rgba> acc;
       acc.assign(size_t(ts) * ts, Rgba{0, 0, 0, 0});
@@ -241,13 +249,14 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
       }
       for (int y = y0; y < y1; ++y)
         for (int x = x0; x < x1; ++x)
-          if (f.cast[size_t(y) * W + x]) image.at(x, y) = acc[size_t(y - y0) * ts + (x - x0)];
+          if (f.cast[size_t(y) * W + x])
+            image.at(x - w.x0, y - w.y0) = acc[size_t(y - y0) * ts + (x - x0)];
     } else {
       for (int y = y0; y < y1; ++y)
         for (int x = x0; x < x1; ++x) {
           if (!f.cast[size_t(y) * W + x]) continue;
-          image.at(x, y) = trace<T, G, M>(f.volume, f.k, f.level.data(), f.ray(x, y),
-                                          f.visible, t);
+          image.at(x - w.x0, y - w.y0) = trace<T, G, M>(f.volume, f.k, f.level.data(),
+                                                        f.ray(x, y), f.visible, t);
         }
     }
     double ns = ns_since(t0);
@@ -257,8 +266,7 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
 
   if (f.s.partition == Partition::image_tiled) {
     // Most expensive tiles first, by last frame's cost, so the queue's tail is cheap (§5.1.1).
-    std::vector<int> order(cell_cost_.size());
-    std::iota(order.begin(), order.end(), 0);
+    std::vector<int>& order = cells;
     std::stable_sort(order.begin(), order.end(),
                      [&](int a, int b) { return cell_cost_[a] > cell_cost_[b]; });
     std::atomic<size_t> next{0};
@@ -270,7 +278,7 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
     }
   } else {
     std::vector<Rect> regions;
-    bisect({0, 0, cx, cy}, f.threads, regions);
+    bisect({w.x0 / ts, w.y0 / ts, (w.x1 + ts - 1) / ts, (w.y1 + ts - 1) / ts}, f.threads, regions);
 #pragma omp parallel num_threads(f.threads)
     {
       int id = omp_get_thread_num();
@@ -895,6 +903,30 @@ Result<FrameStats> Renderer::render_accumulated(const Camera& camera, const Tran
   for (Rgba& a : image.pixels) a = {a.r * scale, a.g * scale, a.b * scale, a.a * scale};
   total.ns_per_sample = total.samples ? total.ms * 1e6 * total.threads / double(total.samples) : 0;
   return total;
+}
+
+Result<FrameStats> Renderer::render_window(const Camera& camera, const TransferFunction& tf,
+                                           const RenderSettings& s, ImageRGBA& image,
+                                           const std::atomic<bool>* cancel) {
+  auto start = Clock::now();
+  if (s.partition == Partition::object_blocked)
+    return Status::error("a window of rays crossing every brick is an image partition's");
+  Frame f(s, camera);
+  FrameStats stats;
+  if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
+  for (const Brick& b : volume_.bricks())
+    if (!footprints_[b.id].empty() && !f.volume[f.level[b.id]]->resident(b.id))
+      return Status::error("brick " + std::to_string(b.id) + " of level " +
+                           std::to_string(f.level[b.id]) + " meets the window and is not loaded");
+  image.resize(f.window.width(), f.window.height());  // pixels without a ray stay empty
+  f.cancel = cancel;
+  with_kernel(f, [&]<class T, int G, Mode M>() { render_image_order<T, G, M>(f, image, stats); });
+  if (f.cancelled()) return Status::error("the frame was cancelled");
+  int64_t rays = 0;
+  for (int y = f.window.y0; y < f.window.y1; ++y)
+    for (int x = f.window.x0; x < f.window.x1; ++x) rays += cast_[size_t(y) * s.width + x];
+  summarize(stats, ns_since(start) * 1e-6, rays, int(volume_.bricks().size()));
+  return stats;
 }
 
 Result<Renderer::Footprints> Renderer::footprints(const Camera& camera,

@@ -57,9 +57,11 @@ struct RenderSettings {
   // and bytes where rays are farther apart than voxels, at a small cost in detail. Off: the
   // exact image.
   bool multiresolution = false;
-  // The part of the image the object partition renders, inside it; {} (all zero): the whole
-  // image. A cluster renders a costly frame as a sequence of windows, each a strip of rows, so
-  // other requests take turns between them. The pixels inside are those of the whole frame.
+  // The part of the image rendered, inside it; {} (all zero): the whole image. A cluster
+  // renders a costly frame as a sequence of windows, each a strip of rows, so other requests
+  // take turns between them, and with the image partition gives each worker a window of its
+  // own. The pixels inside are those of the whole frame. render() takes a window with the
+  // object partition only, render_window() with the image partitions.
   PixelRect window;
   // Jittered sampling: n > 0 offsets each ray's samples by a fraction of the step that varies
   // from pixel to pixel (interleaved gradient noise) and with n (the golden ratio's sequence), so
@@ -149,6 +151,14 @@ class Renderer {
                              const RenderSettings& s, const std::vector<int>& bricks,
                              std::vector<BrickTile>& tiles,
                              const std::atomic<bool>* cancel = nullptr);
+  // The image partition's step for a cluster (each worker holds every brick): the rays of
+  // s.window, each across all the bricks it meets with early termination, into `image` of the
+  // window's size, before finish(). The bricks whose footprint meets the window must be loaded
+  // at their levels; the others need not be. The pixels are render()'s in that window.
+  // `cancel` as for project().
+  Result<FrameStats> render_window(const Camera& camera, const TransferFunction& tf,
+                                   const RenderSettings& s, ImageRGBA& image,
+                                   const std::atomic<bool>* cancel = nullptr);
   // The last step, on the assembled frame: MIP colouring and dynamic-resolution upsampling.
   void finish(const TransferFunction& tf, const RenderSettings& s, ImageRGBA& image);
   // The level each brick is sampled from (all 0 without multiresolution, or for a label map):

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <numeric>
 #include <cstdlib>
+#include <cstring>
 #include <random>
 
 #include "dynamic_resolution.h"
@@ -626,6 +627,81 @@ TEST(Renderer, RejectsWindowsOutsideTheImage) {
   s.window = {0, 0, 40, 10};
   s.partition = Partition::image_tiled;
   EXPECT_FALSE(r.render(random_cameras(1)[0], blob_tf(), s, im).ok());
+}
+
+// The image partition across a cluster: windows rendered apart, each by a renderer of its own
+// (a worker), assembled and finished, give the whole frame's pixels, at full density and
+// reduced, composite and MIP. A brick that meets the window must be loaded.
+TEST(Renderer, WindowsOfTheImagePartitionAssembleIntoTheFrame) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 16);
+  const TransferFunction tf = blob_tf();
+  const std::vector<PixelRect> strips{{0, 0, 70, 20}, {0, 20, 70, 21}, {0, 21, 70, 53}};
+  for (const Camera& c : random_cameras(4))
+    for (Partition p : {Partition::image_tiled, Partition::bisection})
+      for (Mode mode : {Mode::composite, Mode::mip})
+        for (int level : {0, 2}) {
+          RenderSettings s;
+          s.width = 70, s.height = 53;
+          s.shading = mode == Mode::composite;
+          s.mode = mode;
+          s.partition = p;
+          s.resolution_level = level;
+          ImageRGBA whole;
+          ASSERT_TRUE(Renderer(b).render(c, tf, s, whole).ok());
+          ImageRGBA frame;
+          frame.resize(s.width, s.height);
+          int64_t samples = 0;
+          for (const PixelRect& w : strips) {
+            s.window = w;
+            ImageRGBA part;
+            auto st = Renderer(b).render_window(c, tf, s, part);
+            ASSERT_TRUE(st.ok()) << st.message();
+            ASSERT_EQ(part.width, w.width());
+            ASSERT_EQ(part.height, w.height());
+            samples += st->samples;
+            for (int y = 0; y < w.height(); ++y)
+              for (int x = 0; x < w.width(); ++x) frame.at(w.x0 + x, w.y0 + y) = part.at(x, y);
+          }
+          s.window = {};
+          Renderer(b).finish(tf, s, frame);
+          float most = 0;
+          for (size_t i = 0; i < frame.pixels.size(); ++i)
+            most = std::max({most, std::abs(frame.pixels[i].r - whole.pixels[i].r),
+                             std::abs(frame.pixels[i].a - whole.pixels[i].a)});
+          EXPECT_LE(most, 1e-6f) << partition_name(p) << " mode " << int(mode) << " level " << level;
+          FrameStats all;
+          (void)test::render8(b, c, tf, s, &all);
+          EXPECT_EQ(samples, all.samples);
+        }
+  // From a file, with only the bricks that meet the window loaded: the same pixels; one fewer
+  // is an error that says so.
+  auto opened = BrickedVolume::open_raw(test::write_raw(*v, "window"), v->dims, 8, v->spacing, 16);
+  ASSERT_TRUE(opened.ok()) << opened.message();
+  BrickedVolume& lazy = **opened;
+  RenderSettings s;
+  s.width = 70, s.height = 53;
+  s.partition = Partition::image_tiled;
+  s.window = {0, 0, 70, 20};
+  const Camera c = random_cameras(1)[0];
+  Renderer r(lazy);
+  auto fp = r.footprints(c, tf, s);
+  ASSERT_TRUE(fp.ok());
+  ASSERT_FALSE(fp->front_to_back.empty());
+  ASSERT_LT(fp->front_to_back.size(), lazy.bricks().size());
+  for (int brick : fp->front_to_back) ASSERT_TRUE(lazy.load(brick).ok());
+  ImageRGBA part, want;
+  ASSERT_TRUE(r.render_window(c, tf, s, part).ok());
+  ASSERT_TRUE(Renderer(b).render_window(c, tf, s, want).ok());
+  ASSERT_EQ(part.pixels.size(), want.pixels.size());
+  EXPECT_EQ(std::memcmp(part.pixels.data(), want.pixels.data(), sizeof(Rgba) * part.pixels.size()), 0);
+  lazy.evict(fp->front_to_back[0]);
+  auto st = r.render_window(c, tf, s, part);
+  ASSERT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("not loaded"), std::string::npos) << st.message();
+  s.partition = Partition::object_blocked;
+  EXPECT_FALSE(r.render_window(c, tf, s, part).ok());
 }
 
 // A projection told to stop ends with an error, before its bricks are done.

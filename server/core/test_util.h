@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
 #include <random>
 #include <string>
 #include <vector>
@@ -20,6 +21,15 @@ inline std::string ct_head_meta() {
     if (std::filesystem::exists(p)) return p;
   }
   return "";
+}
+
+// A volume's voxels in a raw file of the temporary directory, for volumes opened from files
+// (their bricks read on demand).
+inline std::string write_raw(const Volume& v, const std::string& name) {
+  auto p = std::filesystem::temp_directory_path() / ("ra_test_" + name + ".raw");
+  std::ofstream(p, std::ios::binary)
+      .write(reinterpret_cast<const char*>(v.bytes.data()), std::streamsize(v.bytes.size()));
+  return p.string();
 }
 
 inline Image8 render8(const BrickedVolume& v, const Camera& c, const TransferFunction& tf,

@@ -140,8 +140,12 @@ class Service:
                  mode: str = "composite", level: int = 0, clip: Clip | None = None,
                  clip_box: ClipBox | None = None, multiresolution=False) -> render.RenderSettings:
         width, height = self.check_size(width, height)
+        # The image partition: the cluster traces each worker's band of rows across every brick
+        # where every worker holds the dataset (the default replication on 2 workers), and
+        # partitions by object where it does not.
         s = render.RenderSettings(width=width, height=height, shading=bool(shading),
-                                  resolution_level=level, multiresolution=bool(multiresolution))
+                                  resolution_level=level, multiresolution=bool(multiresolution),
+                                  partition=render.PARTITION_IMAGE_TILED)
         if mode not in MODES:
             raise invalid(f"mode must be one of {', '.join(MODES)}, not '{str(mode)[:32]}'")
         s.mode = MODES[mode]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import zmq
 
-from test_cluster import BIN, ENV, ONE_PROCESS, ct_head, free_port_pair, local, max_difference
+from test_cluster import BIN, ENV, ct_head, free_port_pair, local, max_difference
 from test_cluster_hosts import HOST_IP, namespace, stop  # noqa: F401 (a fixture)
 from test_render_cli import fails_with
 
@@ -66,7 +66,9 @@ def test_renders_from_an_empty_directory_on_another_host(namespace, tmp_path):  
                    *args, cwd=empty, prefix=there)
         assert r.returncode == 0, r.stderr + Path(tmp_path / "cluster.log").read_text()
         assert [p.name for p in empty.iterdir()] == ["ct.ppm"]  # it read nothing there
-        assert max_difference(empty / "ct.ppm", local(tmp_path / "local.ppm", *args)) <= 1
+        # One worker holds every brick: the image partition, as the CLI's defaults ask.
+        want = local(tmp_path / "local.ppm", *args, "--partition", "image-tiled")
+        assert max_difference(empty / "ct.ppm", want) <= 1
 
         unknown = render("--coordinator", url, "--dataset", "nope", "--out", "x.ppm", cwd=empty,
                          prefix=there)
@@ -106,7 +108,7 @@ def test_a_16_bit_dataset_spans_its_presets_over_the_served_values(tmp_path):
         r = render("--coordinator", url, "--dataset", "wide16", "--out", "remote.ppm", *args,
                    cwd=empty)
         assert r.returncode == 0, r.stderr
-    want = render("--meta", meta16, "--out", tmp_path / "local.ppm", *ONE_PROCESS, *args, cwd=tmp_path)
+    want = render("--meta", meta16, "--out", tmp_path / "local.ppm", *args, cwd=tmp_path)
     assert want.returncode == 0, want.stderr
     assert max_difference(empty / "remote.ppm", tmp_path / "local.ppm") <= 1
     pixels = np.frombuffer((tmp_path / "local.ppm").read_bytes()[-96 * 72 * 3:], np.uint8)

@@ -76,7 +76,7 @@ class Cluster:
         r = subprocess.run(
             [str(BIN / "rendasunder-render"), "--coordinator", self.url, "--dataset", "ct",
              "--data", str(self.data), "--tf", "bone", "--timeout", "30", "--out", str(out),
-             *map(str, args)], capture_output=True, text=True, env=ENV, timeout=120)
+             *ONE_PROCESS, *map(str, args)], capture_output=True, text=True, env=ENV, timeout=120)
         if check:
             assert r.returncode == 0, r.stderr
         return r
@@ -92,9 +92,10 @@ class Cluster:
         self.log.close()
 
 
-# What the cluster's workers do in one process: the object partition, bricks projected and their
-# tiles composited (the CLI's default image partition terminates rays across bricks, within
-# 1 - ert of the remaining light of this).
+# The object partition: bricks projected and their tiles composited, what the tests' clusters do
+# (Cluster.render asks for it, and with one copy of each brick, replication 1 by default here,
+# no worker holds the whole dataset for the image partition). The image partition terminates
+# rays across bricks, within 1 - ert of the remaining light of this.
 ONE_PROCESS = ("--partition", "object-blocked")
 
 
@@ -313,6 +314,26 @@ def test_a_large_png_is_encoded_off_the_coordinators_loop(tmp_path):
         assert "silent" not in log
     finally:
         c.stop()
+
+
+def test_a_dataset_on_every_worker_is_partitioned_by_image(tmp_path):
+    # Replication 2 on 2 workers (make run's cluster): each traces a band of rows across every
+    # brick, early termination and all, so the frame is the single process's image partition and
+    # no tile goes between workers. With one copy of each brick the object partition serves it.
+    for replication, partition, tiles in ((2, "image-tiled", 0), (1, "object-blocked", None)):
+        c = Cluster(tmp_path, workers=2, replication=replication)
+        try:
+            for i, cam in enumerate(cameras(4, seed=7)):
+                args = (*cam, "--size", "128x96")
+                got = tmp_path / f"i{replication}_{i}.ppm"
+                stats = json.loads(c.render(got, *args, "--partition", "image-tiled", "--stats").stdout)
+                assert stats["cluster_partition"] == partition
+                if tiles is not None:
+                    assert stats["tile_bytes"] == tiles
+                want = local(tmp_path / f"il{replication}_{i}.ppm", *args, "--partition", partition)
+                assert max_difference(got, want) <= 1, (replication, cam)
+        finally:
+            c.stop()
 
 
 def test_replication_and_threshold_leave_the_picture_alone(tmp_path):
