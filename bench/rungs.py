@@ -3,7 +3,9 @@ the same frame (size and dynamic-resolution level) of the same camera on the sam
 `rendasunder-render --meta` with 2 threads and through `rendasunder-cluster` with `make run`'s 2
 workers of 1 thread, and with 1 worker of 2 threads. Frames alternate between the three, after
 warm-up, and each figure is the median over the rounds (the coordinator's time for the cluster,
-which is what a client waits for less the sockets). Also the cluster frame's split by stage: the
+which is what a client waits for less the sockets, without its JPEG encoding, which the one
+process's figure has not either; the encoding is in the split). Also the cluster frame's split
+by stage: the
 slowest worker's projection, tile exchange and composition, and the coordinator's assembly and
 encoding. Levels against level 0 at 800x600 show what a reduced frame costs.
 
@@ -51,7 +53,7 @@ def main():
          local_cluster(meta, *SHAPES["1x2"]) as (_, _data, url1):
         remote = {"2x1": ["--coordinator", url2, "--dataset", meta.parent.name, "--data", str(data)],
                   "1x2": ["--coordinator", url1, "--dataset", meta.parent.name, "--data", str(data)]}
-        rows = []
+        rows, partitions = [], set()
         for size, level in RUNGS:
             for source in remote.values():
                 for _ in range(3):
@@ -63,14 +65,16 @@ def main():
                 times["one"].append(frame(one, size, level, repeat=3)[1]["ms"])
                 for name, source in remote.items():
                     cmd, stats = frame(source, size, level)
-                    times[name].append(stats["ms"])
+                    times[name].append(stats["ms"] - stats["encode_ms"])
+                    partitions.add(stats["cluster_partition"])
                     if name == "2x1":
                         stages.append(split(stats))
             row = {"size": size, "level": level, **{f"{k}_ms": statistics.median(v) for k, v in times.items()}}
             row.update({f"{s}_ms": statistics.median(x[s] for x in stages) for s in stages[0]})
             rows.append(row)
     base = next(r for r in rows if r["size"] == "800x600" and r["level"] == 0)
-    print(f"\nRungs of {meta.parent.name}, median of {a.rounds} rounds (ms):")
+    print(f"\nRungs of {meta.parent.name}, median of {a.rounds} rounds (ms; the cluster's frames by "
+          f"{', '.join(sorted(partitions))}):")
     print("| rung | one process | cluster 2x1 | ratio | cluster 1x2 | ratio | of L0 (one / 2x1) "
           "| 2x1: project | exchange | composite | assemble | encode |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")

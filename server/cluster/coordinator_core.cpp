@@ -464,12 +464,15 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
   finish(now);
 }
 
-// Worker w's region of the frame in flight, finished alone (at full density each pixel is).
+// Worker w's region of the frame in flight, finished alone (at full density each pixel is; the
+// image partition's workers send theirs finished).
 ImageRGBA CoordinatorCore::finished_region(const InFlight& f, const DatasetState& d, size_t w) {
   const PixelRect& r = f.plan.regions[w];
   ImageRGBA image;
   image.resize(r.width(), r.height());
-  (void)decode_region(f.regions[w], f.settings.mode, image);  // sizes checked on arrival
+  const bool finished = f.plan.partition != Partition::object_blocked;
+  (void)decode_region(f.regions[w], finished ? Mode::composite : f.settings.mode, image);  // sizes checked on arrival
+  if (finished) return image;
   RenderSettings alone = f.settings;
   alone.width = r.width(), alone.height = r.height(), alone.window = {};
   d.data.renderer->finish(f.tf, alone, image);
@@ -482,7 +485,8 @@ void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, 
   const RenderSettings& s = f.settings;
   rgb.width = s.width, rgb.height = s.height;
   rgb.rgb.resize(size_t(s.width) * s.height * 3);
-  if (s.resolution_level > 0) {  // upsampling reads across regions: the whole frame at once
+  const bool finished = f.plan.partition != Partition::object_blocked;  // by the workers
+  if (s.resolution_level > 0 && !finished) {  // upsampling reads across regions: the whole frame
     ImageRGBA& image = reduced_;
     image.reshape(s.width, s.height);  // the regions cover it
     for (size_t w = 0; w < f.regions.size(); ++w)
@@ -492,10 +496,11 @@ void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, 
     return;
   }
   // At full density a pixel is finished alone: region by region. A composite region has nothing
-  // left to finish and goes straight from half precision into the frame.
+  // left to finish, nor has one of the image partition: they go straight from half precision
+  // into the frame.
   for (size_t w = 0; w < f.regions.size(); ++w) {
     const PixelRect& r = f.plan.regions[w];
-    if (s.mode == Mode::composite) {
+    if (s.mode == Mode::composite || finished) {
       halves_to_rgb8(f.regions[w], r, rgb);
       continue;
     }

@@ -224,9 +224,14 @@ FramePlan plan_image_frame(const Renderer::Footprints& fp, PixelRect area, Brick
     const PixelRect& r = fp.rect[b];
     int most = 0;  // rows of its footprint in the band with the most
     for (int w = 0; w < workers; ++w) {
-      const PixelRect part = intersect(r, plan.regions[w]);
-      if (part.empty()) continue;
+      // A reduced frame's band also traces the rays just around it, for its upsampling.
+      const PixelRect& band = plan.regions[w];
+      if (band.empty() || intersect(r, {band.x0, band.y0 - kMaxStride, band.x1,
+                                        band.y1 + kMaxStride + 1}).empty())
+        continue;
       plan.projects[w].push_back(b);
+      const PixelRect part = intersect(r, band);
+      if (part.empty()) continue;
       plan.assignment.work[w] += cost[b] * part.height() / r.height();
       if (part.height() > most) most = part.height(), plan.assignment.worker[b] = w;
     }

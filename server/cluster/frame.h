@@ -64,8 +64,9 @@ bool replicated(const Renderer::Footprints& footprints, const Holdings& holdings
 // The image partition's plan: one band of `area`'s rows per worker, cut where the estimated cost
 // (each brick's, as plan_frame estimates it, spread evenly over its footprint) reaches equal
 // shares, so the bands balance as the thesis' recursive bisection does (Fig. 6.2), from last
-// frame's measured costs. projects[w]: the bricks whose footprint meets band w, which worker w
-// loads; no brick moves. Rays end by early termination across bricks, no tile goes between
+// frame's measured costs. projects[w]: the bricks whose footprint meets band w or the rays
+// around it that a reduced frame's upsampling takes (kMaxStride), which worker w loads; no
+// brick moves. Rays end by early termination across bricks, no tile goes between
 // workers and nothing is composited, so a frame costs what one process's costs, split.
 // Bands are cut at multiples of kBandRows rows from the top of the screen, where the packet
 // kernel's squares of rays end (with fewer such runs than workers, the later bands are empty).

@@ -144,8 +144,8 @@ TEST(ClusterFrame, ModesAndDynamicResolution) {
 }
 
 // The image partition across workers (the dataset on every one): each traces its band's rays
-// across all bricks, its region goes to the coordinator in half precision, and the assembled,
-// finished frame is the single process's image partition, early termination and all.
+// across all bricks and finishes them, its region goes to the coordinator in half precision,
+// and the assembled frame is the single process's image partition, early termination and all.
 TEST(ClusterFrame, ImageFramesMatchTheSingleProcessImagePartition) {
   auto v = make_synthetic("blobs:64");
   ASSERT_TRUE(v.ok());
@@ -179,9 +179,9 @@ TEST(ClusterFrame, ImageFramesMatchTheSingleProcessImagePartition) {
             auto st = renderers[w]->render_window(c, tf(), mine, region);
             ASSERT_TRUE(st.ok()) << st.message();
             for (int brick : plan.projects[w]) history.cost[brick] += st->brick_cost_ns[brick];
-            decode_region_into(encode_region(region, mode), plan.regions[w], mode, image);
+            decode_region_into(encode_region(region, Mode::composite), plan.regions[w],
+                               Mode::composite, image);
           }
-          coordinator.finish(tf(), s, image);
           ASSERT_LE(max_channel_difference(single_process(b, c, s), to_rgb8(image, {0, 0, 0})), 1)
               << workers << " workers, mode " << int(mode) << " level " << level;
         }
@@ -209,6 +209,17 @@ TEST(ClusterFrame, ImageBandsBalanceTheEstimatedCost) {
   EXPECT_EQ(plan.projects[1], (std::vector<int>{0, 1, 2, 3}));
   EXPECT_NEAR(plan.assignment.estimated_balance, 6000.0 / 7200, 1e-9);
   EXPECT_TRUE(plan.assignment.transfers.empty());
+  // Bricks that meet only the rays just past a band, which a reduced frame upsamples from, are
+  // the band's to load too.
+  Renderer::Footprints two;
+  two.rect = {{0, 0, 100, 16}, {0, 16, 100, 32}};
+  two.front_to_back = {0, 1};
+  two.level = {0, 0};
+  BrickHistory even{{1000, 1000}, {}, {}};
+  FramePlan halves = plan_image_frame(two, {0, 0, 100, 32}, even, 2);
+  EXPECT_EQ(halves.regions[0], (PixelRect{0, 0, 100, 16}));
+  EXPECT_EQ(halves.projects[0], (std::vector<int>{0, 1}));
+  EXPECT_EQ(halves.projects[1], (std::vector<int>{0, 1}));
   // A strip of a frame in strips (rows 50..100): cuts still at multiples of 16 from the top.
   plan = plan_image_frame(fp, {0, 50, 100, 100}, history, 3);
   for (int w = 0; w < 3; ++w) {

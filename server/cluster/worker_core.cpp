@@ -354,7 +354,7 @@ void WorkerCore::send_region(double now) {
   r.rect = f.layout.regions[f.plan.worker];
   if (by_image(f.plan)) {
     f.traced.reshape(r.rect.width(), r.rect.height());  // a band of no rows traced nothing
-    r.rgba = encode_region(f.traced, f.settings.mode);
+    r.rgba = encode_region(f.traced, Mode::composite);  // finished: colours, whatever the mode
     // Each brick's part in this band; the coordinator adds the bands' parts.
     for (int b : f.plan.projects)
       if (b < int(f.stats.brick_cost_ns.size())) {

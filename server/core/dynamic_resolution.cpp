@@ -46,25 +46,29 @@ void build_ray_mask(int width, int height, int level, std::vector<uint8_t>& cast
     }
 }
 
-void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast) {
+void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast, int ox, int oy,
+              int frame_width, int frame_height) {
   if (level <= 0) return;
-  const int w = image.width, h = image.height;
+  const int w = frame_width > 0 ? frame_width : image.width;
+  const int h = frame_height > 0 ? frame_height : image.height;
+  const int iw = image.width, ih = image.height;
 #pragma omp parallel for schedule(static)
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x) {
+  for (int y = oy; y < oy + ih; ++y)
+    for (int x = ox; x < ox + iw; ++x) {
       if (cast[size_t(y) * w + x]) continue;
       int s = resolution_stride(x, y, w, h, level);
       int x0, x1, y0, y1;
       lattice(x, s, w, x0, x1);
       lattice(y, s, h, y0, y1);
+      if (x0 < ox || y0 < oy || x1 >= ox + iw || y1 >= oy + ih) continue;
       float fx = x1 > x0 ? float(x - x0) / float(x1 - x0) : 0;
       float fy = y1 > y0 ? float(y - y0) / float(y1 - y0) : 0;
-      const Rgba &a = image.at(x0, y0), &b = image.at(x1, y0), &c = image.at(x0, y1),
-                 &d = image.at(x1, y1);
+      const Rgba &a = image.at(x0 - ox, y0 - oy), &b = image.at(x1 - ox, y0 - oy),
+                 &c = image.at(x0 - ox, y1 - oy), &d = image.at(x1 - ox, y1 - oy);
       auto mix = [&](float pa, float pb, float pc, float pd) {
         return (1 - fy) * ((1 - fx) * pa + fx * pb) + fy * ((1 - fx) * pc + fx * pd);
       };
-      image.at(x, y) = {mix(a.r, b.r, c.r, d.r), mix(a.g, b.g, c.g, d.g), mix(a.b, b.b, c.b, d.b),
+      image.at(x - ox, y - oy) = {mix(a.r, b.r, c.r, d.r), mix(a.g, b.g, c.g, d.g), mix(a.b, b.b, c.b, d.b),
                         mix(a.a, b.a, c.a, d.a)};
     }
 }

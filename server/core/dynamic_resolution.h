@@ -19,6 +19,7 @@
 namespace ra {
 
 constexpr int kMaxResolutionLevel = 3;
+constexpr int kMaxStride = 4;  // the sparsest lattice's
 
 int resolution_stride(int x, int y, int width, int height, int level);
 
@@ -29,7 +30,12 @@ double ray_share(int level);
 // cast[y * width + x] = 1 where a ray is cast.
 void build_ray_mask(int width, int height, int level, std::vector<uint8_t>& cast);
 
-// Fills the pixels without a ray from the lattice around them.
-void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast);
+// Fills the pixels without a ray from the lattice around them. `image` holds the pixels of the
+// rectangle at (x0, y0) of the frame `cast` is the mask of (all of it by default); a pixel whose
+// lattice points are not all in the rectangle stays as it is. (Grown by kMaxStride to the right
+// and below, and to a multiple of it to the left and above, a rectangle holds the lattice points
+// of all its original pixels.)
+void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast, int x0 = 0,
+              int y0 = 0, int frame_width = 0, int frame_height = 0);
 
 }  // namespace ra

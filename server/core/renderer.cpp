@@ -813,9 +813,11 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
 }
 
 // MIP colouring: the maximum value found along each ray, shown with the transfer function's
-// colour and opacity at that value. Then dynamic-resolution upsampling.
+// colour and opacity at that value. Then dynamic-resolution upsampling; `image` is the rectangle
+// `at` of the frame `cast` is the mask of (all of it by default).
 static void finish_image(Mode mode, const SampleTable& table, int level,
-                         const std::vector<uint8_t>& cast, ImageRGBA& image) {
+                         const std::vector<uint8_t>& cast, ImageRGBA& image,
+                         const RenderSettings* at = nullptr) {
   if (mode == Mode::mip) {
     const int n = int(table.raw.size());
     for (Rgba& p : image.pixels) {
@@ -824,7 +826,8 @@ static void finish_image(Mode mode, const SampleTable& table, int level,
       p = {c.r * c.a, c.g * c.a, c.b * c.a, c.a};
     }
   }
-  upsample(image, level, cast);
+  if (at) upsample(image, level, cast, at->window.x0, at->window.y0, at->width, at->height);
+  else upsample(image, level, cast);
 }
 
 static void summarize(FrameStats& stats, double ms, int64_t rays, int bricks) {
@@ -911,17 +914,36 @@ Result<FrameStats> Renderer::render_window(const Camera& camera, const TransferF
   auto start = Clock::now();
   if (s.partition == Partition::object_blocked)
     return Status::error("a window of rays crossing every brick is an image partition's");
-  Frame f(s, camera);
+  if (Status st = validate(s); !st.ok()) return st;
+  // A reduced frame's pixels are filled from lattice points up to kMaxStride away: the rays are
+  // traced over the window grown to take those in, then cut back to it.
+  const PixelRect want = s.window == PixelRect{} ? PixelRect{0, 0, s.width, s.height} : s.window;
+  RenderSettings traced = s;
+  if (s.resolution_level > 0) {
+    auto down = [](int v) { return v / kMaxStride * kMaxStride; };
+    auto up = [](int v, int n) { return std::min((v + kMaxStride - 1) / kMaxStride * kMaxStride + 1, n); };
+    traced.window = {down(want.x0), down(want.y0), up(want.x1, s.width), up(want.y1, s.height)};
+  }
+  Frame f(traced, camera);
   FrameStats stats;
-  if (Status st = begin(camera, tf, s, f, stats); !st.ok()) return st;
+  if (Status st = begin(camera, tf, traced, f, stats); !st.ok()) return st;
   for (const Brick& b : volume_.bricks())
     if (!footprints_[b.id].empty() && !f.volume[f.level[b.id]]->resident(b.id))
       return Status::error("brick " + std::to_string(b.id) + " of level " +
                            std::to_string(f.level[b.id]) + " meets the window and is not loaded");
-  image.resize(f.window.width(), f.window.height());  // pixels without a ray stay empty
+  const bool grown = traced.window != want;
+  ImageRGBA& out = grown ? window_scratch_ : image;
+  out.resize(f.window.width(), f.window.height());  // pixels without a ray stay empty
   f.cancel = cancel;
-  with_kernel(f, [&]<class T, int G, Mode M>() { render_image_order<T, G, M>(f, image, stats); });
+  with_kernel(f, [&]<class T, int G, Mode M>() { render_image_order<T, G, M>(f, out, stats); });
   if (f.cancelled()) return Status::error("the frame was cancelled");
+  finish_image(s.mode, f.table[0], s.resolution_level, cast_, out, &traced);
+  if (grown) {
+    image.reshape(want.width(), want.height());
+    for (int y = want.y0; y < want.y1; ++y)
+      std::copy_n(&out.at(want.x0 - f.window.x0, y - f.window.y0), want.width(),
+                  &image.at(0, y - want.y0));
+  }
   int64_t rays = 0;
   for (int y = f.window.y0; y < f.window.y1; ++y)
     for (int x = f.window.x0; x < f.window.x1; ++x) rays += cast_[size_t(y) * s.width + x];

@@ -152,9 +152,10 @@ class Renderer {
                              std::vector<BrickTile>& tiles,
                              const std::atomic<bool>* cancel = nullptr);
   // The image partition's step for a cluster (each worker holds every brick): the rays of
-  // s.window, each across all the bricks it meets with early termination, into `image` of the
-  // window's size, before finish(). The bricks whose footprint meets the window must be loaded
-  // at their levels; the others need not be. The pixels are render()'s in that window.
+  // s.window, each across all the bricks it meets with early termination, finished (MIP
+  // colouring, dynamic-resolution upsampling from the rays just around the window too), into
+  // `image` of the window's size. The pixels are render()'s in that window. The bricks whose
+  // footprint meets the traced rays must be loaded at their levels; the others need not be.
   // `cancel` as for project().
   Result<FrameStats> render_window(const Camera& camera, const TransferFunction& tf,
                                    const RenderSettings& s, ImageRGBA& image,
@@ -197,6 +198,7 @@ class Renderer {
   std::vector<double> cell_cost_;   // last frame's measured cost per screen cell, ns
   int cells_x_ = 0, cells_y_ = 0;
   std::vector<BrickTile> tiles_;    // one per brick, reused across frames
+  ImageRGBA window_scratch_;        // render_window's grown window, reused
   std::vector<PixelRect> footprints_;  // this frame's screen footprint of each brick
   // Dynamic resolution's ray mask, per pixel and per 4x4 block of pixels (bit i: pixel
   // (i % 4, i / 4) of the block), kept while the image size and level stay.

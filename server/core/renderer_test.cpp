@@ -629,15 +629,17 @@ TEST(Renderer, RejectsWindowsOutsideTheImage) {
   EXPECT_FALSE(r.render(random_cameras(1)[0], blob_tf(), s, im).ok());
 }
 
-// The image partition across a cluster: windows rendered apart, each by a renderer of its own
-// (a worker), assembled and finished, give the whole frame's pixels, at full density and
-// reduced, composite and MIP. A brick that meets the window must be loaded.
+// The image partition across a cluster: windows rendered apart and finished, each by a renderer
+// of its own (a worker), give the whole frame's pixels, at full density and reduced (upsampled
+// from the rays around each window too), composite and MIP. A brick that meets the window must
+// be loaded.
 TEST(Renderer, WindowsOfTheImagePartitionAssembleIntoTheFrame) {
   auto v = make_synthetic("blobs:64");
   ASSERT_TRUE(v.ok());
   BrickedVolume b(*v, 16);
   const TransferFunction tf = blob_tf();
   const std::vector<PixelRect> strips{{0, 0, 70, 20}, {0, 20, 70, 21}, {0, 21, 70, 53}};
+  const PixelRect inner{13, 5, 41, 30};
   for (const Camera& c : random_cameras(4))
     for (Partition p : {Partition::image_tiled, Partition::bisection})
       for (Mode mode : {Mode::composite, Mode::mip})
@@ -664,16 +666,30 @@ TEST(Renderer, WindowsOfTheImagePartitionAssembleIntoTheFrame) {
             for (int y = 0; y < w.height(); ++y)
               for (int x = 0; x < w.width(); ++x) frame.at(w.x0 + x, w.y0 + y) = part.at(x, y);
           }
+          // Reduced windows trace a few rays of their neighbours', which march in other packets:
+          // the same to within the packet kernel's rounding.
+          const float tolerance = level > 0 ? 1e-4f : 1e-6f;
+          auto most = [&](const ImageRGBA& got, PixelRect w) {
+            float m = 0;
+            for (int y = w.y0; y < w.y1; ++y)
+              for (int x = w.x0; x < w.x1; ++x) {
+                const Rgba &a = got.at(x - w.x0, y - w.y0), &q = whole.at(x, y);
+                m = std::max({m, std::abs(a.r - q.r), std::abs(a.g - q.g), std::abs(a.a - q.a)});
+              }
+            return m;
+          };
+          EXPECT_LE(most(frame, {0, 0, s.width, s.height}), tolerance)
+              << partition_name(p) << " mode " << int(mode) << " level " << level;
+          s.window = inner;
+          ImageRGBA part;
+          ASSERT_TRUE(Renderer(b).render_window(c, tf, s, part).ok());
+          EXPECT_LE(most(part, inner), tolerance) << partition_name(p) << " level " << level;
           s.window = {};
-          Renderer(b).finish(tf, s, frame);
-          float most = 0;
-          for (size_t i = 0; i < frame.pixels.size(); ++i)
-            most = std::max({most, std::abs(frame.pixels[i].r - whole.pixels[i].r),
-                             std::abs(frame.pixels[i].a - whole.pixels[i].a)});
-          EXPECT_LE(most, 1e-6f) << partition_name(p) << " mode " << int(mode) << " level " << level;
-          FrameStats all;
-          (void)test::render8(b, c, tf, s, &all);
-          EXPECT_EQ(samples, all.samples);
+          if (level == 0) {  // the strips' rays are the frame's
+            FrameStats all;
+            (void)test::render8(b, c, tf, s, &all);
+            EXPECT_EQ(samples, all.samples);
+          }
         }
   // From a file, with only the bricks that meet the window loaded: the same pixels; one fewer
   // is an error that says so.

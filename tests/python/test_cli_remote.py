@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import zmq
 
-from test_cluster import BIN, ENV, ct_head, free_port_pair, local, max_difference
+from test_cluster import BIN, ENV, IMAGE, ct_head, free_port_pair, local, max_difference
 from test_cluster_hosts import HOST_IP, namespace, stop  # noqa: F401 (a fixture)
 from test_render_cli import fails_with
 
@@ -67,7 +67,7 @@ def test_renders_from_an_empty_directory_on_another_host(namespace, tmp_path):  
         assert r.returncode == 0, r.stderr + Path(tmp_path / "cluster.log").read_text()
         assert [p.name for p in empty.iterdir()] == ["ct.ppm"]  # it read nothing there
         # One worker holds every brick: the image partition, as the CLI's defaults ask.
-        want = local(tmp_path / "local.ppm", *args, "--partition", "image-tiled")
+        want = local(tmp_path / "local.ppm", *args, *IMAGE)
         assert max_difference(empty / "ct.ppm", want) <= 1
 
         unknown = render("--coordinator", url, "--dataset", "nope", "--out", "x.ppm", cwd=empty,

@@ -97,6 +97,9 @@ class Cluster:
 # no worker holds the whole dataset for the image partition). The image partition terminates
 # rays across bricks, within 1 - ert of the remaining light of this.
 ONE_PROCESS = ("--partition", "object-blocked")
+# The image partition, what a cluster whose workers all hold the dataset does for the CLI's and
+# the gateway's requests.
+IMAGE = ("--partition", "image-tiled")
 
 
 def local(out, *args):

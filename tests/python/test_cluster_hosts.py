@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from test_cluster import BIN, ENV, ct_head, free_port_pair, local, max_difference
+from test_cluster import BIN, ENV, IMAGE, ct_head, free_port_pair, local, max_difference
 
 HOST_IP, NS_IP = "10.77.0.1", "10.77.0.2"
 
@@ -93,7 +93,9 @@ def test_a_worker_on_another_host_renders(namespace, tmp_path):
                            capture_output=True, text=True, env=ENV, timeout=60)
         assert r.returncode == 0, r.stderr + Path(log.name).read_text()
         assert '"workers":[' in r.stdout and r.stdout.count('"worker":') == 2
-        assert max_difference(out, local(tmp_path / "local.ppm", *args)) <= 1
+        # Both workers hold the dataset (the coordinator's replication 2): the image partition.
+        assert '"cluster_partition":"image-tiled"' in r.stdout, r.stdout
+        assert max_difference(out, local(tmp_path / "local.ppm", *args, *IMAGE)) <= 1
     finally:
         stop(procs)
         log.close()
@@ -181,7 +183,7 @@ def test_gateway_coordinator_and_workers_on_four_hosts(hosts, tmp_path):
                 "width": 96, "height": 72, "format": "png"})
             assert r.status_code == 200, r.text
             want = local(tmp_path / f"want{az}.png", "--eye", *eye, "--center", *centre,
-                         "--up", 0, 0, 1, "--size", "96x72")
+                         "--up", 0, 0, 1, "--size", "96x72", *IMAGE)  # as the gateway asks
             assert_same_picture(r.content, want.read_bytes())
 
         for az in (0, 60, 120):
