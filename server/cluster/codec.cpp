@@ -674,6 +674,7 @@ void put_region(const RegionResult& r, pb::RegionImage* out) {
   out->set_rgba(r.rgba.data(), r.rgba.size() * 2);
   out->mutable_bricks()->Assign(r.bricks.begin(), r.bricks.end());
   out->mutable_brick_cost_ns()->Assign(r.brick_cost_ns.begin(), r.brick_cost_ns.end());
+  out->mutable_run_cost_ns()->Assign(r.run_cost_ns.begin(), r.run_cost_ns.end());
   to_proto(r.stats, out->mutable_stats());
   to_proto(r.worker_stats, out->mutable_worker_stats());
 }
@@ -697,6 +698,16 @@ Result<RegionResult> get_region(const pb::RegionImage& msg) {
   for (double ns : msg.brick_cost_ns())
     if (!std::isfinite(ns) || ns < 0 || ns > kMaxTimeoutMs * 1e6)
       return Status::error("a brick cost is not a time within an hour");
+  // A region of rows [y0, y1) meets the runs y0 / kBandRows .. (y1 - 1) / kBandRows.
+  const int64_t runs =
+      r.rect.empty() ? 0 : (int64_t(r.rect.y1) - 1) / kBandRows - r.rect.y0 / kBandRows + 1;
+  if (msg.run_cost_ns_size() > runs)
+    return Status::error("the region has " + std::to_string(runs) + " runs of rows, not " +
+                         std::to_string(msg.run_cost_ns_size()) + " costs");
+  for (double ns : msg.run_cost_ns())
+    if (!std::isfinite(ns) || ns < 0 || ns > kMaxTimeoutMs * 1e6)
+      return Status::error("a run's cost is not a time within an hour");
+  r.run_cost_ns.assign(msg.run_cost_ns().begin(), msg.run_cost_ns().end());
   r.bricks.assign(msg.bricks().begin(), msg.bricks().end());
   r.brick_cost_ns.assign(msg.brick_cost_ns().begin(), msg.brick_cost_ns().end());
   r.stats = frame_stats_from_proto(msg.stats());

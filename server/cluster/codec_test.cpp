@@ -589,6 +589,7 @@ TEST(CodecMessages, RegionRoundTripAndRefusals) {
   r.rgba.assign(3 * 2 * 4, 0x3c00);
   r.bricks = {2, 9};
   r.brick_cost_ns = {1500, 20};
+  r.run_cost_ns = {700};  // rows 24..26: one run of 16
   r.stats.samples = 1234;
   r.worker_stats.project_ms = 4.5;
   auto back = decode_worker_message(encode(WorkerMessage{r}));
@@ -597,6 +598,7 @@ TEST(CodecMessages, RegionRoundTripAndRefusals) {
   EXPECT_EQ(got.rgba, r.rgba);
   EXPECT_EQ(got.bricks, r.bricks);
   EXPECT_EQ(got.brick_cost_ns, r.brick_cost_ns);
+  EXPECT_EQ(got.run_cost_ns, r.run_cost_ns);
   EXPECT_EQ(got.stats.samples, 1234);
   EXPECT_EQ(got.worker_stats.project_ms, 4.5);
 
@@ -621,6 +623,11 @@ TEST(CodecMessages, RegionRoundTripAndRefusals) {
   expect_error(decode_worker_message(encode(WorkerMessage{costs})).status(), "within an hour");
   costs.brick_cost_ns = {1, 1e300};  // finite, and would swamp the planner's sums
   expect_error(decode_worker_message(encode(WorkerMessage{costs})).status(), "within an hour");
+  RegionResult runs = r;
+  runs.run_cost_ns = {1, 2};  // a region of two rows in one run
+  expect_error(decode_worker_message(encode(WorkerMessage{runs})).status(), "1 runs of rows, not 2");
+  runs.run_cost_ns = {INFINITY};
+  expect_error(decode_worker_message(encode(WorkerMessage{runs})).status(), "run's cost");
 }
 
 TEST(CodecMessages, TileBatchesAndBrickTransfers) {

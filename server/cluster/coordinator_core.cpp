@@ -357,8 +357,11 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
   // the object partition, which moves bricks as the balance needs.
   if (f->settings.partition != Partition::object_blocked && replicated(*fp, d.holdings)) {
     f->settings.partition = f->cluster.partition = Partition::image_tiled;
+    const std::pair<int, int> size{req.settings.width, req.settings.height};
+    if (d.history.run_frame != size) d.history.run_cost.clear(), d.history.run_frame = size;
     f->plan = plan_image_frame(*fp, area, d.history, int(f->workers.size()));
     f->brick_cost.assign(d.data.volume->bricks().size(), 0);
+    f->run_cost.assign(size_t((size.second + kBandRows - 1) / kBandRows), 0);
   } else {
     f->settings.partition = Partition::object_blocked;
     f->plan = plan_frame(*fp, area, d.history, d.holdings, o_.lb_threshold);
@@ -444,7 +447,11 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
   }
   f.regions[w] = std::move(r.rgba);
   f.received[w] = true;
-  std::vector<double>& cost = datasets_.at(f.request.request.dataset).history.cost;  // sized by the plan
+  BrickHistory& history = datasets_.at(f.request.request.dataset).history;
+  std::vector<double>& cost = history.cost;  // sized by the plan
+  for (size_t i = 0; i < r.run_cost_ns.size(); ++i)  // the image partition's; of the plan's region
+    if (size_t run = size_t(region.y0 / kBandRows) + i; run < f.run_cost.size())
+      f.run_cost[run] += r.run_cost_ns[i];
   for (size_t i = 0; i < r.bricks.size(); ++i)
     if (int b = r.bricks[i]; b < int(cost.size())) {
       if (f.plan.partition == Partition::object_blocked)
@@ -458,9 +465,15 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
   f.cluster.workers.push_back(r.worker_stats);
   f.cluster.tile_bytes += r.worker_stats.tile_bytes;
   if (!std::all_of(f.received.begin(), f.received.end(), [](bool b) { return b; })) return;
-  if (f.plan.partition != Partition::object_blocked)
+  if (f.plan.partition != Partition::object_blocked) {
     for (int b : f.plan.front_to_back)  // a brick behind opaque ones costs little, not nothing
       cost[b] = full_resolution_cost(std::max(f.brick_cost[b], 1.0), f.plan.level[b]);
+    // The runs this frame (or pass) rendered, for the next one's cuts.
+    history.run_cost.resize(f.run_cost.size(), 0);
+    for (const PixelRect& band : f.plan.regions)
+      for (int y = band.y0; y < band.y1; y += kBandRows - y % kBandRows)
+        history.run_cost[size_t(y / kBandRows)] = f.run_cost[size_t(y / kBandRows)];
+  }
   finish(now);
 }
 

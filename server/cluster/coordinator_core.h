@@ -166,6 +166,7 @@ class CoordinatorCore {
     RenderSettings settings;  // the request's, with the window and jitter of its pass
     std::vector<std::vector<uint16_t>> regions;  // each worker's region, half precision
     std::vector<double> brick_cost;  // the image partition's: the bands' parts of each brick's
+    std::vector<double> run_cost;    // and of each run of kBandRows rows of the screen
     std::vector<bool> received;
     ClusterStats cluster;
     FrameStats stats;

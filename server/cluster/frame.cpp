@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <bit>
 #include <cstring>
+#include <numeric>
 
 #include "dynamic_resolution.h"
 
@@ -198,6 +199,13 @@ FramePlan plan_image_frame(const Renderer::Footprints& fp, PixelRect area, Brick
     for (int y = r.y0; y < r.y1; ++y) run_cost[size_t(y / kBandRows - first)] += cost[b] / r.height();
     total += cost[b];
   }
+  const std::vector<double>& measured = history.run_cost;
+  if (runs > 0 && measured.size() >= size_t(first + runs) &&
+      std::all_of(measured.begin() + first, measured.begin() + first + runs,
+                  [](double ns) { return ns > 0; })) {
+    std::copy_n(measured.begin() + first, runs, run_cost.begin());
+    total = std::accumulate(run_cost.begin(), run_cost.end(), 0.0);
+  }
   // cut[w]: the first run of band w. Band w - 1 ends after the run whose middle passes the w-th
   // share (of the cost, or of the runs when nothing shows), after at least one run of its own,
   // and leaves a run to each band after it; with fewer runs than bands, a run each while they
@@ -220,6 +228,8 @@ FramePlan plan_image_frame(const Renderer::Footprints& fp, PixelRect area, Brick
   plan.projects.assign(workers, {});
   plan.assignment.worker.assign(fp.rect.size(), -1);
   plan.assignment.work.assign(workers, 0);
+  for (int w = 0; w < workers; ++w)
+    for (int u = cut[size_t(w)]; u < cut[size_t(w) + 1]; ++u) plan.assignment.work[w] += run_cost[size_t(u)];
   for (int b : fp.front_to_back) {
     const PixelRect& r = fp.rect[b];
     int most = 0;  // rows of its footprint in the band with the most
@@ -230,10 +240,8 @@ FramePlan plan_image_frame(const Renderer::Footprints& fp, PixelRect area, Brick
                                         band.y1 + kMaxStride + 1}).empty())
         continue;
       plan.projects[w].push_back(b);
-      const PixelRect part = intersect(r, band);
-      if (part.empty()) continue;
-      plan.assignment.work[w] += cost[b] * part.height() / r.height();
-      if (part.height() > most) most = part.height(), plan.assignment.worker[b] = w;
+      const int rows = intersect(r, band).height();
+      if (rows > most) most = rows, plan.assignment.worker[b] = w;
     }
   }
   const double mx = *std::max_element(plan.assignment.work.begin(), plan.assignment.work.end());

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <utility>
 #include <vector>
 
 #include "load_balancer.h"
@@ -43,6 +44,10 @@ struct BrickHistory {
   std::vector<double> cost;     // the last measured cost, full-resolution terms; 0: never measured
   std::vector<int> reader;      // the worker that last projected it from a coarser level, -1: none
   std::vector<uint8_t> level;   // that level (a worker keeps the brick while its level holds)
+  // The image partition's: the measured time of each run of kBandRows rows of the screen, the
+  // last time it was rendered at `run_frame`'s size (width, height); 0: not measured.
+  std::vector<double> run_cost;
+  std::pair<int, int> run_frame{0, 0};
 };
 
 // The coordinator's plan (§6.2): footprints and visibility order, regions, each brick's estimated
@@ -61,10 +66,10 @@ FramePlan plan_frame(const Renderer::Footprints& footprints, PixelRect area,
 // the dataset replicated).
 bool replicated(const Renderer::Footprints& footprints, const Holdings& holdings);
 
-// The image partition's plan: one band of `area`'s rows per worker, cut where the estimated cost
-// (each brick's, as plan_frame estimates it, spread evenly over its footprint) reaches equal
-// shares, so the bands balance as the thesis' recursive bisection does (Fig. 6.2), from last
-// frame's measured costs. projects[w]: the bricks whose footprint meets band w or the rays
+// The image partition's plan: one band of `area`'s rows per worker, cut where the cost reaches
+// equal shares, so the bands balance as the thesis' recursive bisection does (Fig. 6.2), from
+// last frame's measured costs: each run's measured time (history.run_cost, when every run of the
+// area has one), else each brick's estimated cost (as plan_frame's) spread over its footprint. projects[w]: the bricks whose footprint meets band w or the rays
 // around it that a reduced frame's upsampling takes (kMaxStride), which worker w loads; no
 // brick moves. Rays end by early termination across bricks, no tile goes between
 // workers and nothing is composited, so a frame costs what one process's costs, split.

@@ -209,6 +209,15 @@ TEST(ClusterFrame, ImageBandsBalanceTheEstimatedCost) {
   EXPECT_EQ(plan.projects[1], (std::vector<int>{0, 1, 2, 3}));
   EXPECT_NEAR(plan.assignment.estimated_balance, 6000.0 / 7200, 1e-9);
   EXPECT_TRUE(plan.assignment.transfers.empty());
+  // Measured runs, where every run of the area has one, cut the bands instead: the top 48 rows
+  // (3 runs of 16) took as long as the 52 below.
+  BrickHistory timed = history;
+  timed.run_cost = {100, 100, 100, 75, 75, 75, 75};
+  FramePlan by_runs = plan_image_frame(fp, {0, 0, 100, 100}, timed, 2);
+  EXPECT_EQ(by_runs.regions[0], (PixelRect{0, 0, 100, 48}));
+  EXPECT_NEAR(by_runs.assignment.estimated_balance, 1, 1e-9);
+  timed.run_cost[6] = 0;  // one not measured: the bricks' estimates
+  EXPECT_EQ(plan_image_frame(fp, {0, 0, 100, 100}, timed, 2).regions[0], plan.regions[0]);
   // Bricks that meet only the rays just past a band, which a reduced frame upsamples from, are
   // the band's to load too.
   Renderer::Footprints two;

@@ -202,6 +202,9 @@ struct RegionResult {
   std::vector<uint16_t> rgba;   // half precision, 4 a pixel, row-major over rect (encode_region)
   std::vector<int> bricks;      // bricks it projected ...
   std::vector<double> brick_cost_ns;  // ... and what each cost (frame coherence)
+  // The image partition's: the measured time of each run of kBandRows rows of the screen that
+  // the region holds, from the run of its first row on (frame coherence for the bands' cuts).
+  std::vector<double> run_cost_ns;
   FrameStats stats;             // its projection
   WorkerStats worker_stats;
 };

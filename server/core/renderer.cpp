@@ -287,6 +287,11 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
         for (int x = r.x0; x < r.x1; ++x) render_cell(y * cx + x, tally[id]);
     }
   }
+  stats.row_cost_ns.assign(size_t(w.height()), 0);
+  for (int cell : cells) {
+    const int y0 = std::max((cell / cx) * ts, w.y0), y1 = std::min((cell / cx) * ts + ts, w.y1);
+    for (int y = y0; y < y1; ++y) stats.row_cost_ns[size_t(y - w.y0)] += new_cost[cell] / (y1 - y0);
+  }
   cell_cost_ = std::move(new_cost);
 
   std::vector<int64_t> brick_samples(volume_.bricks().size(), 0);
@@ -943,6 +948,9 @@ Result<FrameStats> Renderer::render_window(const Camera& camera, const TransferF
     for (int y = want.y0; y < want.y1; ++y)
       std::copy_n(&out.at(want.x0 - f.window.x0, y - f.window.y0), want.width(),
                   &image.at(0, y - want.y0));
+    std::vector<double>& rows = stats.row_cost_ns;  // the window's rows, as asked for
+    rows.erase(rows.begin() + (want.y1 - f.window.y0), rows.end());
+    rows.erase(rows.begin(), rows.begin() + (want.y0 - f.window.y0));
   }
   int64_t rays = 0;
   for (int y = f.window.y0; y < f.window.y1; ++y)

@@ -94,6 +94,9 @@ struct FrameStats {
   int threads = 1;
   std::vector<double> thread_busy_ms;
   std::vector<double> brick_cost_ns;  // measured cost of each brick this frame
+  // Image partitions: the measured thread time of each row of the window (its screen tiles'
+  // time, spread over their rows), row 0 the window's first (render_window: the one asked for).
+  std::vector<double> row_cost_ns;
 };
 
 inline bool contains(const PixelRect& outer, const PixelRect& r) {
