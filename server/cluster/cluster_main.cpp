@@ -1,5 +1,6 @@
 // rendasunder-cluster: a coordinator and N workers on this host, in the foreground; SIGINT or
 // SIGTERM stops them all.
+#include <sched.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -51,11 +52,18 @@ void check_budgets(const std::string& data, int workers, long long budget) {
 
 // The processes share this host's cores: an OpenMP thread with nothing to do sleeps instead of
 // spinning for the next parallel region, which would take a core from a process with work
-// (200x150 frames took 1.7-2x as long). An OMP_WAIT_POLICY in the environment stays.
-pid_t spawn(const std::vector<std::string>& args) {
+// (200x150 frames took 1.7-2x as long). An OMP_WAIT_POLICY in the environment stays. `cpus`, if
+// any: the only ones it runs on.
+pid_t spawn(const std::vector<std::string>& args, const std::vector<int>& cpus = {}) {
   pid_t pid = fork();
   if (pid == 0) {
     setenv("OMP_WAIT_POLICY", "PASSIVE", 0);
+    if (!cpus.empty()) {
+      cpu_set_t set;
+      CPU_ZERO(&set);
+      for (int c : cpus) CPU_SET(c, &set);
+      (void)sched_setaffinity(0, sizeof set, &set);
+    }
     std::vector<char*> argv;
     for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
     argv.push_back(nullptr);
@@ -118,10 +126,28 @@ int main(int argc, char** argv) {
   coordinator_args.insert(coordinator_args.end(), coordinator_extra.begin(), coordinator_extra.end());
   pid_t coordinator = spawn(with_key(coordinator_args));
   children.push_back(coordinator);
-  for (int w = 0; w < workers; ++w)
+  // Where the workers' threads fit this host's cores, each worker has cores of its own. The
+  // image partition gives each a band by its last measured speed; a worker the OS moves between
+  // cores of unequal speed (a shared host's) defeats that: the MRI at 800x600 took 85-115 ms a
+  // frame unpinned, 60-64 pinned (measured balance 0.77-0.96, then 0.94-1.0).
+  std::vector<int> cores;
+  cpu_set_t allowed;
+  if (sched_getaffinity(0, sizeof allowed, &allowed) == 0)
+    for (int c = 0; c < CPU_SETSIZE; ++c)
+      if (CPU_ISSET(c, &allowed)) cores.push_back(c);
+  const int per_worker = std::atoi(threads.c_str());
+  const bool pin = per_worker > 0 && int64_t(per_worker) * workers <= int64_t(cores.size());
+  for (int w = 0; w < workers; ++w) {
+    std::vector<int> own;
+    if (pin) own.assign(cores.begin() + w * per_worker, cores.begin() + (w + 1) * per_worker);
     children.push_back(spawn(with_key({(bin / "rendasunder-worker").string(), "--coordinator",
                                        "tcp://127.0.0.1:" + std::to_string(port + 1), "--data",
-                                       data, "--threads", threads, "--memory-budget", budget})));
+                                       data, "--threads", threads, "--memory-budget", budget}),
+                             own));
+  }
+  if (pin)
+    std::fprintf(stderr, "rendasunder-cluster: each worker on %d core%s of its own\n", per_worker,
+                 per_worker > 1 ? "s" : "");
   int status = 0;
   while (!ra::stop_flag()) {
     if (waitpid(coordinator, &status, WNOHANG) == coordinator) {

@@ -355,13 +355,20 @@ void WorkerCore::send_region(double now) {
   if (by_image(f.plan)) {
     f.traced.reshape(r.rect.width(), r.rect.height());  // a band of no rows traced nothing
     r.rgba = encode_region(f.traced, Mode::composite);  // finished: colours, whatever the mode
-    // The time of each run of kBandRows rows it holds, for the next frame's cuts.
+    // The time of each run of kBandRows rows it holds, for the next frame's cuts: its tiles'
+    // time, scaled to all the band took (the rays made before, the tables, the threads), so
+    // that bands compare by what they cost whole.
     const std::vector<double>& rows = f.stats.row_cost_ns;
+    double tiles = 0;
     for (int y = r.rect.y0; y < r.rect.y0 + int(rows.size()); ++y) {
       const size_t run = size_t(y / kBandRows - r.rect.y0 / kBandRows);
       if (run >= r.run_cost_ns.size()) r.run_cost_ns.resize(run + 1, 0);
       r.run_cost_ns[run] += rows[size_t(y - r.rect.y0)];
+      tiles += rows[size_t(y - r.rect.y0)];
     }
+    const double whole = (f.projected_ms - f.started_ms - f.transfer_ms) * 1e6 * f.stats.threads;
+    if (tiles > 0 && whole > tiles)
+      for (double& ns : r.run_cost_ns) ns *= whole / tiles;
     // Each brick's part in this band; the coordinator adds the bands' parts.
     for (int b : f.plan.projects)
       if (b < int(f.stats.brick_cost_ns.size())) {

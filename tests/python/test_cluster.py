@@ -339,6 +339,28 @@ def test_a_dataset_on_every_worker_is_partitioned_by_image(tmp_path):
             c.stop()
 
 
+def test_workers_whose_threads_fit_the_cores_each_have_their_own(tmp_path):
+    # A band of the image partition is cut by its worker's last measured speed: a worker moved
+    # between cores of unequal speed defeats that. Workers that fit get cores of their own;
+    # more than fit are left to the scheduler.
+    def allowed(pid):
+        status = Path(f"/proc/{pid}/status").read_text()
+        return re.search(r"Cpus_allowed_list:\s*(\S+)", status).group(1)
+    cores = len(os.sched_getaffinity(0))
+    for workers in (2, cores + 1):
+        c = Cluster(tmp_path, workers=workers, renders=False)
+        try:
+            lists = [allowed(p) for p in c.worker_pids()]
+            assert len(lists) == workers
+            if workers <= cores:
+                assert len(set(lists)) == workers and all(x.isdigit() for x in lists), lists
+                assert "each worker on 1 core of its own" in Path(c.log.name).read_text()
+            else:
+                assert len(set(lists)) == 1 and not lists[0].isdigit(), lists
+        finally:
+            c.stop()
+
+
 def test_replication_and_threshold_leave_the_picture_alone(tmp_path):
     images = {}
     moved = 0
