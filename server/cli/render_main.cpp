@@ -45,7 +45,7 @@ camera (world units; voxel (i,j,k) is at (i*sx, j*sy, k*sz)):
 rendering:
   --size WxH (800x600)  --step VOXELS (1)  --threads N (all)  --ert OPACITY (0.98; 1 = off)
   --partition image-tiled|object-blocked|bisection (image-tiled)
-  --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (16)  --no-skip-empty
+  --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (32)  --no-skip-empty
   --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
   --no-prefetch                      leave each brick to its rays (the object partition reads
                                      it whole into L2 before they march, by default)

@@ -45,7 +45,10 @@ struct RenderSettings {
   Partition partition = Partition::object_blocked;
   int resolution_level = 0;  // dynamic resolution, 0 = full everywhere
   int threads = 0;           // 0: all OpenMP threads
-  int tile_size = 16;        // pixels per side of an image tile (image-tiled and bisection cells)
+  // Pixels per side of an image tile (image-tiled and bisection cells). 32: the MRI at 800x600
+  // on 2 threads took 0.92x the time of 16 (and as the packets' squares are 16, the same rays
+  // march together, to the same picture).
+  int tile_size = 32;
   bool skip_empty = true;    // skip bricks and macrocells the transfer function hides
   bool packets = true;       // AVX-512 packets of 16 rays where the CPU has them (composite mode)
   // The object partition reads each brick whole into L2 before its rays march. Off: the rays
