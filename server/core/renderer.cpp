@@ -90,7 +90,7 @@ struct Renderer::Frame {
   const uint8_t* cast = nullptr;  // dynamic-resolution ray mask
   const uint16_t* block_cast = nullptr;  // the same per 4x4 block (Renderer::block_cast_)
   PixelRect window;               // what is rendered: the settings' window, or the whole image
-  const Ray* rays = nullptr;      // every window pixel's ray, made once: it meets many bricks
+  const Ray* rays = nullptr;      // the object partition's: every window pixel's ray, made once
   const std::atomic<bool>* cancel = nullptr;  // set: stop (project(), render_window())
   bool cancelled() const { return cancel && cancel->load(std::memory_order_relaxed); }
 
@@ -237,12 +237,19 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
     int x1 = std::min((cell % cx) * ts + ts, std::min(W, w.x1));
     int y1 = std::min((cell / cx) * ts + ts, std::min(H, w.y1));
     if (use_packets) {
+      // The tile's rays, made here and kept in the thread's caches for all its bricks.
       thread_local std::vector<Rgba> acc;
+      thread_local std::vector<Ray> rays;
       acc.assign(size_t(ts) * ts, Rgba{0, 0, 0, 0});
+      rays.resize(size_t(ts) * ts);
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x)
+          if (f.cast[size_t(y) * W + x]) rays[size_t(y - y0) * ts + (x - x0)] = f.ray(x, y);
       for (int b : front_to_back) {
         PixelRect o = intersect(footprints_[b], {x0, y0, x1, y1});
         if (o.empty()) continue;
-        PacketCount n = march_region<T>(f, b, o, &acc[size_t(o.y0 - y0) * ts + (o.x0 - x0)], ts);
+        const size_t at = size_t(o.y0 - y0) * ts + (o.x0 - x0);
+        PacketCount n = march_region<T>(f, b, o, &acc[at], ts, &rays[at], ts);
         t.samples += n.taken;
         t.skipped += n.skipped;
         t.brick_samples[b] += n.taken;
@@ -357,8 +364,8 @@ void Renderer::bisect(Rect r, int parts, std::vector<Rect>& out) const {
 // acc holds the rectangle's accumulators (row stride `stride`); rays already opaque stay idle.
 // Brick b is sampled from its level's voxels; its t-interval comes from level 0's planes.
 template <class T>
-PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc,
-                                   int stride) const {
+PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc, int stride,
+                                   const Ray* rays, int ray_stride) const {
   const int lv = f.level[b];
   const Brick& brick = volume_.bricks()[b];
   const Brick& stored = f.volume[lv]->bricks()[b];
@@ -410,7 +417,7 @@ PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc
           const int index = (y - r.y0) * stride + (x - r.x0);
           const Rgba& a = acc[index];
           if (a.a >= k.ert) continue;
-          const Ray& ray = f.ray_at(x, y);
+          const Ray& ray = rays[(y - r.y0) * ray_stride + (x - r.x0)];
           float t0, t1;
           brick_interval(volume_, brick, ray, t0, t1);
           SampleRange range = sample_range(t0, t1, ray, k.inv_step);
@@ -575,7 +582,8 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
       int64_t taken = 0;
       if (use_packets) {
         if (f.s.prefetch) fetch_brick(*f.volume[f.level[b]], b);
-        PacketCount count = march_region<T>(f, b, r, tile.pixels.data(), r.width());
+        PacketCount count = march_region<T>(f, b, r, tile.pixels.data(), r.width(),
+                                            &f.ray_at(r.x0, r.y0), f.window.width());
         taken = count.taken;
         t.skipped += count.skipped;
       } else {
@@ -795,7 +803,7 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
       }
     }
   find_footprints(f);
-  if (rays && (packets || s.partition == Partition::object_blocked)) {
+  if (rays && s.partition == Partition::object_blocked) {
     // A pixel's ray meets many bricks: make it once, and only where the footprints of the
     // frame's bricks (all that may show something, or a worker's share) cover the screen.
     const PixelRect& w = f.window;

@@ -191,7 +191,9 @@ class Renderer {
                Frame& f, FrameStats& stats, bool rays = true,
                const std::vector<int>* only = nullptr);
   template <class T>
-  PacketCount march_region(const Frame& f, int brick, PixelRect r, Rgba* acc, int stride) const;
+  // rays: the ray of pixel (r.x0, r.y0), those of the rectangle's other pixels at `ray_stride`.
+  PacketCount march_region(const Frame& f, int brick, PixelRect r, Rgba* acc, int stride,
+                           const Ray* rays, int ray_stride) const;
   std::vector<uint8_t> levels(const View& view, int count) const;
   void find_footprints(const Frame& f);
   void make_ray_mask(const RenderSettings& s);
