@@ -454,7 +454,7 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
       f.run_cost[run] += r.run_cost_ns[i];
   for (size_t i = 0; i < r.bricks.size(); ++i)
     if (int b = r.bricks[i]; b < int(cost.size())) {
-      if (f.plan.partition == Partition::object_blocked)
+      if (!f.plan.by_image())
         cost[b] = full_resolution_cost(r.brick_cost_ns[i], f.plan.level[b]);
       else
         f.brick_cost[b] += r.brick_cost_ns[i];  // a band's part of the brick
@@ -465,7 +465,7 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
   f.cluster.workers.push_back(r.worker_stats);
   f.cluster.tile_bytes += r.worker_stats.tile_bytes;
   if (!std::all_of(f.received.begin(), f.received.end(), [](bool b) { return b; })) return;
-  if (f.plan.partition != Partition::object_blocked) {
+  if (f.plan.by_image()) {
     for (int b : f.plan.front_to_back)  // a brick behind opaque ones costs little, not nothing
       cost[b] = full_resolution_cost(std::max(f.brick_cost[b], 1.0), f.plan.level[b]);
     // The runs this frame (or pass) rendered, for the next one's cuts.
@@ -483,9 +483,8 @@ ImageRGBA CoordinatorCore::finished_region(const InFlight& f, const DatasetState
   const PixelRect& r = f.plan.regions[w];
   ImageRGBA image;
   image.resize(r.width(), r.height());
-  const bool finished = f.plan.partition != Partition::object_blocked;
-  (void)decode_region(f.regions[w], finished ? Mode::composite : f.settings.mode, image);  // sizes checked on arrival
-  if (finished) return image;
+  (void)decode_region(f.regions[w], f.plan.by_image() ? Mode::composite : f.settings.mode, image);  // sizes checked on arrival
+  if (f.plan.by_image()) return image;
   RenderSettings alone = f.settings;
   alone.width = r.width(), alone.height = r.height(), alone.window = {};
   d.data.renderer->finish(f.tf, alone, image);
@@ -498,7 +497,7 @@ void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, 
   const RenderSettings& s = f.settings;
   rgb.width = s.width, rgb.height = s.height;
   rgb.rgb.resize(size_t(s.width) * s.height * 3);
-  const bool finished = f.plan.partition != Partition::object_blocked;  // by the workers
+  const bool finished = f.plan.by_image();  // by the workers
   if (s.resolution_level > 0 && !finished) {  // upsampling reads across regions: the whole frame
     ImageRGBA& image = reduced_;
     image.reshape(s.width, s.height);  // the regions cover it

@@ -27,6 +27,7 @@ struct FramePlan {
   // image_tiled: each worker traces the rays of its region across every brick (see
   // plan_image_frame).
   Partition partition = Partition::object_blocked;
+  bool by_image() const { return partition != Partition::object_blocked; }
   std::vector<PixelRect> regions;  // regions[w]: the screen part worker w composites (or traces)
   std::vector<int> front_to_back;  // visibility order of the bricks with a footprint
   std::vector<int> rank;           // rank[b]: position of brick b in front_to_back, -1 if none
