@@ -619,6 +619,7 @@ void put_plan(const WorkerPlan& p, pb::FramePlan* out) {
   }
   out->mutable_evictions()->Assign(p.evictions.begin(), p.evictions.end());
   out->mutable_holdings()->Assign(p.holdings.begin(), p.holdings.end());
+  out->set_rgb8(p.rgb8);
 }
 
 Result<WorkerPlan> get_plan(const pb::FramePlan& msg) {
@@ -650,6 +651,7 @@ Result<WorkerPlan> get_plan(const pb::FramePlan& msg) {
     if (Status st = check_bricks(*list, "the plan"); !st.ok()) return st;
   p.front_to_back.assign(msg.front_to_back().begin(), msg.front_to_back().end());
   p.projects.assign(msg.projects().begin(), msg.projects().end());
+  p.rgb8 = msg.rgb8();
   for (const auto& t : msg.transfers()) {
     if (t.brick() < 0 || t.from_worker() < 0 || t.from_worker() >= n || t.to_worker() < 0 ||
         t.to_worker() >= n)
@@ -663,7 +665,8 @@ Result<WorkerPlan> get_plan(const pb::FramePlan& msg) {
   return p;
 }
 
-void put_region(const RegionResult& r, pb::RegionImage* out) {
+// The 8-bit pixels move into the message; the rest is copied.
+void put_region(RegionResult& r, pb::RegionImage* out) {
   out->set_frame_id(r.frame_id);
   out->set_worker(r.worker);
   if (r.error) {
@@ -671,7 +674,8 @@ void put_region(const RegionResult& r, pb::RegionImage* out) {
     return;
   }
   to_proto(r.rect, out->mutable_rect());
-  out->set_rgba(r.rgba.data(), r.rgba.size() * 2);
+  if (!r.rgb8.empty()) out->set_rgb8(std::move(r.rgb8));
+  else out->set_rgba(r.rgba.data(), r.rgba.size() * 2);
   out->mutable_bricks()->Assign(r.bricks.begin(), r.bricks.end());
   out->mutable_brick_cost_ns()->Assign(r.brick_cost_ns.begin(), r.brick_cost_ns.end());
   out->mutable_run_cost_ns()->Assign(r.run_cost_ns.begin(), r.run_cost_ns.end());
@@ -679,7 +683,8 @@ void put_region(const RegionResult& r, pb::RegionImage* out) {
   to_proto(r.worker_stats, out->mutable_worker_stats());
 }
 
-Result<RegionResult> get_region(const pb::RegionImage& msg) {
+// The 8-bit pixels move out of the message.
+Result<RegionResult> get_region(pb::RegionImage& msg) {
   RegionResult r;
   r.frame_id = msg.frame_id();
   r.worker = msg.worker();
@@ -690,7 +695,16 @@ Result<RegionResult> get_region(const pb::RegionImage& msg) {
     return r;
   }
   r.rect = from_proto(msg.rect());
-  if (Status st = read_halves(msg.rgba(), pixels(r.rect), r.rgba); !st.ok()) return st;
+  if (!msg.rgb8().empty()) {  // the frame's own bytes: any value is a colour
+    if (!msg.rgba().empty()) return Status::error("a region in both half precision and 8 bits");
+    if (int64_t(msg.rgb8().size()) != pixels(r.rect) * 3)
+      return Status::error(std::to_string(msg.rgb8().size()) + " bytes of 8-bit pixels for a "
+                           "rectangle of " + std::to_string(std::max<int64_t>(pixels(r.rect), 0)) +
+                           " pixels");
+    r.rgb8 = std::move(*msg.mutable_rgb8());
+  } else if (Status st = read_halves(msg.rgba(), pixels(r.rect), r.rgba); !st.ok()) {
+    return st;
+  }
   if (msg.bricks_size() != msg.brick_cost_ns_size())
     return Status::error(std::to_string(msg.bricks_size()) + " bricks and " +
                          std::to_string(msg.brick_cost_ns_size()) + " costs");
@@ -717,7 +731,7 @@ Result<RegionResult> get_region(const pb::RegionImage& msg) {
 
 }  // namespace
 
-std::string encode(const WorkerMessage& m) {
+std::string encode(WorkerMessage m) {
   pb::WorkerMessage msg;
   if (const auto* r = std::get_if<Registration>(&m)) {
     auto* x = msg.mutable_registration();
@@ -747,7 +761,7 @@ Result<WorkerMessage> decode_worker_message(std::string_view bytes) {
     }
     case pb::WorkerMessage::kHeartbeat: return WorkerMessage{Heartbeat{}};
     case pb::WorkerMessage::kRegionImage: {
-      auto r = get_region(msg.region_image());
+      auto r = get_region(*msg.mutable_region_image());
       if (!r.ok()) return fail("region image: " + r.message());
       return WorkerMessage{std::move(*r)};
     }

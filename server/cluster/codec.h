@@ -81,7 +81,7 @@ Result<DatasetReply> decode_dataset_reply(std::string_view bytes);
 // every transfer's workers among them. Regions and tile pieces: pixels for exactly their
 // rectangle (in 64-bit arithmetic), one cost a brick. Ids of bricks are not negative; whether
 // they exist is the receiver's to check.
-std::string encode(const WorkerMessage& m);
+std::string encode(WorkerMessage m);  // moved from, where it is a region: no copy of its pixels
 std::string encode(const CoordinatorMessage& m);
 std::string encode(const PeerMessage& m);
 Result<WorkerMessage> decode_worker_message(std::string_view bytes);

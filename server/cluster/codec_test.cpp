@@ -548,6 +548,12 @@ TEST(CodecMessages, PlanRoundTrip) {
   EXPECT_EQ(p.evictions, want.evictions);
   EXPECT_EQ(p.holdings, want.holdings);
   EXPECT_EQ(p.settings.window, PixelRect{});
+  EXPECT_FALSE(p.rgb8);
+  WorkerPlan in_8_bits = want;
+  in_8_bits.rgb8 = true;
+  auto m8 = decode_coordinator_message(encode(CoordinatorMessage{in_8_bits}));
+  ASSERT_TRUE(m8.ok()) << m8.message();
+  EXPECT_TRUE(std::get<WorkerPlan>(*m8).rgb8);
 }
 
 // A plan's strip window travels; one outside the image is refused.
@@ -628,6 +634,33 @@ TEST(CodecMessages, RegionRoundTripAndRefusals) {
   expect_error(decode_worker_message(encode(WorkerMessage{runs})).status(), "1 runs of rows, not 2");
   runs.run_cost_ns = {INFINITY};
   expect_error(decode_worker_message(encode(WorkerMessage{runs})).status(), "run's cost");
+}
+
+// A finished band in 8 bits (WorkerPlan::rgb8) travels instead of half precision: 3 bytes a
+// pixel of its rectangle, any values; short, long, or beside halves it is refused.
+TEST(CodecMessages, RegionsIn8Bits) {
+  RegionResult r;
+  r.frame_id = 5;
+  r.rect = {0, 24, 3, 26};
+  for (int i = 0; i < 3 * 2 * 3; ++i) r.rgb8.push_back(char(i * 14));
+  auto back = decode_worker_message(encode(WorkerMessage{r}));
+  ASSERT_TRUE(back.ok()) << back.message();
+  EXPECT_EQ(std::get<RegionResult>(*back).rgb8, r.rgb8);
+  EXPECT_TRUE(std::get<RegionResult>(*back).rgba.empty());
+
+  for (int extra : {-1, 1, 3}) {
+    RegionResult wrong = r;
+    wrong.rgb8.resize(size_t(int(r.rgb8.size()) + extra));
+    expect_error(decode_worker_message(encode(WorkerMessage{wrong})).status(),
+                 "bytes of 8-bit pixels for a rectangle of 6 pixels");
+  }
+  pb::WorkerMessage both;
+  auto* x = both.mutable_region_image();
+  to_proto(r.rect, x->mutable_rect());
+  x->set_rgb8(r.rgb8);
+  x->set_rgba(std::string(3 * 2 * 8, '\0'));
+  expect_error(decode_worker_message(both.SerializeAsString()).status(),
+               "both half precision and 8 bits");
 }
 
 TEST(CodecMessages, TileBatchesAndBrickTransfers) {

@@ -376,12 +376,20 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
   for (const Transfer& t : a.transfers)
     f->cluster.brick_bytes += int64_t(volume.brick_bytes(volume.bricks()[t.brick]));
   f->regions.resize(f->workers.size());
+  f->rgb8.resize(f->workers.size());
   f->received.assign(f->workers.size(), false);
   f->tf = tf;
   f->tf_key = std::move(tf_key);
   f->request = std::move(p);
   frame_ = std::move(f);
   send_plans(d, placed);
+}
+
+// A band the frame takes as it is comes in its 8 bits: a third of the bytes of half precision to
+// send, read and check (800x600: 1.4 MB). The passes of a frame they are summed into keep the
+// halves.
+bool CoordinatorCore::bands_in_rgb8(const InFlight& f) const {
+  return f.plan.by_image() && !(f.request.pass >= 0 && passes_ && passes_->accumulate > 1);
 }
 
 void CoordinatorCore::send_plans(const DatasetState& d, bool placed) {
@@ -399,6 +407,7 @@ void CoordinatorCore::send_plans(const DatasetState& d, bool placed) {
   common.regions = f.plan.regions;
   for (const std::string& id : f.workers) common.tile_endpoints.push_back(links_.at(id).tile_endpoint);
   common.front_to_back = f.plan.front_to_back;
+  common.rgb8 = bands_in_rgb8(f);
   for (int w = 0; w < n; ++w) {
     WorkerPlan plan = common;
     plan.worker = w;
@@ -437,15 +446,22 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
     return;
   }
   const PixelRect& region = f.plan.regions[w];
-  if (r.rgba.size() != size_t(region.width()) * region.height() * 4) {
+  const bool rgb8 = bands_in_rgb8(f);  // the form the plan asked for
+  const size_t got = rgb8 ? r.rgb8.size() / 3 : r.rgba.size() / 4;
+  const char* form = rgb8 ? "8 bits" : "half precision";
+  std::string wrong;
+  if (!(rgb8 ? r.rgba.empty() : r.rgb8.empty()))
+    wrong = std::string("region image not in ") + form + ", as planned";
+  else if (got != size_t(region.width()) * region.height())
+    wrong = "region image has " + std::to_string(got) + " pixels in " + form + ", its rectangle " +
+            std::to_string(region.width() * region.height());
+  if (!wrong.empty()) {
     ++counters_.malformed;
-    fail_frame(ErrorCode::internal,
-               "worker " + std::to_string(w) + ": region image has " +
-                   std::to_string(r.rgba.size() / 4) + " pixels, its rectangle " +
-                   std::to_string(region.width() * region.height()));
+    fail_frame(ErrorCode::internal, "worker " + std::to_string(w) + ": " + wrong);
     return;
   }
   f.regions[w] = std::move(r.rgba);
+  f.rgb8[w] = std::move(r.rgb8);
   f.received[w] = true;
   BrickHistory& history = datasets_.at(f.request.request.dataset).history;
   std::vector<double>& cost = history.cost;  // sized by the plan
@@ -512,6 +528,10 @@ void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, 
   // into the frame.
   for (size_t w = 0; w < f.regions.size(); ++w) {
     const PixelRect& r = f.plan.regions[w];
+    if (finished && f.regions[w].empty()) {  // sent in 8 bits (or a band of no pixels)
+      rgb8_into(f.rgb8[w], r, rgb);
+      continue;
+    }
     if (s.mode == Mode::composite || finished) {
       halves_to_rgb8(f.regions[w], r, rgb);
       continue;

@@ -164,7 +164,8 @@ class CoordinatorCore {
     TransferFunction tf;
     TransferFunctionCache::Key tf_key;  // as the workers know it: (id, serial)
     RenderSettings settings;  // the request's, with the window and jitter of its pass
-    std::vector<std::vector<uint16_t>> regions;  // each worker's region, half precision
+    std::vector<std::vector<uint16_t>> regions;  // each worker's region, half precision,
+    std::vector<std::string> rgb8;               // or finished in 8 bits (WorkerPlan::rgb8)
     std::vector<double> brick_cost;  // the image partition's: the bands' parts of each brick's
     std::vector<double> run_cost;    // and of each run of kBandRows rows of the screen
     std::vector<bool> received;
@@ -195,6 +196,7 @@ class CoordinatorCore {
   void send_plans(const DatasetState& d, bool placed);
   DatasetState* dataset(const std::string& id, std::string& why);
   void finish(double now);
+  bool bands_in_rgb8(const InFlight& f) const;
   void regions_to_rgb8(const InFlight& f, const DatasetState& d, Image8& rgb);
   void add_regions(const InFlight& f, const DatasetState& d, ImageRGBA& sum) const;
   static ImageRGBA finished_region(const InFlight& f, const DatasetState& d, size_t w);

@@ -37,11 +37,14 @@ TEST(ClusterCores, ReplicatedDatasetsArePartitionedByImage) {
     o.replication = n;
     Cluster cluster(data, n, o);
     std::vector<Partition> planned;
-    cluster.on_plan = [&](int, const WorkerPlan& p) { planned.push_back(p.settings.partition); };
+    cluster.on_plan = [&](int, const WorkerPlan& p) {
+      planned.push_back(p.settings.partition);
+      EXPECT_TRUE(p.rgb8);  // finished bands in the frame's 8 bits
+    };
     uint64_t id = 0;
     for (const Camera& c : cameras(data.volume, 4)) {
       Image8 got = cluster.frame(++id, c, s);
-      ASSERT_LE(max_channel_difference(single_process(data.volume, c, s), got), 1) << n << " workers";
+      ASSERT_EQ(max_channel_difference(single_process(data.volume, c, s), got), 0) << n << " workers";
       const ClusterStats& stats = cluster.results.back().cluster;
       EXPECT_EQ(int(stats.workers.size()), n);
       EXPECT_EQ(stats.partition, Partition::image_tiled);
@@ -211,6 +214,41 @@ TEST(ClusterCores, ARegionFromTheWrongWorkerIsRefused) {
   ASSERT_FALSE(cluster.results[0].error);
   EXPECT_EQ(cluster.coordinator.counters().malformed, 1);
   expect_right(cluster.results[0], data.volume, c, small());
+}
+
+// The image partition's bands come in 8 bits, as planned, except for a frame summed from passes
+// (ClusterCores.AnAccumulatedFrameIsTheMeanOfItsJitteredFrames): a band in half precision where
+// 8 bits were asked for, though of the right size, fails the frame and is counted.
+TEST(ClusterCores, ABandInTheFormNotPlannedIsRefused) {
+  DataDir data("blobs:64");
+  CoordinatorCoreOptions o;
+  o.replication = 2;
+  Cluster cluster(data, 2, o);
+  RenderSettings s = small();
+  s.partition = Partition::image_tiled;
+  std::vector<WorkerPlan> plans;
+  cluster.tap = [&](Cluster::Channel c, const std::string& bytes) {
+    if (c == Cluster::Channel::to_worker)
+      if (auto m = decode_coordinator_message(bytes); m.ok() && std::holds_alternative<WorkerPlan>(*m))
+        plans.push_back(std::get<WorkerPlan>(*m));
+  };
+  cluster.request(1, cameras(data.volume, 1)[0], s);
+  cluster.from_coordinator(cluster.coordinator.tick(cluster.now));  // the plans go out
+  ASSERT_EQ(plans.size(), 2u);
+  EXPECT_TRUE(plans[0].rgb8 && plans[1].rgb8);
+  RegionResult halves;
+  halves.frame_id = plans[0].frame_id;
+  halves.worker = 0;
+  halves.rect = plans[0].regions[0];
+  halves.rgba.assign(size_t(halves.rect.width()) * halves.rect.height() * 4, 0);
+  cluster.from_coordinator(cluster.coordinator.on_worker(
+      Cluster::routing_id(0), decode_worker_message(encode(WorkerMessage{halves})), cluster.now));
+  cluster.run(1);
+  ASSERT_EQ(cluster.results.size(), 1u);
+  ASSERT_TRUE(cluster.results[0].error);
+  EXPECT_NE(cluster.results[0].error->message.find("worker 0: region image not in 8 bits, as planned"),
+            std::string::npos) << cluster.results[0].error->message;
+  EXPECT_EQ(cluster.coordinator.counters().malformed, 1);
 }
 
 // A frame whose workers stay alive but never finish fails after kFrameTimeoutMs.
@@ -522,14 +560,21 @@ TEST(ClusterCores, TransferFunctionsAreEachClientsOwn) {
 // MIP: the single-process renders averaged.
 TEST(ClusterCores, AnAccumulatedFrameIsTheMeanOfItsJitteredFrames) {
   DataDir data("blobs:64");
-  for (int64_t slice_pixels : {int64_t(1) << 30, int64_t(96 * 24)}) {
+  for (auto [slice_pixels, partition] : {std::pair{int64_t(1) << 30, Partition::object_blocked},
+                                         {int64_t(96 * 24), Partition::object_blocked},
+                                         {int64_t(1) << 30, Partition::image_tiled},
+                                         {int64_t(96 * 24), Partition::image_tiled}}) {
     CoordinatorCoreOptions o;
     o.slice_pixels = slice_pixels;
+    o.replication = 2;  // the image partition where it is asked for
     Cluster cluster(data, 2, o);
+    std::set<bool> in_8_bits;  // the plans': the bands are summed in half precision
+    cluster.on_plan = [&](int, const WorkerPlan& p) { in_8_bits.insert(p.rgb8); };
     const Camera c = cameras(data.volume, 1)[0];
     for (Mode mode : {Mode::composite, Mode::mip}) {
       RenderSettings s = small();
       s.mode = mode;
+      s.partition = partition;
       FrameRequest r;
       r.request_id = uint64_t(mode == Mode::mip) + 1;
       r.dataset = "vol";
@@ -550,7 +595,9 @@ TEST(ClusterCores, AnAccumulatedFrameIsTheMeanOfItsJitteredFrames) {
           << "mode " << int(mode) << ", slice " << slice_pixels;
       s.jitter = 0;
       EXPECT_GT(max_channel_difference(single_process(data.volume, c, s), picture(got)), 0);
+      EXPECT_EQ(got.cluster.partition, partition);
     }
+    EXPECT_EQ(in_8_bits, std::set<bool>{false});
   }
 }
 
@@ -709,6 +756,38 @@ TEST(ClusterCores, TheListingIsBounded) {
   EXPECT_EQ(r.datasets.size(), 1u);
   fs::create_directories(data.dir / "x0");
   EXPECT_TRUE(ask(core, {3, ""}, 2 * CoordinatorCore::kListingMs).truncated);
+}
+
+// A worker projects on one thread for its life, a job at a time, and sets a job's result before
+// it wakes the shell: woken, the shell finds the result ready (it once came a poll interval
+// later, 2 ms a frame).
+TEST(WorkerProjector, AResultIsReadyWhenTheShellIsWoken) {
+  constexpr int kJobs = 3;
+  std::array<std::future<Result<FrameStats>>, kJobs> results;
+  std::array<std::promise<void>, kJobs> stored;  // results[job] holds the job's future
+  std::array<std::promise<bool>, kJobs> woken;   // and was ready when the shell was woken
+  std::atomic<int> job{0};
+  Projector projector([&] {
+    const int j = job.load();
+    woken[j].set_value(results[j].wait_for(std::chrono::seconds(0)) == std::future_status::ready);
+  });
+  std::vector<std::thread::id> ran_on;
+  for (int j = 0; j < kJobs; ++j) {
+    job = j;
+    results[j] = projector.run([&, j]() -> Result<FrameStats> {
+      stored[j].get_future().wait();
+      ran_on.push_back(std::this_thread::get_id());
+      FrameStats stats;
+      stats.samples = j + 1;
+      return stats;
+    });
+    stored[j].set_value();
+    EXPECT_TRUE(woken[j].get_future().get()) << "job " << j;
+    EXPECT_EQ(results[j].get()->samples, j + 1);
+  }
+  ASSERT_EQ(ran_on.size(), size_t(kJobs));
+  for (const std::thread::id& id : ran_on) EXPECT_EQ(id, ran_on[0]);
+  EXPECT_NE(ran_on[0], std::this_thread::get_id());
 }
 
 }  // namespace

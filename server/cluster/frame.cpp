@@ -6,6 +6,7 @@
 #include <bit>
 #include <cstring>
 #include <numeric>
+#include <omp.h>
 
 #include "dynamic_resolution.h"
 
@@ -352,6 +353,26 @@ void halves_to_rgb8(const std::vector<uint16_t>& halves, const PixelRect& r, Ima
       dst[2] = q[src[2]];
     }
   }
+}
+
+std::string band_rgb8(const ImageRGBA& band, int threads) {
+  std::string out(band.pixels.size() * 3, '\0');
+#pragma omp parallel for schedule(static) num_threads(threads > 0 ? threads : omp_get_max_threads())
+  for (size_t i = 0; i < band.pixels.size(); ++i) {
+    const Rgba& p = band.pixels[i];
+    out[3 * i + 0] = char(to_8bit(p.r));
+    out[3 * i + 1] = char(to_8bit(p.g));
+    out[3 * i + 2] = char(to_8bit(p.b));
+  }
+  return out;
+}
+
+void rgb8_into(const std::string& rgb8, const PixelRect& r, Image8& frame) {
+  RA_CHECK(rgb8.size() == size_t(r.width()) * r.height() * 3);
+  RA_CHECK(r.x0 >= 0 && r.y0 >= 0 && r.x1 <= frame.width && r.y1 <= frame.height);
+  for (int y = r.y0; y < r.y1; ++y)
+    std::memcpy(&frame.rgb[(size_t(y) * frame.width + r.x0) * 3],
+                &rgb8[size_t(y - r.y0) * r.width() * 3], size_t(r.width()) * 3);
 }
 
 void assemble(const std::vector<ImageRGBA>& region_images, const std::vector<PixelRect>& regions,

@@ -114,6 +114,10 @@ ImageRGBA composite_region(const std::vector<BrickTile>& own, const std::vector<
 // a region's half-precision pixels straight into the 8-bit frame over a black background, the
 // same bytes as decode_region, assemble and to_rgb8 give. The region must fit the frame.
 void halves_to_rgb8(const std::vector<uint16_t>& halves, const PixelRect& region, Image8& frame);
+// The image partition's band of a frame that is not summed: its finished pixels in the frame's
+// own 8 bits over a black background (to_rgb8's bytes), and those into the frame's `region`.
+std::string band_rgb8(const ImageRGBA& band, int threads = 0);  // threads 0: all
+void rgb8_into(const std::string& rgb8, const PixelRect& region, Image8& frame);
 
 void assemble(const std::vector<ImageRGBA>& region_images, const std::vector<PixelRect>& regions,
               ImageRGBA& frame);

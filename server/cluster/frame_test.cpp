@@ -144,8 +144,9 @@ TEST(ClusterFrame, ModesAndDynamicResolution) {
 }
 
 // The image partition across workers (the dataset on every one): each traces its band's rays
-// across all bricks and finishes them, its region goes to the coordinator in half precision,
-// and the assembled frame is the single process's image partition, early termination and all.
+// across all bricks and finishes them, and the assembled frame is the single process's image
+// partition, early termination and all: byte for byte from bands in 8 bits, within 1 from bands
+// in half precision (a frame summed from passes).
 TEST(ClusterFrame, ImageFramesMatchTheSingleProcessImagePartition) {
   auto v = make_synthetic("blobs:64");
   ASSERT_TRUE(v.ok());
@@ -170,6 +171,7 @@ TEST(ClusterFrame, ImageFramesMatchTheSingleProcessImagePartition) {
           FramePlan plan = plan_image_frame(*fp, {0, 0, s.width, s.height}, history, workers);
           ImageRGBA image;
           image.resize(s.width, s.height);
+          Image8 bands{s.width, s.height, std::vector<uint8_t>(size_t(s.width) * s.height * 3)};
           std::fill(history.cost.begin(), history.cost.end(), 0);
           for (int w = 0; w < workers; ++w) {
             RenderSettings mine = s;
@@ -181,8 +183,12 @@ TEST(ClusterFrame, ImageFramesMatchTheSingleProcessImagePartition) {
             for (int brick : plan.projects[w]) history.cost[brick] += st->brick_cost_ns[brick];
             decode_region_into(encode_region(region, Mode::composite), plan.regions[w],
                                Mode::composite, image);
+            rgb8_into(band_rgb8(region), plan.regions[w], bands);
           }
-          ASSERT_LE(max_channel_difference(single_process(b, c, s), to_rgb8(image, {0, 0, 0})), 1)
+          const Image8 one = single_process(b, c, s);
+          ASSERT_EQ(max_channel_difference(one, bands), 0)
+              << workers << " workers, mode " << int(mode) << " level " << level;
+          ASSERT_LE(max_channel_difference(one, to_rgb8(image, {0, 0, 0})), 1)
               << workers << " workers, mode " << int(mode) << " level " << level;
         }
   }

@@ -191,6 +191,9 @@ struct WorkerPlan {
   // Not empty when the caches start afresh (a new set of workers): every brick it holds now;
   // it drops the rest.
   std::vector<int> holdings;
+  // The image partition's, for a frame the coordinator does not sum: the band comes back in the
+  // frame's own 8 bits (RegionResult::rgb8) instead of half precision.
+  bool rgb8 = false;
 };
 
 // A worker's composited region and what its bricks cost, or why it could not do its part.
@@ -200,6 +203,7 @@ struct RegionResult {
   std::optional<Error> error;   // set instead of the image
   PixelRect rect;               // the region
   std::vector<uint16_t> rgba;   // half precision, 4 a pixel, row-major over rect (encode_region)
+  std::string rgb8;             // or (WorkerPlan::rgb8) 8-bit RGB over black, 3 a pixel, the same way
   std::vector<int> bricks;      // bricks it projected ...
   std::vector<double> brick_cost_ns;  // ... and what each cost (frame coherence)
   // The image partition's: the measured time of each run of kBandRows rows of the screen that

@@ -47,8 +47,8 @@ class Worker {
   int run() {
     connect();
     while (!stop_) {
-      // The projection's end wakes the loop through the pipe; the short interval while it runs
-      // covers the moment between that and its result being ready.
+      // The projection's end wakes the loop through the pipe, its result ready; the short
+      // interval while a frame is in hand keeps step()'s deadlines (bricks awaited, the frame's).
       zmq::pollitem_t items[] = {{coordinator_->handle(), 0, ZMQ_POLLIN, 0},
                                  {peers_in_.handle(), 0, ZMQ_POLLIN, 0},
                                  {nullptr, wake_[0], ZMQ_POLLIN, 0}};
@@ -90,8 +90,8 @@ class Worker {
   }
 
   void send(WorkerOutbox out) {
-    for (const WorkerMessage& m : out.to_coordinator)
-      (void)coordinator_->send(message(encode(m)), zmq::send_flags::dontwait);
+    for (WorkerMessage& m : out.to_coordinator)  // moved: a region's pixels are not copied
+      (void)coordinator_->send(message(encode(std::move(m))), zmq::send_flags::dontwait);
     for (const auto& [endpoint, m] : out.to_peers)
       if (zmq::socket_t* s = peer(endpoint))
         (void)s->send(message(encode(m)), zmq::send_flags::dontwait);

@@ -19,8 +19,47 @@ bool by_image(const WorkerPlan& plan) { return plan.settings.partition != Partit
 
 }  // namespace
 
+Projector::Projector(std::function<void()> done)
+    : done_(std::move(done)), thread_([this] { loop(); }) {}
+
+Projector::~Projector() {
+  {
+    std::lock_guard lock(mutex_);
+    stop_ = true;
+  }
+  wake_.notify_one();
+  thread_.join();
+}
+
+std::future<Result<FrameStats>> Projector::run(Job job) {
+  std::packaged_task<Result<FrameStats>()> task(std::move(job));
+  auto result = task.get_future();
+  {
+    std::lock_guard lock(mutex_);
+    RA_CHECK(!job_);
+    job_ = std::move(task);
+  }
+  wake_.notify_one();
+  return result;
+}
+
+void Projector::loop() {
+  for (;;) {
+    std::packaged_task<Result<FrameStats>()> task;
+    {
+      std::unique_lock lock(mutex_);
+      wake_.wait(lock, [&] { return stop_ || job_; });
+      if (!job_) return;  // stopped with nothing left to do
+      task = std::move(*job_);
+      job_.reset();
+    }
+    task();  // the future is ready ...
+    if (done_) done_();  // ... before the shell is woken
+  }
+}
+
 WorkerCore::WorkerCore(WorkerCoreOptions options, std::string tile_endpoint)
-    : o_(std::move(options)), endpoint_(std::move(tile_endpoint)) {}
+    : o_(std::move(options)), endpoint_(std::move(tile_endpoint)), projector_(o_.projected) {}
 WorkerCore::~WorkerCore() = default;
 
 WorkerOutbox WorkerCore::take_outbox(double now) {
@@ -293,12 +332,7 @@ void WorkerCore::launch_if_ready(double now) {
     if (s.window.empty()) return FrameStats{};  // a band of no rows (an image lower than the cluster)
     return r->render_window(camera, tf, s, *traced, cancel);
   };
-  f.projection = std::async(std::launch::async, [projection = std::move(projection),
-                                                 done = o_.projected]() {
-    Result<FrameStats> stats = projection();
-    if (done) done();
-    return stats;
-  });
+  f.projection = projector_.run(std::move(projection));
   f.launched = true;
 }
 
@@ -354,7 +388,9 @@ void WorkerCore::send_region(double now) {
   r.rect = f.layout.regions[f.plan.worker];
   if (by_image(f.plan)) {
     f.traced.reshape(r.rect.width(), r.rect.height());  // a band of no rows traced nothing
-    r.rgba = encode_region(f.traced, Mode::composite);  // finished: colours, whatever the mode
+    // Finished: colours, whatever the mode.
+    if (f.plan.rgb8) r.rgb8 = band_rgb8(f.traced, f.settings.threads);
+    else r.rgba = encode_region(f.traced, Mode::composite);
     // The time of each run of kBandRows rows it holds, for the next frame's cuts: its tiles'
     // time, scaled to all the band took (the rays made before, the tables, the threads), so
     // that bands compare by what they cost whole.

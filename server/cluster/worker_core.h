@@ -8,8 +8,8 @@
 //                moves are sent to the workers that project them, and awaited from those that
 //                hold them; evictions and a fresh placement drop what is no longer ours
 //   step         once the awaited bricks are here (or kAwaitMs has passed: they are read from
-//                the dataset file instead), the projection runs on its own thread with the
-//                brick reads it needs, so heartbeats go on; when it ends, every worker gets the
+//                the dataset file instead), the projection runs on the worker's projection
+//                thread with the brick reads it needs, so heartbeats go on; when it ends, every worker gets the
 //                pieces in its region in TileBatches of bounded size, the final one marked last
 //   peer         pieces for this worker's region are kept; pieces and bricks that come before
 //                their plan wait for it (a bounded number of frames)
@@ -22,14 +22,17 @@
 #pragma once
 
 #include <atomic>
+#include <condition_variable>
 #include <cstdint>
 #include <functional>
 #include <future>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -49,9 +52,31 @@ struct WorkerCoreOptions {
   // Tile pieces for one worker go in batches of at most this many bytes (a piece larger than it
   // goes alone), well under kMaxMessageBytes, which a receiver refuses beyond.
   int64_t max_batch_bytes = int64_t(64) << 20;
-  // Called on the projection's own thread as it ends: the shell's wake-up (step() then sends the
-  // tiles), so no poll interval is added to a frame.
+  // Called on the projection thread once a projection's result is ready: the shell's wake-up
+  // (step() then sends the tiles), so no poll interval is added to a frame.
   std::function<void()> projected;
+};
+
+// The one thread a worker projects on, a frame at a time, for the worker's life. OpenMP keeps
+// its team and the renderer its thread-local buffers from frame to frame, as in one process (a
+// thread a frame made both anew), and a job's result is ready before `done` is called: the shell
+// woken by it finds the result, instead of a poll interval later.
+class Projector {
+ public:
+  using Job = std::function<Result<FrameStats>()>;
+  explicit Projector(std::function<void()> done);
+  ~Projector();  // after the job in hand ends
+  // At most one job at a time: the last one's future is ready.
+  std::future<Result<FrameStats>> run(Job job);
+
+ private:
+  void loop();
+  std::function<void()> done_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  std::optional<std::packaged_task<Result<FrameStats>()>> job_;
+  bool stop_ = false;
+  std::thread thread_;  // last: it starts once the members it reads are made
 };
 
 // What one event asks the shell to send, in order.
@@ -98,14 +123,17 @@ class WorkerCore {
     Dataset* dataset = nullptr;
     std::set<int> awaiting;                  // bricks to project that another worker is sending
     std::vector<std::pair<int, int>> loads;  // (level, brick) to read from the dataset's files
-    // The projection writes into `tiles` and reads `cancel`, so they are declared first: the
-    // future's destructor waits for the projection before they are freed. A frame that goes
-    // (failed, replaced by a new plan, the coordinator gone) tells its projection to stop first.
+    // The projection writes into `tiles` and `traced` and reads `cancel`: a frame that goes
+    // (failed, replaced by a new plan, the coordinator gone) tells its projection to stop and
+    // waits for it to end before they are freed.
     std::vector<BrickTile> tiles;
     ImageRGBA traced;  // the image partition's region, traced across every brick
     std::atomic<bool> cancel{false};
     std::future<Result<FrameStats>> projection;
-    ~Frame() { cancel = true; }
+    ~Frame() {
+      cancel = true;
+      if (projection.valid()) projection.wait();
+    }
     bool launched = false, projected = false;
     FrameStats stats;
     std::vector<TilePiece> pieces;  // for this worker's region
@@ -137,6 +165,7 @@ class WorkerCore {
   std::map<uint64_t, std::vector<PeerMessage>> early_;  // by frame id
   int64_t early_bytes_ = 0;  // their payloads
   uint64_t last_plan_ = 0;   // the newest plan's frame id
+  Projector projector_;      // before frame_: a frame's projection ends before the thread
   std::unique_ptr<Frame> frame_;
   std::vector<BrickTile> spare_tiles_;  // the last projection's, whose buffers the next reuses
   ImageRGBA spare_traced_;               // and the last traced region's

@@ -13,13 +13,12 @@ namespace ra {
 
 Image8 to_rgb8(const ImageRGBA& image, Vec3 bg) {
   Image8 out{image.width, image.height, std::vector<uint8_t>(size_t(image.width) * image.height * 3)};
-  auto q = [](float v) { return uint8_t(std::clamp(v, 0.f, 1.f) * 255.f + 0.5f); };
   for (size_t i = 0; i < image.pixels.size(); ++i) {
     const Rgba& p = image.pixels[i];
     float t = 1 - p.a;
-    out.rgb[3 * i + 0] = q(p.r + t * bg.x);
-    out.rgb[3 * i + 1] = q(p.g + t * bg.y);
-    out.rgb[3 * i + 2] = q(p.b + t * bg.z);
+    out.rgb[3 * i + 0] = to_8bit(p.r + t * bg.x);
+    out.rgb[3 * i + 1] = to_8bit(p.g + t * bg.y);
+    out.rgb[3 * i + 2] = to_8bit(p.b + t * bg.z);
   }
   return out;
 }

@@ -2,6 +2,7 @@
 // (libjpeg-turbo's TurboJPEG) encoders and the comparisons the image tests use.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -27,6 +28,9 @@ struct Image8 {
   int width = 0, height = 0;
   std::vector<uint8_t> rgb;  // 3 bytes per pixel
 };
+
+// A component in [0, 1] (clamped) rounded to 8 bits: every 8-bit image here is made by it.
+inline uint8_t to_8bit(float v) { return uint8_t(std::clamp(v, 0.f, 1.f) * 255.f + 0.5f); }
 
 // Composites over an opaque background colour (components in [0, 1]) and rounds to 8 bits.
 Image8 to_rgb8(const ImageRGBA& image, Vec3 background);
