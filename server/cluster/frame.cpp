@@ -357,12 +357,14 @@ void halves_to_rgb8(const std::vector<uint16_t>& halves, const PixelRect& r, Ima
 
 std::string band_rgb8(const ImageRGBA& band, int threads) {
   std::string out(band.pixels.size() * 3, '\0');
+  const Rgba* src = band.pixels.data();
+  uint8_t* dst = reinterpret_cast<uint8_t*>(out.data());
+  const int64_t n = int64_t(band.pixels.size());
 #pragma omp parallel for schedule(static) num_threads(threads > 0 ? threads : omp_get_max_threads())
-  for (size_t i = 0; i < band.pixels.size(); ++i) {
-    const Rgba& p = band.pixels[i];
-    out[3 * i + 0] = char(to_8bit(p.r));
-    out[3 * i + 1] = char(to_8bit(p.g));
-    out[3 * i + 2] = char(to_8bit(p.b));
+  for (int64_t i = 0; i < n; ++i) {
+    dst[3 * i + 0] = to_8bit(src[i].r);
+    dst[3 * i + 1] = to_8bit(src[i].g);
+    dst[3 * i + 2] = to_8bit(src[i].b);
   }
   return out;
 }
