@@ -62,7 +62,8 @@ output:
   --out FILE.png|.ppm|.jpg           one frame (with --suite: a pattern such as f%03d.png)
   --quality Q                        JPEG quality (90)
   --suite axisorbit|typicalview|FILE.json [--frames K]   K frames spread over the suite
-  --repeat N                         render each frame N times (for timing)
+  --repeat N                         render each frame N times, back to back (for timing; through
+                                     a cluster too, one request after another)
   --jitter N                         jittered sampling, frame N of a sequence (0: none)
   --accumulate N                     the mean of N jittered frames (1..64): no sampling grain
   --stats                            one JSON line of statistics per frame on stdout
@@ -483,6 +484,31 @@ int list_datasets(const Options& o) {
   return 0;
 }
 
+// --stats for a frame the cluster rendered: the frame's figures and the cluster's split.
+void print_cluster_stats(int frame, const ra::FrameResult& result) {
+  nlohmann::json j = stats_json(frame, result.stats);
+  const ra::ClusterStats& c = result.cluster;
+  j["plan_ms"] = c.plan_ms;
+  j["assemble_ms"] = c.assemble_ms;
+  j["encode_ms"] = c.encode_ms;
+  j["tile_bytes"] = c.tile_bytes;
+  j["brick_bytes"] = c.brick_bytes;
+  j["bricks_moved"] = c.bricks_moved;
+  j["estimated_balance"] = c.estimated_balance;
+  j["measured_balance"] = c.measured_balance;
+  j["cluster_partition"] = ra::partition_name(c.partition);
+  nlohmann::json workers = nlohmann::json::array();
+  for (const ra::WorkerStats& w : c.workers)
+    workers.push_back({{"worker", w.worker}, {"project_ms", w.project_ms},
+                       {"composite_ms", w.composite_ms}, {"transfer_ms", w.transfer_ms},
+                       {"exchange_ms", w.exchange_ms},
+                       {"tile_bytes", w.tile_bytes},
+                       {"bricks", w.bricks}});
+  j["workers"] = workers;
+  std::printf("%s\n", j.dump().c_str());
+  std::fflush(stdout);
+}
+
 // The same frames through a cluster: one FrameRequest per camera, the encoded frame back. The
 // cluster describes the dataset: its box places the camera, its values span the presets as the
 // local render's do.
@@ -496,9 +522,9 @@ int render_through_cluster(const Options& o) {
   ra::VolumeBox box = ra::volume_box(served.dims, served.spacing);
   std::vector<ra::Camera> cams = cameras(o, box);
   ra::TransferFunction tf = transfer_function(o, served.bits == 8 ? 255 : served.values->max);
+  uint64_t request_id = 0;
   for (size_t i = 0; i < cams.size(); ++i) {
     ra::FrameRequest req;
-    req.request_id = i + 1;
     req.dataset = o.dataset;
     req.camera = cams[i];
     req.settings = o.render;
@@ -510,34 +536,18 @@ int render_through_cluster(const Options& o) {
     req.format = ends_with(o.out, ".png") || ends_with(o.out, ".ppm") ? ra::ImageFormat::png
                                                                       : ra::ImageFormat::jpeg;
     req.jpeg_quality = o.quality;
-    zmq::message_t reply = link.ask(ra::encode(req));
-    auto result = ra::decode_frame_result(
-        std::string_view(static_cast<const char*>(reply.data()), reply.size()));
-    if (!result.ok()) fail("the cluster sent a malformed reply: " + result.message());
-    if (result->error)
-      fail("cluster: " + ra::error_code_name(result->error->code) + ": " + result->error->message);
-    if (o.stats) {
-      nlohmann::json j = stats_json(i + 1, result->stats);
-      const ra::ClusterStats& c = result->cluster;
-      j["plan_ms"] = c.plan_ms;
-      j["assemble_ms"] = c.assemble_ms;
-      j["encode_ms"] = c.encode_ms;
-      j["tile_bytes"] = c.tile_bytes;
-      j["brick_bytes"] = c.brick_bytes;
-      j["bricks_moved"] = c.bricks_moved;
-      j["estimated_balance"] = c.estimated_balance;
-      j["measured_balance"] = c.measured_balance;
-      j["cluster_partition"] = ra::partition_name(c.partition);
-      nlohmann::json workers = nlohmann::json::array();
-      for (const ra::WorkerStats& w : c.workers)
-        workers.push_back({{"worker", w.worker}, {"project_ms", w.project_ms},
-                           {"composite_ms", w.composite_ms}, {"transfer_ms", w.transfer_ms},
-                           {"exchange_ms", w.exchange_ms},
-                           {"tile_bytes", w.tile_bytes},
-                           {"bricks", w.bricks}});
-      j["workers"] = workers;
-      std::printf("%s\n", j.dump().c_str());
-      std::fflush(stdout);
+    // --repeat: the same frame again, back to back as a session asks; the last one is written.
+    std::optional<ra::FrameResult> result;
+    for (int r = 0; r < o.repeat; ++r) {
+      req.request_id = ++request_id;
+      zmq::message_t reply = link.ask(ra::encode(req));
+      auto got = ra::decode_frame_result(
+          std::string_view(static_cast<const char*>(reply.data()), reply.size()));
+      if (!got.ok()) fail("the cluster sent a malformed reply: " + got.message());
+      if (got->error)
+        fail("cluster: " + ra::error_code_name(got->error->code) + ": " + got->error->message);
+      if (o.stats) print_cluster_stats(int(i + 1), *got);
+      result = std::move(*got);
     }
     if (o.out.empty()) continue;
     std::string path = frame_path(o.out, int(i + 1));

@@ -3,13 +3,14 @@
 namespace ra {
 
 Result<Dataset> open_dataset(const std::string& data_dir, const std::string& id,
-                             std::optional<int> edge) {
+                             std::optional<int> edge, bool keep_all) {
   auto meta = read_meta(data_dir + "/" + id + "/meta.json");
   if (!meta.ok()) return Status::error("unknown dataset '" + id + "': " + meta.message());
   auto v = BrickedVolume::open(*meta, edge.value_or(auto_brick_edge(meta->bits).edge));
   if (!v.ok()) return Status::error("dataset '" + id + "' cannot be read: " + v.message());
   Dataset d;
   d.volume = std::move(*v);
+  if (keep_all) d.volume->keep_all();
   d.renderer = std::make_unique<Renderer>(*d.volume);
   return d;
 }

@@ -25,9 +25,11 @@ struct Dataset {
 
 // Opens DATA_DIR/ID/meta.json bricked at `edge` (none: the auto edge for its bits). The error
 // names the dataset: "unknown dataset 'ID': ..." when it has no readable meta.json, "dataset
-// 'ID' cannot be read: ..." when its files are wrong. `id` is a checked id (codec.h).
+// 'ID' cannot be read: ..." when its files are wrong. `id` is a checked id (codec.h). `keep_all`:
+// for a process without a memory budget, the bricks' places in one block of huge pages
+// (BrickedVolume::keep_all).
 Result<Dataset> open_dataset(const std::string& data_dir, const std::string& id,
-                             std::optional<int> edge = std::nullopt);
+                             std::optional<int> edge = std::nullopt, bool keep_all = false);
 
 // Transfer functions by (id, version), the oldest forgotten beyond a bound.
 class TransferFunctionCache {

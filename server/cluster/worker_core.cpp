@@ -148,7 +148,7 @@ Dataset* WorkerCore::dataset(const std::string& id, int edge, std::string& why) 
   auto it = datasets_.find(id);
   if (it != datasets_.end() && it->second.volume->edge() == edge) return &it->second;
   if (it != datasets_.end()) datasets_.erase(it);
-  auto d = open_dataset(o_.data_dir, id, edge);
+  auto d = open_dataset(o_.data_dir, id, edge, /*keep_all=*/o_.memory_budget_bytes == 0);
   if (!d.ok()) {
     why = d.message();
     return nullptr;

@@ -67,19 +67,23 @@ BrickedVolume::BrickedVolume(const Dims& dims, Vec3 spacing, int bits, int edge)
   data_.assign(bricks_.size(), nullptr);
 }
 
-BrickedVolume::BrickedVolume(const Volume& v, int edge, int levels)
-    : BrickedVolume(v.dims, v.spacing, v.bits, edge) {
-  const Brick& last = bricks_.back();
-  size_t bytes = (last.offset + size_t(last.stored[0]) * last.stored[1] * last.stored[2]) *
-                 size_t(bits_ / 8);
-  // One allocation, aligned to 2 MiB and backed by huge pages where the kernel allows: a large
-  // volume otherwise misses the TLB on every sample of rays that stride through memory.
+// One allocation for every brick of the grid, aligned to 2 MiB and backed by huge pages where the
+// kernel allows: a large volume otherwise misses the TLB on every sample of rays that stride
+// through memory.
+static uint8_t* allocate_block(const Brick& last, int bits) {
+  const size_t bytes = (last.offset + size_t(last.stored[0]) * last.stored[1] * last.stored[2]) *
+                       size_t(bits / 8);
   constexpr size_t kHuge = size_t(2) << 20;
-  size_t allocated = (bytes + kSlack + kHuge - 1) / kHuge * kHuge;
+  const size_t allocated = (bytes + kSlack + kHuge - 1) / kHuge * kHuge;
   void* p = std::aligned_alloc(kHuge, allocated);
   RA_CHECK(p != nullptr);
   madvise(p, allocated, MADV_HUGEPAGE);  // advice only: without huge pages all still works
-  block_ = static_cast<uint8_t*>(p);
+  return static_cast<uint8_t*>(p);
+}
+
+BrickedVolume::BrickedVolume(const Volume& v, int edge, int levels)
+    : BrickedVolume(v.dims, v.spacing, v.bits, edge) {
+  block_ = allocate_block(bricks_.back(), bits_);
   const int nx = dims_[0], ny = dims_[1];
 #pragma omp parallel for schedule(dynamic, 1)
   for (size_t i = 0; i < bricks_.size(); ++i) {
@@ -208,7 +212,7 @@ Status BrickedVolume::load(int brick) {
     return Status::error("brick " + std::to_string(brick) + " is not in the volume");
   if (data_[brick]) return {};
   if (!file_.data()) return Status::error("brick " + std::to_string(brick) + " has no file to load from");
-  uint8_t* p = allocate_brick(brick_bytes(bricks_[brick]));
+  uint8_t* p = place(brick);
   if (copy_brick(bricks_[brick], p)) ++ranges_version_;
   data_[brick] = p;
   return {};
@@ -220,16 +224,29 @@ Status BrickedVolume::install(int brick, const uint8_t* stored, size_t bytes) {
   if (bytes != brick_bytes(bricks_[brick]))
     return Status::error("brick " + std::to_string(brick) + " arrived with " + std::to_string(bytes) +
                          " bytes, not " + std::to_string(brick_bytes(bricks_[brick])));
-  if (block_) return {};  // every brick is here already
-  if (!data_[brick]) data_[brick] = allocate_brick(bytes);
+  if (block_ && !kept_all_) return {};  // every brick is here already
+  if (!data_[brick]) data_[brick] = place(brick);
   std::memcpy(data_[brick], stored, bytes);
   return {};
 }
 
 void BrickedVolume::evict(int brick) {
-  if (block_ || !data_[brick]) return;  // bricks built from memory stay
-  free_brick(data_[brick], brick_bytes(bricks_[brick]));
+  if ((block_ && !kept_all_) || !data_[brick]) return;  // bricks built from memory stay
+  if (!kept_all_) free_brick(data_[brick], brick_bytes(bricks_[brick]));
   data_[brick] = nullptr;
+}
+
+void BrickedVolume::keep_all() {
+  RA_CHECK(file_.data() && std::none_of(data_.begin(), data_.end(), [](auto* p) { return p; }));
+  if (kept_all_) return;
+  block_ = allocate_block(bricks_.back(), bits_);
+  kept_all_ = true;
+  for (auto& coarser : coarser_) coarser->keep_all();
+}
+
+uint8_t* BrickedVolume::place(int brick) {
+  if (kept_all_) return block_ + bricks_[brick].offset * size_t(bits_ / 8);
+  return allocate_brick(brick_bytes(bricks_[brick]));
 }
 
 size_t BrickedVolume::resident_bytes() const {

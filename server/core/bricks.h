@@ -56,6 +56,12 @@ class BrickedVolume {
   // Bricks of an opened file come and go (not while a frame renders): load reads the brick's
   // voxels from the file, evict frees them. A volume built from memory has every brick resident.
   Status load(int brick);
+  // For a process that will hold every brick of an opened file (of every level): their places in
+  // one allocation of huge pages where the kernel allows, as a volume built from memory has.
+  // Loads and installs then copy into them, and an evicted brick's memory stays. Sparse rays miss
+  // the TLB far less (a brick on pages of its own made the MRI at 800x600, level 3, march 1.45x
+  // as long). Before any brick is loaded.
+  void keep_all();
   // Takes a brick's stored voxels (as voxels<T>() gives them) from elsewhere: another worker.
   Status install(int brick, const uint8_t* stored, size_t bytes);
   void evict(int brick);
@@ -105,6 +111,7 @@ class BrickedVolume {
   template <class T, class At>
   bool copy_brick(At at, Brick& b, const T* src, T* dst);
   bool copy_brick(Brick& b, uint8_t* dst);  // from the mapped file
+  uint8_t* place(int brick);  // where a brick to be loaded goes: its place in block_, or new pages
   // The value ranges of the brick store's chunks over every brick and macrocell.
   void ranges_from_chunks(const std::vector<ValueRange>& chunks);
   // How many levels an edge allows: each level's bricks keep at least 4 cells.
@@ -120,7 +127,8 @@ class BrickedVolume {
   std::vector<float> planes_[3];
   std::vector<ValueRange> macrocell_ranges_;
   std::vector<uint8_t*> data_;  // per brick, null when not resident
-  uint8_t* block_ = nullptr;    // all bricks in one allocation (built from memory)
+  uint8_t* block_ = nullptr;    // all bricks in one allocation (built from memory, or kept_all)
+  bool kept_all_ = false;       // block_ holds places for bricks loaded from file_
   MappedFile file_;             // the dataset file (opened), or nothing
   bool chunked_ = false;        // file_ holds chunks laid out by chunks_, else X-fastest voxels
   ChunkGrid chunks_;

@@ -149,6 +149,9 @@ std::string write_store(const Volume& v0, const std::string& name, int chunk, in
   return (dir / "meta.json").string();
 }
 
+// Bricks and levels of a brick store load as the volume built in memory has them, on pages of
+// their own or in their places of one block (keep_all: a worker without a memory budget), where
+// an evicted brick loads or installs again.
 TEST(Bricks, StoreLoadsBricksAndLevelsLikeMemory) {
   auto v = make_synthetic("blobs:45x38x30");
   ASSERT_TRUE(v.ok());
@@ -156,45 +159,61 @@ TEST(Bricks, StoreLoadsBricksAndLevelsLikeMemory) {
   ASSERT_EQ(memory.levels(), 3);  // edges 16, 8, 4
   auto meta = read_meta(write_store(*v, "blobs", 16, 4));
   ASSERT_TRUE(meta.ok()) << meta.message();
-  auto opened = BrickedVolume::open(*meta, 16);
-  ASSERT_TRUE(opened.ok()) << opened.message();
-  BrickedVolume& lazy = **opened;
-  ASSERT_EQ(lazy.levels(), 3);  // the store has 4, the edge allows 3
-  EXPECT_EQ(lazy.resident_bytes(), 0u);
-  for (int k = 0; k < 3; ++k) {
-    const BrickedVolume& m = memory.level(k);
-    BrickedVolume& l = lazy.level(k);
-    ASSERT_EQ(l.grid(), memory.grid());
-    ASSERT_EQ(l.bricks().size(), m.bricks().size());
-    // Before loading: the chunks' ranges, which contain the bricks' own.
-    for (size_t b = 0; b < m.bricks().size(); ++b) {
-      EXPECT_LE(l.bricks()[b].min, m.bricks()[b].min);
-      EXPECT_GE(l.bricks()[b].max, m.bricks()[b].max);
-    }
-    for (size_t i = 0; i < m.macrocell_ranges().size(); ++i) {
-      EXPECT_LE(l.macrocell_ranges()[i].min, m.macrocell_ranges()[i].min);
-      EXPECT_GE(l.macrocell_ranges()[i].max, m.macrocell_ranges()[i].max);
-    }
-    // After: the same voxels and ranges as the volume built in memory.
-    uint64_t version = l.ranges_version();
-    for (size_t b = 0; b < m.bricks().size(); ++b) {
-      ASSERT_TRUE(l.load(int(b)).ok());
-      const Brick& lb = l.bricks()[b];
-      ASSERT_EQ(0, std::memcmp(l.voxels<uint8_t>(lb), m.voxels<uint8_t>(m.bricks()[b]),
-                               l.brick_bytes(lb)))
-          << "level " << k << " brick " << b;
-      EXPECT_EQ(lb.min, m.bricks()[b].min);
-      EXPECT_EQ(lb.max, m.bricks()[b].max);
-    }
-    EXPECT_GT(l.ranges_version(), version);
-    for (size_t i = 0; i < m.macrocell_ranges().size(); ++i)
-      ASSERT_EQ(l.macrocell_ranges()[i].max, m.macrocell_ranges()[i].max);
-    // A coarse brick covers its fine brick's world box.
-    for (size_t b = 0; b < m.bricks().size(); ++b)
-      for (int a = 0; a < 3; ++a) {
-        EXPECT_EQ(l.brick_lo_world(l.bricks()[b])[a], lazy.brick_lo_world(lazy.bricks()[b])[a]);
-        EXPECT_GE(l.brick_hi_world(l.bricks()[b])[a], lazy.brick_hi_world(lazy.bricks()[b])[a]);
+  for (bool kept : {false, true}) {
+    SCOPED_TRACE(kept ? "kept all" : "pages of their own");
+    auto opened = BrickedVolume::open(*meta, 16);
+    ASSERT_TRUE(opened.ok()) << opened.message();
+    BrickedVolume& lazy = **opened;
+    if (kept) lazy.keep_all();
+    ASSERT_EQ(lazy.levels(), 3);  // the store has 4, the edge allows 3
+    EXPECT_EQ(lazy.resident_bytes(), 0u);
+    for (int k = 0; k < 3; ++k) {
+      const BrickedVolume& m = memory.level(k);
+      BrickedVolume& l = lazy.level(k);
+      ASSERT_EQ(l.grid(), memory.grid());
+      ASSERT_EQ(l.bricks().size(), m.bricks().size());
+      // Before loading: the chunks' ranges, which contain the bricks' own.
+      for (size_t b = 0; b < m.bricks().size(); ++b) {
+        EXPECT_LE(l.bricks()[b].min, m.bricks()[b].min);
+        EXPECT_GE(l.bricks()[b].max, m.bricks()[b].max);
       }
+      for (size_t i = 0; i < m.macrocell_ranges().size(); ++i) {
+        EXPECT_LE(l.macrocell_ranges()[i].min, m.macrocell_ranges()[i].min);
+        EXPECT_GE(l.macrocell_ranges()[i].max, m.macrocell_ranges()[i].max);
+      }
+      // After: the same voxels and ranges as the volume built in memory.
+      uint64_t version = l.ranges_version();
+      for (size_t b = 0; b < m.bricks().size(); ++b) {
+        ASSERT_TRUE(l.load(int(b)).ok());
+        const Brick& lb = l.bricks()[b];
+        ASSERT_EQ(0, std::memcmp(l.voxels<uint8_t>(lb), m.voxels<uint8_t>(m.bricks()[b]),
+                                 l.brick_bytes(lb)))
+            << "level " << k << " brick " << b;
+        EXPECT_EQ(lb.min, m.bricks()[b].min);
+        EXPECT_EQ(lb.max, m.bricks()[b].max);
+      }
+      EXPECT_GT(l.ranges_version(), version);
+      for (size_t i = 0; i < m.macrocell_ranges().size(); ++i)
+        ASSERT_EQ(l.macrocell_ranges()[i].max, m.macrocell_ranges()[i].max);
+      // A coarse brick covers its fine brick's world box.
+      for (size_t b = 0; b < m.bricks().size(); ++b)
+        for (int a = 0; a < 3; ++a) {
+          EXPECT_EQ(l.brick_lo_world(l.bricks()[b])[a], lazy.brick_lo_world(lazy.bricks()[b])[a]);
+          EXPECT_GE(l.brick_hi_world(l.bricks()[b])[a], lazy.brick_hi_world(lazy.bricks()[b])[a]);
+        }
+      // Evicted, a brick is gone until it is loaded or installed again.
+      const Brick& one = m.bricks()[3];
+      l.evict(3);
+      EXPECT_FALSE(l.resident(3));
+      ASSERT_TRUE(l.install(3, m.voxels<uint8_t>(one), m.brick_bytes(one)).ok());
+      ASSERT_TRUE(l.resident(3));
+      EXPECT_EQ(0, std::memcmp(l.voxels<uint8_t>(l.bricks()[3]), m.voxels<uint8_t>(one),
+                               m.brick_bytes(one)));
+      l.evict(3);
+      ASSERT_TRUE(l.load(3).ok());
+      EXPECT_EQ(0, std::memcmp(l.voxels<uint8_t>(l.bricks()[3]), m.voxels<uint8_t>(one),
+                               m.brick_bytes(one)));
+    }
   }
   auto whole = load_meta(meta->levels[0].path.substr(0, meta->levels[0].path.rfind('/')) +
                          "/meta.json");

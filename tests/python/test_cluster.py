@@ -302,6 +302,19 @@ def test_stats_carry_the_cluster_figures(cluster, tmp_path):
     assert (tmp_path / "s.jpg").read_bytes()[:2] == b"\xff\xd8"
 
 
+def test_repeat_asks_the_cluster_for_the_frame_again(cluster, tmp_path):
+    """--repeat through a cluster: the frame asked for again, back to back, each with its own
+    figures, and the last one written: the same picture as a single request's."""
+    args = ("--orbit", 30, 20, 2, "--size", "96x72")
+    once = cluster.render(tmp_path / "once.png", *args)
+    r = cluster.render(tmp_path / "again.png", *args, "--repeat", 3, "--stats")
+    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    assert [x["frame"] for x in lines] == [1, 1, 1]
+    assert all(len(x["workers"]) == 3 for x in lines)
+    assert (tmp_path / "again.png").read_bytes() == (tmp_path / "once.png").read_bytes()
+    assert once.returncode == 0
+
+
 def test_a_large_png_is_encoded_off_the_coordinators_loop(tmp_path):
     # Before: a 4096x4096 PNG (some 4 s of zlib here) was compressed inside the coordinator's
     # message loop; its workers heard nothing for longer than their liveness, reconnected and
