@@ -20,6 +20,7 @@ fi
 "$PY" rungs.py
 "$PY" balance.py
 "$PY" features.py
+"$PY" filters.py
 # The cluster's socket decoders, fuzzed much longer than `make test` does.
 echo "fuzz: RENDASUNDER_FUZZ_ITERATIONS=2000000 build/bin/rendasunder_cluster_tests --gtest_filter='Fuzz.*'"
 RENDASUNDER_FUZZ_ITERATIONS=${RENDASUNDER_FUZZ_ITERATIONS:-2000000} ../build/bin/rendasunder_cluster_tests --gtest_filter='Fuzz.*'

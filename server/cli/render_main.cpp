@@ -52,6 +52,8 @@ rendering:
   --multires                         sample far bricks from coarser levels (rays farther apart
                                      than voxels); the bricks' edge must be even
   --shading  --mode composite|mip  --resolution-level 0..3  --background R G B (0..1)
+  --filter linear|tricubic           trilinear (default), or the tricubic B-spline: smooth
+                                     surfaces and no steps at thick slices, 8x the reads
   --clip NX NY NZ OFFSET             keep only the world points p with dot(N, p) <= OFFSET
   --clip-box X0 Y0 Z0 X1 Y1 Z1       keep only the world points inside the box (with --clip too)
   --tf PRESET|FILE.json              grayscale, bone, hot, viridis, cool-warm, labels
@@ -252,6 +254,10 @@ Options parse(int argc, char** argv) {
       std::string v = a.value(f);
       if (!ra::parse_partition(v, o.render.partition))
         fail("unknown partition '" + v + "' (image-tiled, object-blocked, bisection)", 2);
+    } else if (f == "--filter") {
+      std::string v = a.value(f);
+      if (!ra::parse_filter(v, o.render.filter))
+        fail("unknown filter '" + v + "' (linear, tricubic)", 2);
     } else if (f == "--mode") {
       std::string v = a.value(f);
       if (v == "composite") o.render.mode = ra::Mode::composite;

@@ -192,6 +192,7 @@ void to_proto(const RenderSettings& s, pb::RenderSettings* out) {
     case Partition::bisection: out->set_partition(pb::PARTITION_BISECTION); break;
   }
   out->set_tile_size(s.tile_size);
+  out->set_filter(s.filter == Filter::tricubic ? pb::FILTER_TRICUBIC : pb::FILTER_LINEAR);
   if (s.clip.enabled()) {
     to_proto(s.clip.normal, out->mutable_clip()->mutable_normal());
     out->mutable_clip()->set_offset(s.clip.offset);
@@ -227,6 +228,12 @@ Result<RenderSettings> from_proto(const pb::RenderSettings& s) {
     case pb::PARTITION_OBJECT_BLOCKED: out.partition = Partition::object_blocked; break;
     case pb::PARTITION_BISECTION: out.partition = Partition::bisection; break;
     default: return Status::error("unknown partition " + std::to_string(int(s.partition())));
+  }
+  switch (s.filter()) {
+    case pb::FILTER_UNSPECIFIED:
+    case pb::FILTER_LINEAR: out.filter = Filter::linear; break;
+    case pb::FILTER_TRICUBIC: out.filter = Filter::tricubic; break;
+    default: return Status::error("unknown filter " + std::to_string(int(s.filter())));
   }
   if (s.has_tile_size()) out.tile_size = s.tile_size();
   if (s.has_clip()) out.clip = {from_proto(s.clip().normal()), s.clip().offset()};

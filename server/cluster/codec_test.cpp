@@ -107,6 +107,7 @@ void expect_eq(const RenderSettings& a, const RenderSettings& b) {
   EXPECT_EQ(a.tile_size, b.tile_size);
   EXPECT_EQ(a.skip_empty, b.skip_empty);
   EXPECT_EQ(a.packets, b.packets);
+  EXPECT_EQ(a.filter, b.filter);
   EXPECT_EQ(a.clip.normal.y, b.clip.normal.y);
   EXPECT_EQ(a.clip.normal.z, b.clip.normal.z);
   EXPECT_EQ(a.clip.offset, b.clip.offset);
@@ -164,6 +165,7 @@ TEST(Codec, RenderSettingsRoundTrip) {
     for (Mode m : {Mode::composite, Mode::mip}) {
       s.partition = p;
       s.mode = m;
+      s.filter = m == Mode::mip ? Filter::tricubic : Filter::linear;
       back = from_proto(via_wire<pb::RenderSettings>(s));
       ASSERT_TRUE(back.ok()) << back.message();
       expect_eq(*back, s);
@@ -388,6 +390,9 @@ TEST(CodecDecode, UnknownEnumValues) {
   expect_refused(
       with([](pb::FrameRequest& m) { m.mutable_settings()->set_partition(pb::Partition(9)); }),
       "unknown partition 9");
+  expect_refused(
+      with([](pb::FrameRequest& m) { m.mutable_settings()->set_filter(pb::Filter(3)); }),
+      "unknown filter 3");
   expect_refused(with([](pb::FrameRequest& m) { m.set_format(pb::ImageFormat(3)); }),
                  "unknown image format 3");
 }

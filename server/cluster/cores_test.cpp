@@ -601,8 +601,9 @@ TEST(ClusterCores, AnAccumulatedFrameIsTheMeanOfItsJitteredFrames) {
   }
 }
 
-// Gradient opacity (in the transfer function) and a clip box (in the settings) reach every
-// worker: each frame equals the single-process render, and the box keeps bricks out of the plans.
+// Gradient opacity (in the transfer function), a clip box and the tricubic filter (in the
+// settings) reach every worker: each frame equals the single-process render, and the box keeps
+// bricks out of the plans.
 TEST(ClusterCores, GradientOpacityAndClipBoxFramesEqualTheSingleProcessRender) {
   DataDir data("blobs:64");
   TransferFunction faded = tf();
@@ -614,8 +615,9 @@ TEST(ClusterCores, GradientOpacityAndClipBoxFramesEqualTheSingleProcessRender) {
     Cluster cluster(data, n);
     uint64_t id = 0;
     for (const Camera& c : cameras(data.volume, 3))
-      for (int feature : {0, 1}) {
-        const RenderSettings s = feature ? boxed : small();
+      for (int feature : {0, 1, 2}) {  // gradient opacity, clip box and plane, tricubic
+        RenderSettings s = feature == 1 ? boxed : small();
+        if (feature == 2) s.filter = Filter::tricubic, s.shading = true;
         const TransferFunction& t = feature ? tf() : faded;
         FrameRequest r;
         r.request_id = ++id;
@@ -634,10 +636,10 @@ TEST(ClusterCores, GradientOpacityAndClipBoxFramesEqualTheSingleProcessRender) {
         auto stats = one.render(c, t, s, expected);
         ASSERT_TRUE(stats.ok());
         EXPECT_LE(max_channel_difference(to_rgb8(expected, {0, 0, 0}), picture(got)), 1)
-            << n << " workers, " << (feature ? "clip box" : "gradient opacity");
+            << n << " workers, feature " << feature;
         EXPECT_GT(max_channel_difference(single_process(data.volume, c, small()), picture(got)), 8)
             << "the feature changes the picture";
-        if (feature) {
+        if (feature == 1) {
           EXPECT_GT(stats->bricks_clipped, 0);
           // No worker projects a brick outside the box.
           EXPECT_LE(got.stats.bricks_rendered, int(b.bricks().size()) - stats->bricks_clipped);

@@ -27,6 +27,7 @@ add_executable(rendasunder_core_tests
   camera_test.cpp
   dynamic_resolution_test.cpp
   features_test.cpp
+  filter_test.cpp
   labels_test.cpp
   flight_path_test.cpp
   image_test.cpp

@@ -25,8 +25,9 @@ enum class Mode { composite, mip };
 // the code it uses (without kShade and kGradientOpacity it takes no gradient). kLabels: the
 // voxels are label ids, never interpolated (BrickSampler::label); with kShade a label
 // is shaded by the gradient of the visible labels' opacity, so the boundaries of what shows are
-// smooth surfaces.
-enum SampleUse : int { kShade = 1, kGradientOpacity = 2, kLabels = 4 };
+// smooth surfaces. kCubic: values and gradients of the tricubic B-spline (Filter::tricubic), in
+// composite and MIP kernels alike.
+enum SampleUse : int { kShade = 1, kGradientOpacity = 2, kLabels = 4, kCubic = 8 };
 
 // A ray in voxel coordinates (voxel (i,j,k) at (i,j,k)); t stays world distance.
 struct Ray {
@@ -172,6 +173,54 @@ struct BrickSampler {
   float sample(Vec3 p) const { return trilinear(p, value); }  // the trilinear value
   Vec3 gradient(Vec3 p) const { return gradient(p, value); }   // in value per voxel
 
+  // The tricubic B-spline at p, of the 4x4x4 voxels around its cell, and its gradient (per
+  // voxel, the spline's own derivative). The stored border (one voxel below a brick's cells, two
+  // above) holds them all. The weights of each axis sum to 1 and reproduce linear functions.
+  float tricubic(Vec3 p) const {
+    Cubic c = cubic(p);
+    return weigh(c, c.w[0], c.w[1], c.w[2]);
+  }
+  Vec3 tricubic_gradient(Vec3 p) const {
+    Cubic c = cubic(p);
+    return {weigh(c, c.d[0], c.w[1], c.w[2]), weigh(c, c.w[0], c.d[1], c.w[2]),
+            weigh(c, c.w[0], c.w[1], c.d[2])};
+  }
+  struct Cubic {
+    const T* first;       // voxel (-1, -1, -1) of the cell's
+    float w[3][4], d[3][4];  // per axis the four voxels' weights and their derivatives
+  };
+  Cubic cubic(Vec3 p) const {
+    Cubic c;
+    int i[3];
+    for (int a = 0; a < 3; ++a) {
+      i[a] = std::clamp(int(p[a]), 1, max_i[a] - 1);
+      const float t = p[a] - float(i[a]), u = 1 - t, t2 = t * t, t3 = t2 * t;
+      c.w[a][0] = u * u * u * (1.f / 6);
+      c.w[a][1] = (3 * t3 - 6 * t2 + 4) * (1.f / 6);
+      c.w[a][2] = (-3 * t3 + 3 * t2 + 3 * t + 1) * (1.f / 6);
+      c.w[a][3] = t3 * (1.f / 6);
+      c.d[a][0] = -0.5f * u * u;
+      c.d[a][1] = 0.5f * (3 * t2 - 4 * t);
+      c.d[a][2] = 0.5f * (-3 * t2 + 2 * t + 1);
+      c.d[a][3] = 0.5f * t2;
+    }
+    c.first = base + (i[0] - 1) + sx * (i[1] - 1) + sxy * (i[2] - 1);
+    return c;
+  }
+  float weigh(const Cubic& c, const float* wx, const float* wy, const float* wz) const {
+    float sum = 0;
+    for (int z = 0; z < 4; ++z) {
+      float plane = 0;
+      for (int y = 0; y < 4; ++y) {
+        const T* row = c.first + sx * y + sxy * z;
+        plane += wy[y] * (wx[0] * float(row[0]) + wx[1] * float(row[1]) + wx[2] * float(row[2]) +
+                          wx[3] * float(row[3]));
+      }
+      sum += wz[z] * plane;
+    }
+    return sum;
+  }
+
   // The label at p, never an interpolated id: of the eight corner ids of p's cell, the one whose
   // trilinear weights sum highest. Where the cell holds one id that is it; where two meet, the
   // boundary is the smooth surface where each weighs half, not the stairs of the nearest voxel.
@@ -299,12 +348,15 @@ inline int march_composite(const BrickSampler<T>& s, const Ray& r, SampleRange r
       c = k.table[s.label(p)];
     } else {
       ++taken;
-      c = k.table[int(s.sample(p) * k.scale + 0.5f)];
+      const float v = (G & kCubic) != 0 ? s.tricubic(p) : s.sample(p);
+      c = k.table[int(v * k.scale + 0.5f)];  // the spline's weights are positive: v is in range
     }
     if (c.a <= 0) continue;
     if constexpr ((G & (kShade | kGradientOpacity)) != 0) {
       // Value (or, for labels, opacity) per unit of world length.
-      const Vec3 g = mul((G & kLabels) != 0 ? s.gradient(p, label_opacity) : s.gradient(p),
+      const Vec3 g = mul((G & kLabels) != 0   ? s.gradient(p, label_opacity)
+                         : (G & kCubic) != 0 ? s.tricubic_gradient(p)
+                                             : s.gradient(p),
                          k.inv_spacing);
       if constexpr ((G & kGradientOpacity) != 0) {
         const float f = gradient_factor(g, k);
@@ -323,13 +375,15 @@ inline int march_composite(const BrickSampler<T>& s, const Ray& r, SampleRange r
 }
 
 // Maximum intensity along samples [k0, k1); acc.r holds the maximum value, acc.a = 1 once hit.
-template <class T>
+// G: kCubic or not.
+template <class T, int G>
 inline int march_mip(const BrickSampler<T>& s, const Ray& r, SampleRange range,
                      const KernelParams& k, Rgba& acc) {
   Vec3 p = r.o + r.d * (float(range.k0) * k.step) - s.origin;
   const Vec3 dp = r.d * k.step;
   float m = acc.a > 0 ? acc.r : -1.f;
-  for (int i = range.k0; i < range.k1; ++i, p = p + dp) m = std::max(m, s.sample(p));
+  for (int i = range.k0; i < range.k1; ++i, p = p + dp)
+    m = std::max(m, (G & kCubic) != 0 ? s.tricubic(p) : s.sample(p));
   if (range.k1 > range.k0) acc = {m, 0, 0, 1};
   return std::max(0, range.k1 - range.k0);
 }

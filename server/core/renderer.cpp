@@ -49,6 +49,17 @@ bool parse_partition(const std::string& name, Partition& p) {
   return false;
 }
 
+const char* filter_name(Filter f) { return f == Filter::tricubic ? "tricubic" : "linear"; }
+
+bool parse_filter(const std::string& name, Filter& f) {
+  for (Filter g : {Filter::linear, Filter::tricubic})
+    if (name == filter_name(g)) {
+      f = g;
+      return true;
+    }
+  return false;
+}
+
 Status validate(const RenderSettings& s) {
   if (s.width < 1 || s.height < 1 || s.width > kMaxImageSide || s.height > kMaxImageSide)
     return Status::error("image size " + std::to_string(s.width) + "x" + std::to_string(s.height) +
@@ -176,7 +187,7 @@ static Rgba trace(const BrickedVolume* const* volume, const KernelParams* k, con
       if (range.k0 < range.k1) {
         const BrickSampler<T> sampler = sampler_for<T, G>(*volume[l], volume[l]->bricks()[b], k[l]);
         const Ray rl = at_level(r, l);
-        int n = M == Mode::mip ? march_mip(sampler, rl, range, k[l], acc)
+        int n = M == Mode::mip ? march_mip<T, G>(sampler, rl, range, k[l], acc)
                                : march_composite<T, G>(sampler, rl, range, k[l], acc);
         tally.samples += n;
         tally.brick_samples[b] += n;
@@ -600,7 +611,7 @@ void Renderer::project_queue(const Frame& f, const std::vector<int>& bricks_in,
             if (range.k0 >= range.k1) continue;
             Rgba& acc = tile.pixels[size_t(y - r.y0) * r.width() + (x - r.x0)];
             const Ray rl = at_level(ray, l);
-            taken += M == Mode::mip ? march_mip(sampler, rl, range, k, acc)
+            taken += M == Mode::mip ? march_mip<T, G>(sampler, rl, range, k, acc)
                                     : march_composite<T, G>(sampler, rl, range, k, acc);
           }
       }
@@ -655,9 +666,10 @@ void composite_tiles(const std::vector<const BrickTile*>& front_to_back, PixelRe
 
 // The SampleUse bits of a frame's composite kernel.
 static int sample_use(const RenderSettings& s, const TransferFunction& tf) {
-  if (s.mode != Mode::composite) return 0;
+  const int cubic = s.filter == Filter::tricubic && !tf.is_labels() ? kCubic : 0;
+  if (s.mode != Mode::composite) return cubic;
   return (s.shading ? kShade : 0) | (tf.gradient_opacity.empty() ? 0 : kGradientOpacity) |
-         (tf.is_labels() ? kLabels : 0);
+         (tf.is_labels() ? kLabels : 0) | cubic;
 }
 
 // Levels a frame samples from: coarser levels average their voxels, which a label map's ids
@@ -670,13 +682,20 @@ static int level_count(const BrickedVolume& volume, const TransferFunction& tf,
 template <class F>
 void Renderer::with_kernel(const Frame& f, F&& fn) {
   auto run = [&]<class T>() {
-    if (f.s.mode == Mode::mip) return fn.template operator()<T, 0, Mode::mip>();
+    constexpr int kBoth = kShade | kGradientOpacity;
+    if (f.s.mode == Mode::mip)
+      return f.use & kCubic ? fn.template operator()<T, kCubic, Mode::mip>()
+                            : fn.template operator()<T, 0, Mode::mip>();
     switch (f.use) {
       case 0: return fn.template operator()<T, 0, Mode::composite>();
       case kShade: return fn.template operator()<T, kShade, Mode::composite>();
       case kGradientOpacity: return fn.template operator()<T, kGradientOpacity, Mode::composite>();
-      case kShade | kGradientOpacity:
-        return fn.template operator()<T, kShade | kGradientOpacity, Mode::composite>();
+      case kBoth: return fn.template operator()<T, kBoth, Mode::composite>();
+      case kCubic: return fn.template operator()<T, kCubic, Mode::composite>();
+      case kCubic | kShade: return fn.template operator()<T, kCubic | kShade, Mode::composite>();
+      case kCubic | kGradientOpacity:
+        return fn.template operator()<T, kCubic | kGradientOpacity, Mode::composite>();
+      case kCubic | kBoth: return fn.template operator()<T, kCubic | kBoth, Mode::composite>();
       case kLabels: return fn.template operator()<T, kLabels, Mode::composite>();
       default: return fn.template operator()<T, kLabels | kShade, Mode::composite>();
     }
@@ -745,9 +764,10 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   f.levels = level_count(volume_, tf, s);
   if (int(level_state_.size()) < f.levels) level_state_.resize(f.levels);
   static const bool cpu_has_packets = packets_supported();
-  // The packet kernel interpolates: a label map's rays march one by one.
+  // The packet kernel interpolates trilinearly: a label map's rays march one by one, as do those
+  // of the tricubic filter.
   const bool packets = rays && s.packets && cpu_has_packets && s.mode == Mode::composite &&
-                       !tf.is_labels();
+                       !tf.is_labels() && (f.use & kCubic) == 0;
   for (int l = 0; l < f.levels; ++l) {
     // Level l takes samples 2^l times as far apart, its table corrected for that step; its
     // voxels are 2^l times as far apart too (shading's gradients).

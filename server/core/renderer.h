@@ -27,6 +27,18 @@ enum class Partition {
 const char* partition_name(Partition p);
 bool parse_partition(const std::string& name, Partition& p);
 
+// How a sample's value comes from the voxels around it.
+enum class Filter {
+  linear,  // trilinear: the 8 corners of its cell
+  // The tricubic B-spline of the 4x4x4 voxels around it (OSPRay's and VTK's cubic filter): a
+  // smooth field, whose gradients shade without facets and which shows a volume of thick slices
+  // without steps at them; it blurs by about half a voxel (it does not pass through the voxels'
+  // values). 8 times the reads: a still frame's option, on the scalar kernel.
+  tricubic,
+};
+const char* filter_name(Filter f);
+bool parse_filter(const std::string& name, Filter& f);
+
 // A screen rectangle in pixels, half-open.
 struct PixelRect {
   int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
@@ -50,6 +62,7 @@ struct RenderSettings {
   // march together, to the same picture).
   int tile_size = 32;
   bool skip_empty = true;    // skip bricks and macrocells the transfer function hides
+  Filter filter = Filter::linear;  // label maps are never filtered: a sample is one of the ids
   bool packets = true;       // AVX-512 packets of 16 rays where the CPU has them (composite mode)
   // The object partition reads each brick whole into L2 before its rays march. Off: the rays
   // fetch what they touch. Same picture.

@@ -40,7 +40,7 @@ SWEEP_S = 60.0  # at least this often, between jobs: retention and the disk reco
 
 def render_settings(s: Service, width: int, height: int, st: JobSettings) -> render.RenderSettings:
     return s.settings(width, height, step=st.step, shading=st.shading, mode=st.mode, clip=st.clip,
-                      clip_box=st.clip_box)
+                      clip_box=st.clip_box, filter=st.filter)
 
 
 def too_large(message: str) -> ApiError:

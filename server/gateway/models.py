@@ -25,6 +25,8 @@ class SnapshotBody(BaseModel):
     clip: Clip | None = None
     clip_box: ClipBox | None = Field(None, description="keeps the world points inside; with clip, both cut")
     accumulate: int = Field(1, description="the mean of this many jittered frames: no sampling grain")
+    filter: Literal["linear", "tricubic"] = Field(
+        "linear", description="trilinear, or the tricubic B-spline: smooth surfaces, 8x the reads")
 
 
 class KeyframeDoc(BaseModel):
@@ -65,6 +67,7 @@ class JobSettings(BaseModel):
     mode: Literal["composite", "mip"] = "composite"
     clip: Clip | None = None
     clip_box: ClipBox | None = None
+    filter: Literal["linear", "tricubic"] = "linear"
 
 
 class JobBody(BaseModel):

@@ -26,6 +26,8 @@ from .transfer_functions import Presets, named, to_proto, validate_json
 log = logging.getLogger("rendasunder.gateway")
 
 MODES = {"composite": render.MODE_COMPOSITE, "mip": render.MODE_MIP}
+# How a sample's value comes from the voxels (ra::Filter): tricubic is a still frame's option.
+FILTERS = {"linear": render.FILTER_LINEAR, "tricubic": render.FILTER_TRICUBIC}
 RUNG_COST_KINDS = 256  # kinds of frame whose rung costs are kept
 
 
@@ -138,7 +140,8 @@ class Service:
 
     def settings(self, width: int, height: int, *, step: float | None = None, shading=False,
                  mode: str = "composite", level: int = 0, clip: Clip | None = None,
-                 clip_box: ClipBox | None = None, multiresolution=False) -> render.RenderSettings:
+                 clip_box: ClipBox | None = None, multiresolution=False,
+                 filter: str = "linear") -> render.RenderSettings:
         width, height = self.check_size(width, height)
         # The image partition: the cluster traces each worker's band of rows across every brick
         # where every worker holds the dataset (the default replication on 2 workers), and
@@ -149,6 +152,9 @@ class Service:
         if mode not in MODES:
             raise invalid(f"mode must be one of {', '.join(MODES)}, not '{str(mode)[:32]}'")
         s.mode = MODES[mode]
+        if filter not in FILTERS:
+            raise invalid(f"filter must be one of {', '.join(FILTERS)}, not '{str(filter)[:32]}'")
+        s.filter = FILTERS[filter]
         if step is not None:
             lo, hi = self.core.step
             if not isinstance(step, (int, float)) or not math.isfinite(step) or not lo <= step <= hi:

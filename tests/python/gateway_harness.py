@@ -168,6 +168,7 @@ BAD_REST = [
     ("get", "/api/v1/datasets/ct/snapshot?format=gif", None, 400, "invalid_request"),
     ("get", "/api/v1/datasets/ct/snapshot?tf=plaid", None, 404, "not_found"),
     ("get", "/api/v1/datasets/ct/snapshot?mode=xray", None, 400, "invalid_request"),
+    ("get", "/api/v1/datasets/ct/snapshot?filter=nearest", None, 400, "invalid_request"),
     ("get", "/api/v1/datasets/ct/snapshot?step=0", None, 400, "invalid_request"),
     ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "eye": [1, "x", 2]}}, 400, "invalid_request"),
     ("post", "/api/v1/datasets/ct/snapshot", {"camera": {**CAM, "eye": list(CT_CENTRE)}}, 400, "invalid_request"),

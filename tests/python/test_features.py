@@ -1,6 +1,6 @@
-"""Gradient opacity and the clip box at every door: the JSON the REST routes, the jobs and the
-live sessions accept and refuse (in process, with a fake cluster), and pictures through a real
-cluster that equal the one-process CLI's."""
+"""Gradient opacity, the clip box and the tricubic filter at every door: the JSON the REST routes,
+the jobs and the live sessions accept and refuse (in process, with a fake cluster), and pictures
+through a real cluster that equal the one-process CLI's."""
 from __future__ import annotations
 
 import json
@@ -48,6 +48,24 @@ def test_a_clip_box_reaches_the_cluster_beside_the_clip_plane(app):
     assert [s.clip_box.max.x, s.clip_box.max.y, s.clip_box.max.z] == BOX["max"]
     client.post(SNAPSHOT, json={"camera": CAM})
     assert not cluster.requests[-1]["settings"].HasField("clip_box")
+
+
+def test_the_filter_reaches_the_cluster_and_a_bad_one_is_refused(app):
+    client, cluster = app
+    assert client.get(SNAPSHOT + "?filter=tricubic").status_code == 200
+    assert cluster.requests[-1]["settings"].filter == rpb.FILTER_TRICUBIC
+    r = client.post(SNAPSHOT, json={"camera": CAM, "filter": "tricubic"})
+    assert r.status_code == 200, r.text
+    assert cluster.requests[-1]["settings"].filter == rpb.FILTER_TRICUBIC
+    client.post(SNAPSHOT, json={"camera": CAM})
+    assert cluster.requests[-1]["settings"].filter == rpb.FILTER_LINEAR
+    bad = client.get(SNAPSHOT + "?filter=cubic")
+    assert bad.status_code == 400
+    assert bad.json()["error"]["message"] == "filter must be one of linear, tricubic, not 'cubic'"
+    for url, body in ((SNAPSHOT, {"camera": CAM, "filter": "nearest"}),
+                      ("/api/v1/jobs", {"path": "axisorbit", "settings": {"filter": "nearest"}})):
+        r = client.post(url, json=body)
+        assert r.status_code == 400 and "filter" in r.json()["error"]["message"], r.text
 
 
 BAD_TF = {
@@ -182,7 +200,11 @@ def test_features_through_the_cluster_equal_the_one_process_render(stack, tmp_pa
     assert_same_picture(boxed.content, one_process(
         cluster, tmp_path / "boxed.png", *cli, "--tf", tmp_path / "tf.json",
         "--clip-box", *BOX["min"], *BOX["max"], "--clip", 0, 1, 0, 150))
-    for other in (faces, boxed):
+    smooth = gw.post(SNAPSHOT, json={**body, "filter": "tricubic", "shading": True})
+    assert smooth.status_code == 200, smooth.text
+    assert_same_picture(smooth.content, one_process(cluster, tmp_path / "smooth.png", *cli, "--shading",
+                                                    "--tf", tmp_path / "tf.json", "--filter", "tricubic"))
+    for other in (faces, boxed, smooth):
         assert png_pixels(other.content) != png_pixels(plain.content)
     # A box the gateway passes but the core finds absurd: refused with the core's words.
     far = gw.post(SNAPSHOT, json={**body, "clip_box": {"min": [0, 0, 0], "max": [1e20, 1, 1]}})
@@ -197,6 +219,8 @@ def test_the_cli_refuses_bad_clip_boxes_and_counts_clipped_bricks(stack, tmp_pat
                        (["0", "0", "nan", "1", "1", "1"], "finite"), (["0", "0", "0", "1", "1"], "")):
         r = subprocess.run(base + ["--clip-box", *box], capture_output=True, text=True, env=ENV)
         assert r.returncode == 2 and "--clip-box" in r.stderr and words in r.stderr, r.stderr
+    r = subprocess.run(base + ["--filter", "cubic"], capture_output=True, text=True, env=ENV)
+    assert r.returncode == 2 and "unknown filter 'cubic' (linear, tricubic)" in r.stderr, r.stderr
     r = subprocess.run(base + ["--stats", "--clip-box", *map(str, (0, 0, 0, 122, 245, 161))], capture_output=True,
                        text=True, env=ENV, check=True)
     stats = json.loads(r.stdout.splitlines()[-1])

@@ -23,7 +23,7 @@ async def snapshot(service: Service, dataset_id: str, camera: Camera, tf: Transf
                    width: int | None, height: int | None, fmt: str, quality: int,
                    step: float | None = None, shading: bool | None = None,
                    mode: str = "composite", clip: Clip | None = None, accumulate: int = 1,
-                   clip_box: ClipBox | None = None) -> Response:
+                   clip_box: ClipBox | None = None, filter: str = "linear") -> Response:
     ds = service.datasets.get(dataset_id)
     if ds.labels is not None:  # a label map unless asked otherwise: its labels, shaded
         tf = ds.default_preset if tf is None else tf
@@ -35,7 +35,7 @@ async def snapshot(service: Service, dataset_id: str, camera: Camera, tf: Transf
     service.check_accumulate(accumulate)
     width, height = service.size(width, height)
     settings = service.settings(width, height, step=step, shading=shading, mode=mode, clip=clip,
-                                clip_box=clip_box)
+                                clip_box=clip_box, filter=filter)
     frame = await service.render(ds, camera, settings, service.transfer_function(tf, ds),
                                  png=fmt == "png", quality=quality, session="rest",
                                  accumulate=accumulate)
@@ -50,12 +50,13 @@ async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | No
                        format: str = "png", quality: int = 90, tf: str | None = None,
                        shading: bool | None = None, mode: str = "composite",
                        step: float | None = None,
-                       accumulate: int = 1):
+                       accumulate: int = 1, filter: str = "linear"):
     """An orbit view: azimuth about +Y from +Z, elevation towards +Y (about superior from
     anterior, towards superior, for a dataset with an orientation), distance in half
     diagonals of the volume (the CLI's --orbit); the core's first view and image size where
     not given. `accumulate` N: the mean of N jittered frames, without sampling grain. Without
-    `tf` and `shading`: grayscale unshaded, or for a label map its labels preset, shaded."""
+    `tf` and `shading`: grayscale unshaded, or for a label map its labels preset, shaded.
+    `filter`: linear (trilinear), or tricubic (the B-spline: smooth surfaces, 8x the reads)."""
     o = service.core.orbit
     azimuth = o.azimuth if azimuth is None else azimuth
     elevation = o.elevation if elevation is None else elevation
@@ -67,7 +68,7 @@ async def snapshot_get(dataset_id: str, service: ServiceDep, azimuth: float | No
     ds = service.datasets.get(dataset_id)
     return await snapshot(service, ds.id, ds.orbit(azimuth, elevation, distance, fov),
                           tf, width, height, format, quality, step, shading, mode,
-                          accumulate=accumulate)
+                          accumulate=accumulate, filter=filter)
 
 
 @router.post("/{dataset_id}/snapshot", response_class=Response, responses=IMAGE_RESPONSES)
@@ -76,4 +77,4 @@ async def snapshot_post(dataset_id: str, body: SnapshotBody, service: ServiceDep
     shading = body.shading if "shading" in body.model_fields_set else None  # the dataset's default
     return await snapshot(service, dataset_id, body.camera, body.tf, body.width, body.height,
                           body.format, body.quality, body.step, shading, body.mode, body.clip,
-                          body.accumulate, body.clip_box)
+                          body.accumulate, body.clip_box, body.filter)
