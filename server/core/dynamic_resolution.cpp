@@ -1,6 +1,7 @@
 #include "dynamic_resolution.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 namespace ra {
@@ -58,31 +59,46 @@ void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast, int
   const int w = frame_width > 0 ? frame_width : image.width;
   const int h = frame_height > 0 ? frame_height : image.height;
   const int iw = image.width, ih = image.height;
-  // Per pixel only lookups: the bands of the columns and rows, and the fractions k / d of the
-  // way between lattice points d apart, each as float(k) / float(d) (the same bits).
-  std::vector<uint8_t> band_x(static_cast<size_t>(iw)), band_y(static_cast<size_t>(ih));
+  // A pixel's stride follows from its column's band and its row's; along each axis, per stride,
+  // the lattice points around each column (or row) and the fraction of the way between them, as
+  // float(x - x0) / float(x1 - x0): per pixel only lookups, and the same bits.
+  struct Lattice {
+    int lo = -1, hi = -1;  // -1: a point outside the rectangle
+    float f = 0;
+  };
+  auto lattices = [&](int origin, int n, int frame) {
+    std::vector<std::array<Lattice, 3>> out(static_cast<size_t>(n));
+    for (int i = 0; i < n; ++i)
+      for (int shift = 0; shift < 3; ++shift) {
+        const int x = origin + i, x0 = x >> shift << shift, x1 = std::min(x0 + (1 << shift), frame - 1);
+        if (x0 < origin || x1 >= origin + n) continue;
+        out[size_t(i)][size_t(shift)] = {x0 - origin, x1 - origin,
+                                         x1 > x0 ? float(x - x0) / float(x1 - x0) : 0};
+      }
+    return out;
+  };
+  const auto columns = lattices(ox, iw, w), rows = lattices(oy, ih, h);
+  std::vector<uint8_t> band_x(static_cast<size_t>(iw));
   for (int x = 0; x < iw; ++x) band_x[size_t(x)] = uint8_t(band(ox + x, w));
-  for (int y = 0; y < ih; ++y) band_y[size_t(y)] = uint8_t(band(oy + y, h));
-  float frac[kMaxStride + 1][kMaxStride + 1] = {};
-  for (int d = 1; d <= kMaxStride; ++d)
-    for (int k = 0; k <= d; ++k) frac[d][k] = float(k) / float(d);
 #pragma omp parallel for schedule(static)
-  for (int y = oy; y < oy + ih; ++y) {
-    const uint8_t* ray = &cast[size_t(y) * w];
-    for (int x = ox; x < ox + iw; ++x) {
+  for (int y = 0; y < ih; ++y) {
+    const uint8_t* ray = &cast[size_t(oy + y) * w + ox];
+    const int band_y = band(oy + y, h);
+    Rgba* out = &image.at(0, y);
+    for (int x = 0; x < iw; ++x) {
       if (ray[x]) continue;
-      const int shift = stride_shift(std::max(band_x[size_t(x - ox)], band_y[size_t(y - oy)]), level);
-      const int x0 = x >> shift << shift, x1 = std::min(x0 + (1 << shift), w - 1);
-      const int y0 = y >> shift << shift, y1 = std::min(y0 + (1 << shift), h - 1);
-      if (x0 < ox || y0 < oy || x1 >= ox + iw || y1 >= oy + ih) continue;
-      const float fx = frac[x1 - x0][x - x0], fy = frac[y1 - y0][y - y0];
-      const Rgba &a = image.at(x0 - ox, y0 - oy), &b = image.at(x1 - ox, y0 - oy),
-                 &c = image.at(x0 - ox, y1 - oy), &d = image.at(x1 - ox, y1 - oy);
+      const int shift = stride_shift(std::max(int(band_x[size_t(x)]), band_y), level);
+      const Lattice& cx = columns[size_t(x)][size_t(shift)];
+      const Lattice& cy = rows[size_t(y)][size_t(shift)];
+      if (cx.lo < 0 || cy.lo < 0) continue;  // its lattice points are not all in the rectangle
+      const float fx = cx.f, fy = cy.f;
+      const Rgba &a = image.at(cx.lo, cy.lo), &b = image.at(cx.hi, cy.lo),
+                 &c = image.at(cx.lo, cy.hi), &d = image.at(cx.hi, cy.hi);
       auto mix = [&](float pa, float pb, float pc, float pd) {
         return (1 - fy) * ((1 - fx) * pa + fx * pb) + fy * ((1 - fx) * pc + fx * pd);
       };
-      image.at(x - ox, y - oy) = {mix(a.r, b.r, c.r, d.r), mix(a.g, b.g, c.g, d.g),
-                                  mix(a.b, b.b, c.b, d.b), mix(a.a, b.a, c.a, d.a)};
+      out[x] = {mix(a.r, b.r, c.r, d.r), mix(a.g, b.g, c.g, d.g), mix(a.b, b.b, c.b, d.b),
+                mix(a.a, b.a, c.a, d.a)};
     }
   }
 }
