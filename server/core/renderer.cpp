@@ -969,7 +969,9 @@ Result<FrameStats> Renderer::render_window(const Camera& camera, const TransferF
                            std::to_string(f.level[b.id]) + " meets the window and is not loaded");
   const bool grown = traced.window != want;
   ImageRGBA& out = grown ? window_scratch_ : image;
-  out.resize(f.window.width(), f.window.height());  // pixels without a ray stay empty
+  // Every pixel of the window asked for is written below: a ray's, or upsampled from the rays
+  // around it. Only pixels of the margin it was grown by may keep old values, and are cut away.
+  out.reshape(f.window.width(), f.window.height());
   f.cancel = cancel;
   with_kernel(f, [&]<class T, int G, Mode M>() { render_image_order<T, G, M>(f, out, stats); });
   if (f.cancelled()) return Status::error("the frame was cancelled");

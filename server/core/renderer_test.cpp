@@ -655,10 +655,14 @@ TEST(Renderer, WindowsOfTheImagePartitionAssembleIntoTheFrame) {
           ImageRGBA frame;
           frame.resize(s.width, s.height);
           int64_t samples = 0;
+          Renderer strip_renderer(b);  // its buffers reused from strip to strip
           for (const PixelRect& w : strips) {
             s.window = w;
+            // Every pixel is written: none keeps what the image held before.
             ImageRGBA part;
-            auto st = Renderer(b).render_window(c, tf, s, part);
+            part.resize(w.width(), w.height());
+            std::fill(part.pixels.begin(), part.pixels.end(), Rgba{0.5f, 0.25f, 0.75f, 0.5f});
+            auto st = strip_renderer.render_window(c, tf, s, part);
             ASSERT_TRUE(st.ok()) << st.message();
             ASSERT_EQ(part.width, w.width());
             ASSERT_EQ(part.height, w.height());
