@@ -484,11 +484,16 @@ void CoordinatorCore::on_region(const std::string& id, RegionResult r, double no
   if (f.plan.by_image()) {
     for (int b : f.plan.front_to_back)  // a brick behind opaque ones costs little, not nothing
       cost[b] = full_resolution_cost(std::max(f.brick_cost[b], 1.0), f.plan.level[b]);
-    // The runs this frame (or pass) rendered, for the next one's cuts.
+    // The runs this frame (or pass) rendered, for the next one's cuts: half this frame's time,
+    // half the last, so that one frame's noise (a core slowed by another tenant) moves the cuts
+    // by half as much.
     history.run_cost.resize(f.run_cost.size(), 0);
     for (const PixelRect& band : f.plan.regions)
-      for (int y = band.y0; y < band.y1; y += kBandRows - y % kBandRows)
-        history.run_cost[size_t(y / kBandRows)] = f.run_cost[size_t(y / kBandRows)];
+      for (int y = band.y0; y < band.y1; y += kBandRows - y % kBandRows) {
+        double& run = history.run_cost[size_t(y / kBandRows)];
+        const double measured = f.run_cost[size_t(y / kBandRows)];
+        run = run > 0 ? 0.5 * (run + measured) : measured;
+      }
   }
   finish(now);
 }
