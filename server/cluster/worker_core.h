@@ -9,8 +9,9 @@
 //                hold them; evictions and a fresh placement drop what is no longer ours
 //   step         once the awaited bricks are here (or kAwaitMs has passed: they are read from
 //                the dataset file instead), the projection runs on the worker's projection
-//                thread with the brick reads it needs, so heartbeats go on; when it ends, every worker gets the
-//                pieces in its region in TileBatches of bounded size, the final one marked last
+//                thread (Projector) with the brick reads it needs, so heartbeats go on; when it
+//                ends, every worker gets the pieces in its region in TileBatches of bounded
+//                size, the final one marked last
 //   peer         pieces for this worker's region are kept; pieces and bricks that come before
 //                their plan wait for it (a bounded number of frames)
 //   step         once every worker's last batch is here the region is composited and sent

@@ -18,6 +18,7 @@ sys.path.insert(0, str(ROOT / "server"))
 from gateway.app import create_app  # noqa: E402
 from gateway.config import Config  # noqa: E402
 from gateway.domain import Frame, TransferFunction  # noqa: E402
+from gateway.errors import ApiError  # noqa: E402
 from gateway.protocol import render  # noqa: E402
 
 # Two datasets: by the first-view rule, "ct" is a CT (bone, z up) and "blob" is not.
@@ -31,6 +32,7 @@ class FakeCluster:
     def __init__(self):
         self.connected = False
         self.requests: list[dict] = []
+        self.max_accumulate = 64  # beyond it a request is TOO_LARGE, as the cluster's sample limit
 
     async def start(self) -> None:
         self.connected = True
@@ -44,6 +46,8 @@ class FakeCluster:
         self.requests.append({"dataset": dataset, "camera": camera, "settings": settings, "tf": tf,
                               "png": png, "quality": quality, "session": session,
                               "accumulate": accumulate})
+        if accumulate > self.max_accumulate:
+            raise ApiError(render.ERROR_CODE_TOO_LARGE, f"{accumulate} frames would pass the sample limit")
         digest = hashlib.sha256(b"".join([dataset.encode(), camera.SerializeToString(),
                                           settings.SerializeToString(), tf.id.encode(),
                                           str((tf.version, png, quality)).encode()])).digest()

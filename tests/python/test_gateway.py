@@ -358,6 +358,29 @@ def test_a_viewport_too_large_to_accumulate_ends_at_its_full_frame(tmp_path):
         cluster.stop()
 
 
+def test_a_still_too_large_to_accumulate_averages_as_many_frames_as_fit(tmp_path):
+    # Before: the session gave the accumulation up at the first TOO_LARGE, though the mean of
+    # fewer jittered frames would have fitted the cluster's sample limit.
+    from gateway_inprocess import gateway
+    from test_features import next_message
+    with gateway(tmp_path) as (client, cluster):
+        accumulated = lambda: [r["accumulate"] for r in cluster.requests if r["accumulate"] > 1]
+        for limit in (2, 1):  # 1: no mean fits, and the full frame on screen stays
+            cluster.max_accumulate = limit
+            cluster.requests.clear()
+            with client.websocket_connect("/ws") as ws:
+                ws.send_bytes(spb.ClientMessage(hello=spb.Hello(dataset="ct", width=32, height=24)).SerializeToString())
+                deadline = time.time() + 10
+                while accumulated() != [4, 2]:  # refused, then half as many
+                    assert time.time() < deadline, accumulated()
+                    time.sleep(0.01)
+                time.sleep(0.2)
+                assert accumulated() == [4, 2]  # and no more asked
+                refined = 0
+                while refined < (2 if limit > 1 else 1):  # the full frame, then the mean of 2
+                    refined += next_message(ws, "frame").refined
+
+
 def test_a_stop_teaches_the_session_what_its_moving_rung_looks_like(gw):
     # Before: a rung's quality was the MRIs' order, never what this dataset's stills said of it.
     live = Live(gw.ws_url)

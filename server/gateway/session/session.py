@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import time
 import uuid
+from dataclasses import replace
 
 import anyio
 from google.protobuf.message import DecodeError
@@ -186,24 +187,31 @@ class Session:
     async def _render_order(self, order: FrameOrder) -> None:
         t0 = time.perf_counter()
         scene = self.scene
-        try:
-            settings = self.planner.settings(order)
-            frame = await self.service.render(scene.dataset, order.camera, settings, scene.tf,
-                                              png=order.quality == 0, quality=order.quality,
-                                              session=self.id, kind="live", accumulate=order.accumulate)
-        except ApiError as e:
-            if e.code in UNAVAILABLE:
-                if not self.planner.unavailable:
+        while True:
+            try:
+                settings = self.planner.settings(order)
+                frame = await self.service.render(scene.dataset, order.camera, settings, scene.tf,
+                                                  png=order.quality == 0, quality=order.quality,
+                                                  session=self.id, kind="live",
+                                                  accumulate=order.accumulate)
+                break
+            except ApiError as e:
+                if e.code in UNAVAILABLE:
+                    if not self.planner.unavailable:
+                        await self.error(e)
+                    self.planner.pause()
+                    self._tg.start_soon(self._retry_later)
+                elif e.code == render.ERROR_CODE_TOO_LARGE and order.accumulate > 1:
+                    # The mean of several frames of a large viewport can pass the cluster's
+                    # sample limit: the mean of half as many, down to the full frame before it,
+                    # which is on screen already.
+                    order = replace(order, accumulate=order.accumulate // 2)
+                    log.info("session %s: accumulating %d frames (%s)", self.id, order.accumulate, e)
+                    if order.accumulate > 1:
+                        continue
+                else:
                     await self.error(e)
-                self.planner.pause()
-                self._tg.start_soon(self._retry_later)
-            elif e.code == render.ERROR_CODE_TOO_LARGE and order.accumulate > 1:
-                # The mean of several frames of a large viewport can pass the cluster's sample
-                # limit; the full frame before it is on screen, which is the refinement's end.
-                log.info("session %s: no accumulation (%s)", self.id, e)
-            else:
-                await self.error(e)
-            return
+                return
         t1 = time.perf_counter()
         self.planner.resume()
         self.planner.learn(order, frame, (t1 - t0) * 1e3)
