@@ -304,14 +304,16 @@ def test_stats_carry_the_cluster_figures(cluster, tmp_path):
 
 def test_repeat_asks_the_cluster_for_the_frame_again(cluster, tmp_path):
     """--repeat through a cluster: the frame asked for again, back to back, each with its own
-    figures, and the last one written: the same picture as a single request's."""
+    figures, and the last one written: the picture of a single request (to the cluster's bar of
+    1/255: the object partition's bricks may move between the requests)."""
+    from test_gateway import assert_same_picture
     args = ("--orbit", 30, 20, 2, "--size", "96x72")
     once = cluster.render(tmp_path / "once.png", *args)
     r = cluster.render(tmp_path / "again.png", *args, "--repeat", 3, "--stats")
     lines = [json.loads(x) for x in r.stdout.splitlines()]
     assert [x["frame"] for x in lines] == [1, 1, 1]
     assert all(len(x["workers"]) == 3 for x in lines)
-    assert (tmp_path / "again.png").read_bytes() == (tmp_path / "once.png").read_bytes()
+    assert_same_picture((tmp_path / "again.png").read_bytes(), (tmp_path / "once.png").read_bytes())
     assert once.returncode == 0
 
 
