@@ -59,9 +59,11 @@ Result<std::vector<uint8_t>> encode_png(const Image8& image) {
   png.width = png_uint_32(image.width);
   png.height = png_uint_32(image.height);
   png.format = PNG_FORMAT_RGB;
-  png_alloc_size_t size = 0;
-  if (!png_image_write_to_memory(&png, nullptr, &size, 0, image.rgb.data(), 0, nullptr))
-    return Status::error(std::string("PNG encoding failed: ") + png.message);
+  // Speed over size (about 2x the bytes of the default), and one pass into a buffer of the
+  // largest size it can take: asked for the size first, libpng compresses the image twice.
+  // A still 800x600 frame took 125 ms to encode, more than to render.
+  png.flags = PNG_IMAGE_FLAG_FAST;
+  png_alloc_size_t size = PNG_IMAGE_PNG_SIZE_MAX(png);
   std::vector<uint8_t> out(size);
   if (!png_image_write_to_memory(&png, out.data(), &size, 0, image.rgb.data(), 0, nullptr))
     return Status::error(std::string("PNG encoding failed: ") + png.message);

@@ -26,6 +26,22 @@ TEST(Image, PngRoundTrip) {
   EXPECT_TRUE(std::isinf(psnr(im, *back)));
 }
 
+// In memory too (the cluster's PNG frames), lossless whatever the content: a smooth image, noise
+// (the buffer of the largest size a PNG can take is enough), and one pixel.
+TEST(Image, PngInMemoryRoundTrip) {
+  Image8 noise{61, 29, std::vector<uint8_t>(61 * 29 * 3)};
+  uint32_t seed = 12345;
+  for (uint8_t& c : noise.rgb) c = uint8_t((seed = seed * 1664525u + 1013904223u) >> 24);
+  for (const Image8& im : {gradient_image(37, 23), noise, gradient_image(1, 1)}) {
+    auto png = encode_png(im);
+    ASSERT_TRUE(png.ok()) << png.message();
+    auto back = decode_png(*png);
+    ASSERT_TRUE(back.ok()) << back.message();
+    EXPECT_EQ(back->width, im.width);
+    EXPECT_EQ(back->rgb, im.rgb);
+  }
+}
+
 TEST(Image, JpegIsCloseAndSmall) {
   Image8 im = gradient_image(64, 48);
   auto jpeg = encode_jpeg(im, 90);
