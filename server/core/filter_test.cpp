@@ -125,6 +125,54 @@ TEST(Tricubic, PartitionsAndBrickCountsAgree) {
     }
 }
 
+// A brick whose own values the transfer function hides can still show near its faces: the
+// spline there reaches a voxel into its neighbours. Skipping such bricks changes nothing.
+TEST(Tricubic, SkippingEmptyBricksChangesNothing) {
+  auto v = make_synthetic("blobs:64");
+  ASSERT_TRUE(v.ok());
+  BrickedVolume b(*v, 8);
+  auto tf = transfer_function_preset("viridis", 255);
+  ASSERT_TRUE(tf.ok());
+  tf->opacity = {{0, 0}, {120, 0}, {121, 0.6f}, {255, 0.9f}};
+  for (const Camera& c : test::random_cameras(5)) {
+    RenderSettings s = test::small_frame();
+    s.filter = Filter::tricubic;
+    s.shading = true;
+    FrameStats with, without;
+    const Image8 skipped = test::render8(b, c, *tf, s, &with);
+    s.skip_empty = false;
+    const Image8 all = test::render8(b, c, *tf, s, &without);
+    EXPECT_GT(with.bricks_skipped, 50);
+    EXPECT_EQ(max_channel_difference(skipped, all), 0);
+  }
+}
+
+// The sharpest case: a wall of 255 from x = 17 on, in bricks of 8. Brick [8, 16)'s own values are
+// all 0, yet its samples just below x = 16 take a sixth of the wall's voxel 17: visible.
+TEST(Tricubic, ABrickOfHiddenValuesShowsItsNeighboursEdge) {
+  Volume v;
+  v.dims = {32, 32, 32};
+  v.bytes.resize(32 * 32 * 32);
+  for (size_t i = 0; i < v.bytes.size(); ++i) v.bytes[i] = i % 32 >= 17 ? 255 : 0;
+  BrickedVolume b(v, 8);
+  TransferFunction tf;
+  tf.opacity = {{0, 0}, {10, 0}, {20, 0.8f}, {255, 0.8f}};
+  tf.color = {{0, 1, 1, 1}, {255, 1, 1, 1}};
+  Camera c;  // down y, orthographic, rays 1/8 voxel apart around x = 16
+  c.eye = {16, 100, 16};
+  c.center = {16, 16, 16};
+  c.up = {0, 0, 1};
+  c.ortho_height = 6;
+  RenderSettings s = test::small_frame();
+  s.filter = Filter::tricubic;
+  FrameStats with;
+  const Image8 skipped = test::render8(b, c, tf, s, &with);
+  s.skip_empty = false;
+  const Image8 all = test::render8(b, c, tf, s);
+  EXPECT_GT(with.bricks_skipped, 0);
+  EXPECT_EQ(max_channel_difference(skipped, all), 0);
+}
+
 TEST(Tricubic, NamesRoundTrip) {
   for (Filter f : {Filter::linear, Filter::tricubic}) {
     Filter back = f == Filter::linear ? Filter::tricubic : Filter::linear;

@@ -816,8 +816,20 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
   if (s.skip_empty && s.mode == Mode::composite)
     for (size_t b = 0; b < bricks.size(); ++b) {
       if (!f.visible[b]) continue;
-      const Brick& stored = f.volume[f.level[b]]->bricks()[b];
-      if (!f.table[0].visible(stored.min, stored.max)) {
+      const std::vector<Brick>& level = f.volume[f.level[b]]->bricks();
+      int lo = level[b].min, hi = level[b].max;  // of its cells' corners
+      if (f.use & kCubic) {
+        // The spline near a face reaches a voxel into the neighbour, whose corners hold it.
+        const Dims& g = volume_.grid();
+        const Dims& i = bricks[b].index;
+        for (int z = std::max(i[2] - 1, 0); z <= std::min(i[2] + 1, g[2] - 1); ++z)
+          for (int y = std::max(i[1] - 1, 0); y <= std::min(i[1] + 1, g[1] - 1); ++y)
+            for (int x = std::max(i[0] - 1, 0); x <= std::min(i[0] + 1, g[0] - 1); ++x) {
+              const Brick& n = level[size_t(x + g[0] * (y + g[1] * z))];
+              lo = std::min(lo, n.min), hi = std::max(hi, n.max);
+            }
+      }
+      if (!f.table[0].visible(lo, hi)) {
         f.visible[b] = 0;
         ++stats.bricks_skipped;
       }
