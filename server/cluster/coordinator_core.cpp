@@ -528,23 +528,18 @@ void CoordinatorCore::regions_to_rgb8(const InFlight& f, const DatasetState& d, 
     rgb = to_rgb8(image, {0, 0, 0});
     return;
   }
-  // At full density a pixel is finished alone: region by region. A composite region has nothing
-  // left to finish, nor has one of the image partition: they go straight from half precision
-  // into the frame.
+  // At full density a pixel is finished alone: region by region. The image partition's bands
+  // come finished in 8 bits (frames summed from passes go to add_regions); a composite region
+  // has nothing left to finish either, and goes straight from half precision into the frame.
   for (size_t w = 0; w < f.regions.size(); ++w) {
     const PixelRect& r = f.plan.regions[w];
-    if (finished && f.regions[w].empty()) {  // sent in 8 bits (or a band of no pixels)
-      rgb8_into(f.rgb8[w], r, rgb);
-      continue;
-    }
-    if (s.mode == Mode::composite || finished) {
+    if (bands_in_rgb8(f)) {  // sizes checked on arrival
+      rgb8_into(reinterpret_cast<const uint8_t*>(f.rgb8[w].data()), r, rgb);
+    } else if (s.mode == Mode::composite) {
       halves_to_rgb8(f.regions[w], r, rgb);
-      continue;
+    } else {
+      rgb8_into(to_rgb8(finished_region(f, d, w), {0, 0, 0}).rgb.data(), r, rgb);
     }
-    const Image8 part = to_rgb8(finished_region(f, d, w), {0, 0, 0});
-    for (int y = 0; y < r.height(); ++y)
-      std::memcpy(&rgb.rgb[(size_t(r.y0 + y) * s.width + r.x0) * 3],
-                  &part.rgb[size_t(y) * r.width() * 3], size_t(r.width()) * 3);
   }
 }
 

@@ -369,8 +369,7 @@ std::string band_rgb8(const ImageRGBA& band, int threads) {
   return out;
 }
 
-void rgb8_into(const std::string& rgb8, const PixelRect& r, Image8& frame) {
-  RA_CHECK(rgb8.size() == size_t(r.width()) * r.height() * 3);
+void rgb8_into(const uint8_t* rgb8, const PixelRect& r, Image8& frame) {
   RA_CHECK(r.x0 >= 0 && r.y0 >= 0 && r.x1 <= frame.width && r.y1 <= frame.height);
   for (int y = r.y0; y < r.y1; ++y)
     std::memcpy(&frame.rgb[(size_t(y) * frame.width + r.x0) * 3],

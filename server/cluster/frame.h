@@ -117,7 +117,8 @@ void halves_to_rgb8(const std::vector<uint16_t>& halves, const PixelRect& region
 // The image partition's band of a frame that is not summed: its finished pixels in the frame's
 // own 8 bits over a black background (to_rgb8's bytes), and those into the frame's `region`.
 std::string band_rgb8(const ImageRGBA& band, int threads = 0);  // threads 0: all
-void rgb8_into(const std::string& rgb8, const PixelRect& region, Image8& frame);
+// 8-bit RGB pixels, row-major over `region`, into the frame.
+void rgb8_into(const uint8_t* rgb8, const PixelRect& region, Image8& frame);
 
 void assemble(const std::vector<ImageRGBA>& region_images, const std::vector<PixelRect>& regions,
               ImageRGBA& frame);

@@ -183,7 +183,8 @@ TEST(ClusterFrame, ImageFramesMatchTheSingleProcessImagePartition) {
             for (int brick : plan.projects[w]) history.cost[brick] += st->brick_cost_ns[brick];
             decode_region_into(encode_region(region, Mode::composite), plan.regions[w],
                                Mode::composite, image);
-            rgb8_into(band_rgb8(region), plan.regions[w], bands);
+            rgb8_into(reinterpret_cast<const uint8_t*>(band_rgb8(region).data()), plan.regions[w],
+                      bands);
           }
           const Image8 one = single_process(b, c, s);
           ASSERT_EQ(max_channel_difference(one, bands), 0)

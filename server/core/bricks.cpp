@@ -224,28 +224,27 @@ Status BrickedVolume::install(int brick, const uint8_t* stored, size_t bytes) {
   if (bytes != brick_bytes(bricks_[brick]))
     return Status::error("brick " + std::to_string(brick) + " arrived with " + std::to_string(bytes) +
                          " bytes, not " + std::to_string(brick_bytes(bricks_[brick])));
-  if (block_ && !kept_all_) return {};  // every brick is here already
+  if (block_ && !file_.data()) return {};  // built from memory: every brick is here already
   if (!data_[brick]) data_[brick] = place(brick);
   std::memcpy(data_[brick], stored, bytes);
   return {};
 }
 
 void BrickedVolume::evict(int brick) {
-  if ((block_ && !kept_all_) || !data_[brick]) return;  // bricks built from memory stay
-  if (!kept_all_) free_brick(data_[brick], brick_bytes(bricks_[brick]));
+  if ((block_ && !file_.data()) || !data_[brick]) return;  // bricks built from memory stay
+  if (!block_) free_brick(data_[brick], brick_bytes(bricks_[brick]));  // a kept place stays
   data_[brick] = nullptr;
 }
 
 void BrickedVolume::keep_all() {
   RA_CHECK(file_.data() && std::none_of(data_.begin(), data_.end(), [](auto* p) { return p; }));
-  if (kept_all_) return;
+  if (block_) return;
   block_ = allocate_block(bricks_.back(), bits_);
-  kept_all_ = true;
   for (auto& coarser : coarser_) coarser->keep_all();
 }
 
 uint8_t* BrickedVolume::place(int brick) {
-  if (kept_all_) return block_ + bricks_[brick].offset * size_t(bits_ / 8);
+  if (block_) return block_ + bricks_[brick].offset * size_t(bits_ / 8);
   return allocate_brick(brick_bytes(bricks_[brick]));
 }
 

@@ -127,8 +127,9 @@ class BrickedVolume {
   std::vector<float> planes_[3];
   std::vector<ValueRange> macrocell_ranges_;
   std::vector<uint8_t*> data_;  // per brick, null when not resident
-  uint8_t* block_ = nullptr;    // all bricks in one allocation (built from memory, or kept_all)
-  bool kept_all_ = false;       // block_ holds places for bricks loaded from file_
+  // All bricks in one allocation: built from memory (no file_), or their places for bricks
+  // loaded from file_ (keep_all).
+  uint8_t* block_ = nullptr;
   MappedFile file_;             // the dataset file (opened), or nothing
   bool chunked_ = false;        // file_ holds chunks laid out by chunks_, else X-fastest voxels
   ChunkGrid chunks_;
