@@ -265,10 +265,12 @@ bool CoordinatorCore::start_next(double now) {
       samples > o_.max_frame_samples) {
     char text[256];
     std::snprintf(text, sizeof text,
-                  "the frame would take up to %.3g samples (%dx%d rays at step %g, %d frames), "
+                  "the frame would take up to %.3g samples (%dx%d rays at step %g, %d frames%s), "
                   "more than the limit of %.3g: ask for a larger step or a smaller image",
                   samples, req.settings.width, req.settings.height, double(req.settings.step),
-                  req.accumulate, o_.max_frame_samples);
+                  req.accumulate,
+                  req.settings.filter == Filter::tricubic ? ", a tricubic sample counted as 8" : "",
+                  o_.max_frame_samples);
     reply_error(p.client, req.request_id, ErrorCode::too_large, text);
     return true;
   }

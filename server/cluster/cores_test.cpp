@@ -414,6 +414,9 @@ TEST(ClusterCores, TheFrameBoundCountsRaysAndTheDiagonal) {
   EXPECT_NEAR(frame_samples_bound(v, s), 1000 * (100 * std::sqrt(3.0) / 0.5 + 1), 1);
   s.resolution_level = 3;
   EXPECT_NEAR(frame_samples_bound(v, s), 1000 * ray_share(3) * (100 * std::sqrt(3.0) / 0.5 + 1), 1);
+  // A tricubic sample reads 8 times the voxels: it counts as 8 against the limit.
+  s.filter = Filter::tricubic;
+  EXPECT_NEAR(frame_samples_bound(v, s), 8 * 1000 * ray_share(3) * (100 * std::sqrt(3.0) / 0.5 + 1), 8);
 }
 
 // A costly frame goes in strips of rows, one a turn: its picture is the single-process render,

@@ -128,7 +128,8 @@ double frame_samples_bound(const BrickedVolume& volume, const RenderSettings& s)
                                       float(d[2] - 1) * sp.z});
   const double step = double(s.step) * std::min({sp.x, sp.y, sp.z});
   const double rays = double(s.width) * s.height * ray_share(s.resolution_level);
-  return rays * (diagonal / step + 1);
+  const double per_sample = s.filter == Filter::tricubic ? 8 : 1;  // 64 voxels against 8
+  return rays * (diagonal / step + 1) * per_sample;
 }
 
 std::vector<PixelRect> composition_regions(PixelRect a, int workers) {

@@ -14,8 +14,10 @@
 namespace ra {
 
 // The most samples a frame can take, before it is planned: its rays (dynamic resolution's share
-// of the pixels) times the samples of a ray through the volume's whole diagonal at its step. A
-// coordinator refuses a frame above its limit, so one request cannot hold the cluster for long.
+// of the pixels) times the samples of a ray through the volume's whole diagonal at its step, a
+// tricubic sample counted as the 8 trilinear ones whose voxels it reads. A coordinator refuses a
+// frame above its limit, so one request cannot hold the cluster for long, and cuts a costly one
+// into strips by it.
 double frame_samples_bound(const BrickedVolume& volume, const RenderSettings& s);
 
 // The image partition for composition: one horizontal band of `area`'s rows per worker.
