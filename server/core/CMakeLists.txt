@@ -6,14 +6,19 @@ add_library(rendasunder_core
   flight_path.cpp
   image.cpp
   load_balancer.cpp
+  packet.cpp
+  packet_avx2.cpp
   packet_avx512.cpp
   renderer.cpp
   transfer_function.cpp
   volume.cpp
 )
-# The packet kernel is compiled for AVX-512 alone and picked at run time (packets_supported()).
+# Each packet kernel is compiled for its instruction set alone and picked at run time
+# (packet.cpp): AVX-512 where the CPU has it, else AVX2.
 set_source_files_properties(packet_avx512.cpp PROPERTIES
-  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mfma;-Wno-maybe-uninitialized;-Wno-uninitialized")
+  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mfma;-mf16c;-Wno-maybe-uninitialized;-Wno-uninitialized")
+set_source_files_properties(packet_avx2.cpp PROPERTIES
+  COMPILE_OPTIONS "-mavx2;-mfma;-mf16c")
 # (g++ 12 warns falsely inside its own AVX-512 headers, which use deliberately undefined values.)
 target_include_directories(rendasunder_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(rendasunder_core PRIVATE
@@ -32,6 +37,7 @@ add_executable(rendasunder_core_tests
   flight_path_test.cpp
   image_test.cpp
   load_balancer_test.cpp
+  packet_test.cpp
   renderer_test.cpp
   transfer_function_test.cpp
   volume_test.cpp

@@ -1,6 +1,8 @@
-// Ray packets: 16 rays marched together through one brick with AVX-512 (thesis chapter 4's
-// locality, plus SIMD). The scalar kernel in raycast.h stays the reference; the packet kernel
-// takes the same samples at the same t and must give the same picture within 1/255.
+// Ray packets: 16 rays marched together through one brick with SIMD (thesis chapter 4's
+// locality, plus SIMD): AVX-512's 16 lanes, or AVX2's 8 twice, whichever the CPU has. The scalar
+// kernel in raycast.h stays the reference; the packet kernels take the same samples at the same
+// t, do the same arithmetic in the same order as each other, and give the scalar kernel's
+// picture within 1/255.
 #pragma once
 
 #include <cstdint>
@@ -35,10 +37,10 @@ struct PacketBrick {
   bool dense;           // no empty macrocell: take every sample without looking
 };
 
-// True if this CPU runs the AVX-512 packet kernel.
+// True if this CPU runs a packet kernel: AVX-512 (F, BW, DQ), or AVX2 with FMA and F16C.
 bool packets_supported();
 
-// The sample table in half precision, four values per entry, as the packet kernel reads it.
+// The sample table in half precision, four values per entry, as the packet kernels read it.
 void half_table(const SampleTable& table, std::vector<uint16_t>& out);
 
 struct PacketCount {
@@ -49,7 +51,15 @@ struct PacketCount {
 // Front-to-back compositing of each lane's samples [k0, k1) onto its accumulator, with early
 // termination per lane; `use` (SampleUse bits, not kLabels): kShade, Phong shading with a
 // headlight; kGradientOpacity, k's gradient opacity. Each combination is its own compiled kernel.
+// It runs the AVX-512 kernel where the CPU has it, else the AVX2 one (packets_supported()).
 PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p,
                                    int use);
+
+// The kernels themselves, each built for its instruction set alone (packet_avx512.cpp,
+// packet_avx2.cpp) and called only where the CPU has it.
+bool packets_avx512();
+bool packets_avx2();
+PacketCount march_packet_avx512(const PacketBrick& brick, const KernelParams& k, Packet& p, int use);
+PacketCount march_packet_avx2(const PacketBrick& brick, const KernelParams& k, Packet& p, int use);
 
 }  // namespace ra

@@ -9,7 +9,7 @@
 
 namespace ra {
 
-bool packets_supported() {
+bool packets_avx512() {
   __builtin_cpu_init();
   return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
          __builtin_cpu_supports("avx512dq");
@@ -398,17 +398,6 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
 
 }  // namespace
 
-void half_table(const SampleTable& table, std::vector<uint16_t>& out) {
-  out.resize(table.entries.size() * 4 + 16);
-  const float* src = &table.entries[0].r;
-  size_t n = table.entries.size() * 4;
-  for (size_t i = 0; i < n; i += 16) {
-    __mmask16 m = __mmask16(n - i >= 16 ? 0xFFFF : (1u << (n - i)) - 1);
-    __m512 v = _mm512_maskz_loadu_ps(m, src + i);
-    _mm256_mask_storeu_epi16(out.data() + i, m, _mm512_cvtps_ph(v, _MM_FROUND_TO_NEAREST_INT));
-  }
-}
-
 template <int G>
 PacketCount march_any(const PacketBrick& brick, const KernelParams& k, Packet& p) {
   if (brick.dense)
@@ -416,8 +405,8 @@ PacketCount march_any(const PacketBrick& brick, const KernelParams& k, Packet& p
   return brick.bits == 8 ? march<8, true, G>(brick, k, p) : march<16, true, G>(brick, k, p);
 }
 
-PacketCount march_packet_composite(const PacketBrick& brick, const KernelParams& k, Packet& p,
-                                   int use) {
+PacketCount march_packet_avx512(const PacketBrick& brick, const KernelParams& k, Packet& p,
+                                int use) {
   switch (use) {
     case 0: return march_any<0>(brick, k, p);
     case kShade: return march_any<kShade>(brick, k, p);
