@@ -3,6 +3,7 @@ rendasunder-cluster, frames requested by rendasunder-render --coordinator, compa
 single-process render of the same inputs."""
 
 import json
+import math
 import os
 import random
 import re
@@ -153,21 +154,34 @@ def test_transfer_functions_are_told_apart(cluster, tmp_path):
         assert max_difference(got, want) <= 1, tf
 
 
+def auto_bricks(meta):
+    """The bricks `auto` makes of a dataset on this machine (the edge follows its L2): their
+    count and the bytes of the largest, with its ghost borders."""
+    r = subprocess.run([str(BIN / "rendasunder-render"), "--meta", str(meta), "--size", "8x8",
+                        "--out", os.devnull + ".ppm"], capture_output=True, text=True, env=ENV)
+    edge = int(re.search(r"auto chose edge (\d+)", r.stderr).group(1))
+    dims = json.loads(meta.read_text())["dims"]
+    count = math.prod(-(-d // edge) for d in dims)
+    return count, math.prod(min(edge, d) + 3 for d in dims)
+
+
 def test_memory_budgets_bound_the_caches(tmp_path):
-    # The CT head is 18 bricks of at most 99^3 bytes (auto edge 96 plus borders). Three
-    # quarters of a budget hold bricks: 12 bricks' worth gives 9 slots a worker, 3 workers hold
-    # 27 copies, so R=3 becomes 1.5, and the pictures stay right.
-    brick = 99 ** 3
-    c = Cluster(tmp_path, replication=3, memory_budget=12 * brick + 400)
+    # The CT head in auto bricks (18 of at most 99^3 bytes where the L2 is 2 MiB). Three quarters
+    # of a budget hold bricks: one for 1.5 copies of each brick over 3 workers turns R=3 into
+    # 1.5, and the pictures stay right.
+    count, brick = auto_bricks(ct_head() / "meta.json")
+    slots = -(-count // 2)  # 3 workers x slots = 1.5 x count (count even)
+    c = Cluster(tmp_path, replication=3, memory_budget=(slots * 4 // 3 + 1) * brick)
     try:
         for i, cam in enumerate(cameras(3, seed=5)):
             got = tmp_path / f"b{i}.ppm"
             c.render(got, *cam, "--size", "96x72")
             assert max_difference(got, local(tmp_path / f"l{i}.ppm", *cam, "--size", "96x72")) <= 1
-        assert "memory budgets hold 9 bricks a worker: replication 1.5" in Path(c.log.name).read_text()
+        log = Path(c.log.name).read_text()
+        assert f"memory budgets hold {slots} bricks a worker: replication {3 * slots / count:.6f}" in log
     finally:
         c.stop()
-    # 2 slots a worker cannot hold one copy of 18 bricks: a clear error, not a wrong picture.
+    # 2 slots a worker cannot hold one copy of the bricks: a clear error, not a wrong picture.
     # (rendasunder-cluster refuses such budgets at start; workers started on their own are told
     # by the coordinator.)
     split = tmp_path / "split"
