@@ -21,14 +21,14 @@ namespace {
 // Replication 1 needs every brick somewhere: each worker's share of a dataset's bricks must fit
 // its memory budget. Checked for every dataset at start, so a budget that is too small is an
 // error now rather than an out-of-memory kill in the middle of a frame.
-void check_budgets(const std::string& data, int workers, long long budget) {
+void check_budgets(const std::string& data, int workers, long long budget, int brick_edge) {
   if (budget <= 0) return;
   for (const auto& entry : std::filesystem::directory_iterator(data)) {
     const std::string id = entry.path().filename().string();
     if (id.empty() || id[0] == '.' || !std::filesystem::exists(entry.path() / "meta.json")) continue;
     auto meta = ra::read_meta((entry.path() / "meta.json").string());
     if (!meta.ok()) continue;  // the coordinator reports it when the dataset is asked for
-    const int edge = ra::auto_brick_edge(meta->bits).edge;
+    const int edge = brick_edge > 0 ? brick_edge : ra::auto_brick_edge(meta->bits).edge;
     long long bricks = 1, largest = meta->bits / 8;
     for (int a = 0; a < 3; ++a) {
       const int cells = meta->dims[a] - 1;
@@ -78,7 +78,7 @@ pid_t spawn(const std::vector<std::string>& args, const std::vector<int>& cpus =
   std::fprintf(stderr,
                "rendasunder-cluster: error: %s\nusage: rendasunder-cluster --workers N "
                "[--threads T] [--replication R] [--lb-threshold X] [--memory-budget BYTES] "
-               "[--max-frame-samples S] [--curve-key FILE] --data DIR [--port P]\n",
+               "[--max-frame-samples S] [--brick-edge E] [--curve-key FILE] --data DIR [--port P]\n",
                why.c_str());
   std::exit(2);
 }
@@ -86,7 +86,7 @@ pid_t spawn(const std::vector<std::string>& args, const std::vector<int>& cpus =
 }  // namespace
 
 int main(int argc, char** argv) {
-  int workers = 0, port = 7000;
+  int workers = 0, port = 7000, brick_edge = 0;
   std::string threads = "0", replication, threshold = "0.8", budget = "0", data, key;
   std::vector<std::string> coordinator_extra;  // passed through as they are
   for (int i = 1; i < argc; ++i) {
@@ -100,7 +100,11 @@ int main(int argc, char** argv) {
     else if (f == "--data") data = v;
     else if (f == "--memory-budget") budget = v;
     else if (f == "--curve-key") key = v;
-    else if (f == "--max-frame-samples") coordinator_extra = {f, v};
+    else if (f == "--max-frame-samples") coordinator_extra.insert(coordinator_extra.end(), {f, v});
+    else if (f == "--brick-edge") {
+      brick_edge = ra::brick_edge_option(v);
+      coordinator_extra.insert(coordinator_extra.end(), {f, v});
+    }
     else if (f == "--port") port = std::atoi(v.c_str());
     else usage("unknown option '" + f + "'");
   }
@@ -109,7 +113,8 @@ int main(int argc, char** argv) {
   if (port < 1 || port > 65534) usage("--port must be between 1 and 65534");
   if (replication.empty()) replication = workers > 1 ? "2" : "1";  // the coordinator's default
   if (std::atof(replication.c_str()) > workers) usage("--replication must not exceed --workers");
-  check_budgets(data, workers, std::atoll(budget.c_str()));
+  if (brick_edge < 0) usage("--brick-edge must be 8..1024");
+  check_budgets(data, workers, std::atoll(budget.c_str()), brick_edge);
   const auto bin = std::filesystem::read_symlink("/proc/self/exe").parent_path();
   ra::stop_on_signals();
   std::vector<pid_t> children;

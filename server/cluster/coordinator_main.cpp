@@ -24,12 +24,13 @@ int main(int argc, char** argv) {
     else if (f == "--lb-threshold") o.lb_threshold = std::atof(value().c_str());
     else if (f == "--curve-key") o.curve_key = value();
     else if (f == "--max-frame-samples") o.max_frame_samples = std::atof(value().c_str());
+    else if (f == "--brick-edge") o.brick_edge = ra::brick_edge_option(value());
     else {
       std::fprintf(stderr,
                    "rendasunder-coordinator: error: unknown option '%s'\nusage: "
                    "rendasunder-coordinator --data DIR [--port P] [--bind ADDR] "
                    "[--replication R] [--lb-threshold X] [--max-frame-samples S] "
-                   "[--curve-key FILE]\n",
+                   "[--brick-edge E] [--curve-key FILE]\n",
                    f.c_str());
       return 2;
     }
@@ -40,6 +41,11 @@ int main(int argc, char** argv) {
   }
   if (!(o.max_frame_samples > 0)) {
     std::fprintf(stderr, "rendasunder-coordinator: error: --max-frame-samples must be above 0\n");
+    return 2;
+  }
+  if (o.brick_edge < 0) {
+    std::fprintf(stderr,
+                 "rendasunder-coordinator: error: --brick-edge must be 8..1024 (0: from the L2)\n");
     return 2;
   }
   if (!(o.replication >= 1)) {

@@ -1,6 +1,7 @@
 #include "bricks.h"
 
 #include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <cerrno>
 #include <cstdlib>
@@ -347,6 +348,12 @@ AutoBrick auto_brick_edge(int bits) {
   int edge = int(std::cbrt(voxels)) - 3;
   edge = std::max(8, edge / 8 * 8);
   return {edge, l2};
+}
+
+int brick_edge_option(const std::string& text) {
+  int edge = 0;
+  const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), edge);
+  return ec == std::errc() && end == text.data() + text.size() && edge >= 8 && edge <= 1024 ? edge : -1;
 }
 
 }  // namespace ra

@@ -145,6 +145,8 @@ struct AutoBrick {
   long l2_bytes;
 };
 AutoBrick auto_brick_edge(int bits);
+// A brick edge as an option gives it: a whole number 8..1024, else -1.
+int brick_edge_option(const std::string& text);
 
 // The L2 cache's size in bytes, from sysconf or sysfs (1 MiB where the machine does not say).
 long l2_cache_bytes();

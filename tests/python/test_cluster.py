@@ -209,10 +209,10 @@ def anonymous_resident(pid):
 @pytest.mark.skipif("asan" in os.environ.get("RENDASUNDER_BUILD", ""),
                     reason="AddressSanitizer keeps freed memory in quarantine")
 def test_workers_keep_their_budget_while_bricks_move(tmp_path):
-    # A 384^3 volume is 64 bricks of 99^3 bytes; three workers of 32 MiB have 25 slots each (75
-    # for 64 bricks: full caches, so moves are swaps) and 4 bricks of transit a frame. Close views
-    # at threshold 0.95 move bricks every frame; no worker's memory may grow by more than its
-    # budget, sampled all along, not only at the end.
+    # A 384^3 volume is 64 bricks of 99^3 bytes (edge 96, set: `auto` follows the L2); three
+    # workers of 32 MiB have 25 slots each (75 for 64 bricks: full caches, so moves are swaps)
+    # and 4 bricks of transit a frame. Close views at threshold 0.95 move bricks every frame; no
+    # worker's memory may grow by more than its budget, sampled all along, not only at the end.
     n, budget = 384, 32 << 20
     data = tmp_path / "data"
     (data / "vol").mkdir(parents=True)
@@ -222,7 +222,8 @@ def test_workers_keep_their_budget_while_bricks_move(tmp_path):
     (data / "vol" / "meta.json").write_text(json.dumps(
         {"name": "vol", "raw_file": "vol.raw", "dims": [n, n, n], "dtype": "uint8",
          "spacing_mm": [1, 1, 1]}))
-    c = Cluster(tmp_path, workers=3, threshold=0.95, memory_budget=budget, renders=False)
+    c = Cluster(tmp_path, workers=3, threshold=0.95, memory_budget=budget, renders=False,
+                extra=("--brick-edge", "96"))
     try:
         pids = c.worker_pids()
         assert len(pids) == 3
@@ -304,6 +305,25 @@ def test_a_budget_too_small_for_a_share_is_refused_at_start(tmp_path):
     assert r.returncode == 2
     assert re.search(r"dataset 'ct' has \d+ bricks .* each of 2 workers must hold \d+ of them .* "
                      r"more than --memory-budget 4 MiB", r.stderr), r.stderr
+
+
+def test_the_brick_edge_can_be_set_and_is_checked(tmp_path):
+    # --brick-edge replaces the L2's choice for the whole cluster (workers are told it in each
+    # plan); the budget check at start counts the bricks it makes: the CT head's 255x255x107
+    # cells in bricks of 8 are 32 x 32 x 14.
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "ct").symlink_to(ct_head())
+    run = lambda program, *args: subprocess.run(
+        [str(BIN / program), *args, "--data", str(data), "--port", str(free_port_pair())],
+        capture_output=True, text=True, env=ENV, timeout=30)
+    r = run("rendasunder-cluster", "--workers", "2", "--brick-edge", "8", "--memory-budget", str(4 << 20))
+    assert r.returncode == 2 and "dataset 'ct' has 14336 bricks of up to 1 KiB" in r.stderr, r.stderr
+    for bad in ("4", "2000", "x"):
+        r = run("rendasunder-cluster", "--workers", "2", "--brick-edge", bad)
+        assert r.returncode == 2 and "--brick-edge must be 8..1024" in r.stderr, (bad, r.stderr)
+        r = run("rendasunder-coordinator", "--brick-edge", bad)
+        assert r.returncode == 2 and "--brick-edge must be 8..1024" in r.stderr, (bad, r.stderr)
 
 
 def test_stats_carry_the_cluster_figures(cluster, tmp_path):
