@@ -290,29 +290,45 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p, int h
     const I both = _mm256_or_si256(low, high);
     const __m128i folded = _mm_or_si128(_mm256_castsi256_si128(both), _mm256_extracti128_si256(both, 1));
     uint64_t any = uint64_t(_mm_cvtsi128_si64(folded)) | uint64_t(_mm_extract_epi64(folded, 1));
-    for (; any; any &= any - 1) {
-      const int j = std::countr_zero(any), i = c + j;
-      const I bit = _mm256_set1_epi64x(int64_t(1) << j);
+    // The samples some lane takes, in order. Without rows each one's value is fetched a sample
+    // ahead, so that its gathers overlap the lookups and compositing of the one before.
+    struct Fetched {
+      int j = 0, load = 0;  // the sample, counted from c, and the lanes that load it
+      V qx, qy, qz, value;
+    };
+    auto fetch = [&](uint64_t samples) {
+      Fetched f;
+      if (!samples) return f;
+      f.j = std::countr_zero(samples);
+      const I bit = _mm256_set1_epi64x(int64_t(1) << f.j);
       auto has = [&](I b) {
         return _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(b, bit), bit)));
       };
-      const int load = has(low) | has(high) << 4;
+      f.load = has(low) | has(high) << 4;
+      if (!(f.load & open)) return f;  // (open only shrinks)
+      const V fj = _mm256_set1_ps(float(c + f.j - first));
+      f.qx = _mm256_fmadd_ps(dx, fj, px), f.qy = _mm256_fmadd_ps(dy, fj, py),
+      f.qz = _mm256_fmadd_ps(dz, fj, pz);
+      if constexpr (!kRows) f.value = sample_at(f.qx, f.qy, f.qz, lanes_of(f.load));
+      return f;
+    };
+    Fetched ahead = fetch(any);
+    for (; any; any &= any - 1) {
+      const Fetched now = ahead;
+      ahead = fetch(any & (any - 1));
+      const int i = c + now.j, load = now.load;
       const int active = load & open;
       if (!active) continue;
       taken += std::popcount(unsigned(active));
-      const V fj = _mm256_set1_ps(float(i - first));
-      const V qx = _mm256_fmadd_ps(dx, fj, px), qy = _mm256_fmadd_ps(dy, fj, py),
-              qz = _mm256_fmadd_ps(dz, fj, pz);
+      const V qx = now.qx, qy = now.qy, qz = now.qz;
       const I loads = lanes_of(load);
-      V value;
+      V value = now.value;
       [[maybe_unused]] Rows rows;
       if constexpr (kRows) {
         rows = rows_at(qx, qy, qz, load);
         value = rows_value(rows);
         if (const int off = load & ~rows.lanes)
           value = blend(value, sample_at(qx, qy, qz, lanes_of(off)), off);
-      } else {
-        value = sample_at(qx, qy, qz, loads);
       }
       const I entry = _mm256_cvttps_epi32(_mm256_fmadd_ps(value, scale, half));
       // Entries of four halves (r, g, b, a), 8 bytes: one 32-bit gather fetches (r, g), one
