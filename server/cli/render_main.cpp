@@ -46,7 +46,7 @@ rendering:
   --size WxH (800x600)  --step VOXELS (1)  --threads N (all)  --ert OPACITY (0.98; 1 = off)
   --partition image-tiled|object-blocked|bisection (image-tiled)
   --bricks auto|EDGE|whole (auto)  --tile-size PIXELS (32)  --no-skip-empty
-  --no-packets                       scalar kernel only (the reference for the AVX-512 packets)
+  --no-packets                       scalar kernel only (the reference for the SIMD packets)
   --no-prefetch                      leave each brick to its rays (the object partition reads
                                      it whole into L2 before they march, by default)
   --multires                         sample far bricks from coarser levels (rays farther apart

@@ -1,5 +1,5 @@
-// Ray packets: 16 rays marched together through one brick with SIMD (thesis chapter 4's
-// locality, plus SIMD): AVX-512's 16 lanes, or AVX2's 8 twice, whichever the CPU has. The scalar
+// Ray packets: 16 rays marched together through one brick (thesis chapter 4's locality, plus
+// SIMD): AVX-512's 16 lanes, or AVX2's 8 twice, whichever the CPU has. The scalar
 // kernel in raycast.h stays the reference; the packet kernels take the same samples at the same
 // t, do the same arithmetic in the same order as each other, and give the scalar kernel's
 // picture within 1/255.

@@ -63,7 +63,7 @@ struct RenderSettings {
   int tile_size = 32;
   bool skip_empty = true;    // skip bricks and macrocells the transfer function hides
   Filter filter = Filter::linear;  // label maps are never filtered: a sample is one of the ids
-  bool packets = true;       // AVX-512 packets of 16 rays where the CPU has them (composite mode)
+  bool packets = true;       // SIMD packets of 16 rays where the CPU has AVX-512 or AVX2 (composite)
   // The object partition reads each brick whole into L2 before its rays march. Off: the rays
   // fetch what they touch. Same picture.
   bool prefetch = true;
