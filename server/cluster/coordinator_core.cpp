@@ -360,7 +360,13 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
   if (f->settings.partition != Partition::object_blocked && replicated(*fp, d.holdings)) {
     f->settings.partition = f->cluster.partition = Partition::image_tiled;
     const std::pair<int, int> size{req.settings.width, req.settings.height};
-    if (d.history.run_frame != size) d.history.run_cost.clear(), d.history.run_frame = size;
+    if (d.history.run_frame != size) {
+      // Moving frames are smaller than the still one after them, of the same view: the cuts
+      // start from their runs, resampled. From the bricks' estimates alone the first full frame
+      // of a stop (the MRI at 1920x1080) was balanced 0.78-0.83; from the runs, 0.92-1.00.
+      d.history.run_cost = resample_runs(d.history.run_cost, d.history.run_frame, size);
+      d.history.run_frame = size;
+    }
     f->plan = plan_image_frame(*fp, area, d.history, int(f->workers.size()));
     f->brick_cost.assign(d.data.volume->bricks().size(), 0);
     f->run_cost.assign(size_t((size.second + kBandRows - 1) / kBandRows), 0);

@@ -252,6 +252,32 @@ FramePlan plan_image_frame(const Renderer::Footprints& fp, PixelRect area, Brick
   return plan;
 }
 
+std::vector<double> resample_runs(const std::vector<double>& runs, std::pair<int, int> from,
+                                  std::pair<int, int> to) {
+  const auto [fw, fh] = from;
+  const auto [tw, th] = to;
+  if (fw <= 0 || fh <= 0 || tw <= 0 || th <= 0 || runs.size() < size_t((fh + kBandRows - 1) / kBandRows))
+    return {};
+  const double scale = double(tw) * th / (double(fw) * fh), rows = double(fh) / th;
+  std::vector<double> out(size_t((th + kBandRows - 1) / kBandRows), 0);
+  for (size_t r = 0; r < out.size(); ++r) {
+    // New rows [y0, y1), in old rows.
+    const double y0 = double(r * kBandRows) * rows;
+    const double y1 = double(std::min<int64_t>(int64_t(r + 1) * kBandRows, th)) * rows;
+    double sum = 0;
+    bool measured = true;
+    for (size_t u = size_t(y0) / kBandRows; u < runs.size() && double(u * kBandRows) < y1; ++u) {
+      const double u0 = double(u * kBandRows), u1 = std::min(double((u + 1) * kBandRows), double(fh));
+      const double overlap = std::min(y1, u1) - std::max(y0, u0);
+      if (overlap <= 0) continue;
+      measured = measured && runs[u] > 0;
+      sum += runs[u] * overlap / (u1 - u0);
+    }
+    out[r] = measured ? sum * scale : 0;
+  }
+  return out;
+}
+
 FramePlan plan_frame(const Renderer::Footprints& fp, PixelRect area,
                      BrickHistory& history, Holdings& holdings, double threshold) {
   const int bricks = int(fp.rect.size()), workers = holdings.workers;

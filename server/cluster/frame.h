@@ -82,6 +82,14 @@ constexpr int kBandRows = 16;
 FramePlan plan_image_frame(const Renderer::Footprints& footprints, PixelRect area,
                            BrickHistory& history, int workers);
 
+// Run costs measured at frames of size `from` (width, height) as a frame of size `to` would
+// have them: the same view at another size (a stop after moving frames, which are smaller) costs
+// the same along the screen's height, in proportion to its pixels. Each new run takes the old
+// runs' costs over the same fraction of the height; a new run over an old one not measured (0)
+// is not measured either.
+std::vector<double> resample_runs(const std::vector<double>& runs, std::pair<int, int> from,
+                                  std::pair<int, int> to);
+
 // A piece of a tile as it travels to a compositing worker: its non-empty part within one
 // region, premultiplied RGBA in half precision (8 bytes a pixel: compositing 500 of them shows no
 // banding at 8 bits).

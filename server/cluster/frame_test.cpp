@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <numeric>
 #include <random>
 
 namespace ra {
@@ -195,6 +196,29 @@ TEST(ClusterFrame, ImageFramesMatchTheSingleProcessImagePartition) {
   }
 }
 
+// Run costs of one frame size as another's: each new run takes the old runs' costs over its
+// fraction of the height, scaled by the pixels; a run over one not measured is not measured.
+TEST(ClusterFrame, RunCostsResampleToAnotherSize) {
+  // 96 rows in 6 runs at width 10, to 192 rows in 12 at width 20: each old run in two new ones,
+  // with half its cost, four times the pixels.
+  std::vector<double> out = resample_runs({6, 6, 6, 6, 6, 30}, {10, 96}, {20, 192});
+  EXPECT_EQ(out, (std::vector<double>{12, 12, 12, 12, 12, 12, 12, 12, 12, 12, 60, 60}));
+  out = resample_runs({6, 6, 0, 6, 6, 30}, {10, 96}, {20, 192});
+  EXPECT_EQ(out[3], 12);
+  EXPECT_EQ(out[4], 0);
+  EXPECT_EQ(out[5], 0);
+  EXPECT_EQ(out[6], 12);
+  // Smaller, with a last run of 4 rows: the cost is kept, in proportion to the pixels.
+  const std::vector<double> runs = {100, 100, 100, 75, 75, 75, 75};
+  out = resample_runs(runs, {100, 100}, {100, 50});
+  ASSERT_EQ(out.size(), 4u);
+  EXPECT_NEAR(std::accumulate(out.begin(), out.end(), 0.0), 0.5 * 600, 1e-9);
+  EXPECT_NEAR(out[0], 0.5 * (100 + 100), 1e-9);  // new rows 0..16: old rows 0..32
+  // Nothing to resample: no frame before, or too few runs for its height.
+  EXPECT_TRUE(resample_runs(runs, {0, 0}, {100, 50}).empty());
+  EXPECT_TRUE(resample_runs({1, 2}, {100, 100}, {100, 50}).empty());
+}
+
 // The bands cover the area in order, cut at multiples of kBandRows rows where the estimated cost
 // reaches equal shares, each at least a run of them while they last; each worker loads the
 // bricks that meet its band. The image partition needs every full-resolution brick on every
@@ -225,6 +249,16 @@ TEST(ClusterFrame, ImageBandsBalanceTheEstimatedCost) {
   EXPECT_NEAR(by_runs.assignment.estimated_balance, 1, 1e-9);
   timed.run_cost[6] = 0;  // one not measured: the bricks' estimates
   EXPECT_EQ(plan_image_frame(fp, {0, 0, 100, 100}, timed, 2).regions[0], plan.regions[0]);
+  // Measured at another size of the same view (moving frames, then the still one): the runs
+  // resampled cut the bands where they cut before, in proportion.
+  BrickHistory taller = timed;
+  taller.run_cost = {100, 100, 100, 75, 75, 75, 75};
+  taller.run_cost = resample_runs(taller.run_cost, {100, 100}, {100, 200});
+  Renderer::Footprints tall = fp;
+  for (PixelRect& r : tall.rect) r.y0 *= 2, r.y1 *= 2;
+  FramePlan after_stop = plan_image_frame(tall, {0, 0, 100, 200}, taller, 2);
+  EXPECT_EQ(after_stop.regions[0], (PixelRect{0, 0, 100, 96}));
+  EXPECT_NEAR(after_stop.assignment.estimated_balance, 1, 1e-9);
   // Bricks that meet only the rays just past a band, which a reduced frame upsamples from, are
   // the band's to load too.
   Renderer::Footprints two;
