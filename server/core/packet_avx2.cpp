@@ -38,14 +38,16 @@ V lerp(V w, V a, V b) { return _mm256_fmadd_ps(w, _mm256_sub_ps(b, a), a); }
 
 // Lanes h .. h + 7 of the packet.
 template <int Bits, bool Skip, int G>
-PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p, int h) {
+// `first`: the first sample of any of the packet's 16 lanes, which positions and chunks count
+// from (as in the AVX-512 kernel: the same roundings).
+PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p, int h, int first) {
   const I k0 = _mm256_load_si256(reinterpret_cast<const I*>(p.k0 + h));
   const I k1 = _mm256_load_si256(reinterpret_cast<const I*>(p.k1 + h));
   const int live = bits_of(_mm256_cmpgt_epi32(k1, k0));
   if (!live) return {};
-  int first = INT_MAX, last = INT_MIN;
+  int last = INT_MIN;
   for (int l = 0; l < 8; ++l)
-    if (live >> l & 1) first = std::min(first, p.k0[h + l]), last = std::max(last, p.k1[h + l]);
+    if (live >> l & 1) last = std::max(last, p.k1[h + l]);
 
   const V step = _mm256_set1_ps(k.step);
   const V dx = _mm256_mul_ps(_mm256_load_ps(p.dx + h), step);
@@ -387,15 +389,19 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p, int h
 }
 
 template <int G>
-PacketCount march_half(const PacketBrick& brick, const KernelParams& k, Packet& p, int h) {
-  if (brick.dense)
-    return brick.bits == 8 ? march<8, false, G>(brick, k, p, h) : march<16, false, G>(brick, k, p, h);
-  return brick.bits == 8 ? march<8, true, G>(brick, k, p, h) : march<16, true, G>(brick, k, p, h);
+PacketCount march_half(const PacketBrick& b, const KernelParams& k, Packet& p, int h, int first) {
+  if (b.dense)
+    return b.bits == 8 ? march<8, false, G>(b, k, p, h, first) : march<16, false, G>(b, k, p, h, first);
+  return b.bits == 8 ? march<8, true, G>(b, k, p, h, first) : march<16, true, G>(b, k, p, h, first);
 }
 
 template <int G>
 PacketCount march_both(const PacketBrick& brick, const KernelParams& k, Packet& p) {
-  const PacketCount a = march_half<G>(brick, k, p, 0), b = march_half<G>(brick, k, p, 8);
+  int first = INT_MAX;
+  for (int l = 0; l < kPacketWidth; ++l)
+    if (p.k0[l] < p.k1[l]) first = std::min(first, p.k0[l]);
+  if (first == INT_MAX) return {};
+  const PacketCount a = march_half<G>(brick, k, p, 0, first), b = march_half<G>(brick, k, p, 8, first);
   return {a.taken + b.taken, a.skipped + b.skipped};
 }
 

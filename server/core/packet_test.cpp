@@ -51,6 +51,26 @@ TestBrick test_brick(int bits, bool dense) {
   return t;
 }
 
+// A frame's constants for the kernels, as Renderer::begin makes them (k points into the tables).
+struct TestParams {
+  SampleTable table;
+  std::vector<uint16_t> halves;
+  KernelParams k;
+  TestParams(const TransferFunction& tf, int bits, float step, float ert)
+      : table(build_sample_table(tf, bits, bits == 8 ? 255 : 4095, step, 1)) {
+    half_table(table, halves);
+    k.table = table.entries.data();
+    k.half_table = halves.data();
+    k.scale = table.scale;
+    k.step = step;
+    k.inv_step = 1 / step;
+    k.ert = ert;
+    k.gradient_factor = table.gradient_factor.data();
+    k.gradient_scale = table.gradient_scale;
+  }
+  TestParams(const TestParams&) = delete;
+};
+
 // 16 rays across the brick from random points of its near face, each sample inside its cells
 // (as the renderer's brick intervals keep them), some of them already partly opaque, one lane
 // idle.
@@ -87,18 +107,8 @@ TEST(PacketKernels, TheAvx2KernelMatchesTheAvx512KernelToTheBit) {
       ASSERT_TRUE(tf.ok());
       tf->gradient_opacity = {{0, 0.2f}, {40, 1}};
       const float step = 0.5f;
-      const SampleTable table = build_sample_table(*tf, bits, bits == 8 ? 255 : 4095, step, 1);
-      std::vector<uint16_t> halves;
-      half_table(table, halves);
-      KernelParams k;
-      k.table = table.entries.data();
-      k.half_table = halves.data();
-      k.scale = table.scale;
-      k.step = step;
-      k.inv_step = 1 / step;
-      k.ert = 0.95f;
-      k.gradient_factor = table.gradient_factor.data();
-      k.gradient_scale = table.gradient_scale;
+      const TestParams params(*tf, bits, step, 0.95f);
+      const KernelParams& k = params.k;
       std::mt19937 rng(11);
       for (int use : {0, int(kShade), int(kGradientOpacity), int(kShade | kGradientOpacity)})
         for (int n = 0; n < 50; ++n) {
@@ -126,16 +136,8 @@ TEST(PacketKernels, IdleAndOpaqueLanesAreLeftAlone) {
   TestBrick t = test_brick(8, false);
   auto tf = transfer_function_preset("viridis", 255);
   ASSERT_TRUE(tf.ok());
-  const SampleTable table = build_sample_table(*tf, 8, 255, 0.5f, 1);
-  std::vector<uint16_t> halves;
-  half_table(table, halves);
-  KernelParams k;
-  k.table = table.entries.data();
-  k.half_table = halves.data();
-  k.scale = table.scale;
-  k.step = 0.5f;
-  k.inv_step = 2;
-  k.ert = 0.4f;  // below the 0.5 some lanes start at
+  const TestParams params(*tf, 8, 0.5f, 0.4f);  // below the 0.5 some lanes start at
+  const KernelParams& k = params.k;
   std::mt19937 rng(3);
   for (int n = 0; n < 50; ++n) {
     Packet p = test_packet(rng, 0.5f), before = p;
