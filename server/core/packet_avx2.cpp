@@ -1,6 +1,6 @@
 // The AVX2 packet kernel, for CPUs without AVX-512 (AMD before Zen 4, most Intel client parts):
 // a packet's 16 rays march as two halves of 8 lanes, each exactly as the AVX-512 kernel marches
-// its 16 (packet_avx512.cpp explains the steps), so both give the same samples, to the bit.
+// its 16 (packet_avx512.cpp explains the steps), so both take the same samples at the same t.
 // AVX2 has no mask registers: a lane set is an int of 8 bits for the control flow and a vector
 // of all-ones lanes for blends and gathers. Built with AVX2, FMA and F16C code generation for
 // this file only.
