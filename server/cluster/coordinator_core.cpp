@@ -597,7 +597,7 @@ void CoordinatorCore::finish(double now) {
   }
   if (st.accumulate > 1) {
     const float scale = 1.f / float(st.accumulate);
-    for (Rgba& c : st.sum.pixels) c = {c.r * scale, c.g * scale, c.b * scale, c.a * scale};
+    for (Rgba& px : st.sum.pixels) px = {px.r * scale, px.g * scale, px.b * scale, px.a * scale};
     st.rgb = to_rgb8(st.sum, {0, 0, 0});
   }
   answer(p, st.rgb, std::move(st.stats), std::move(st.cluster), st.started_ms, t0, now);

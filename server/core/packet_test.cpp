@@ -34,7 +34,7 @@ TestBrick test_brick(int bits, bool dense) {
     for (int y = 0; y < n; ++y)
       for (int x = 0; x < n; ++x) {
         const double v = 0.5 + 0.3 * std::sin(x * 0.3) * std::cos(y * 0.2) + 0.15 * std::sin(z * 0.4) +
-                         0.05 * (rng() % 1000) / 1000.0;
+                         0.05 * double(rng() % 1000) / 1000.0;
         const int value = std::clamp(int(v * vmax), 0, vmax);
         const size_t i = (size_t(z) * n + y) * n + x;
         if (bits == 8)
