@@ -16,10 +16,10 @@ add_library(rendasunder_core
 # Each packet kernel is compiled for its instruction set alone and picked at run time
 # (packet.cpp): AVX-512 where the CPU has it, else AVX2.
 set_source_files_properties(packet_avx512.cpp PROPERTIES
-  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mfma;-mf16c;-Wno-maybe-uninitialized;-Wno-uninitialized")
+  COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mfma;-Wno-maybe-uninitialized;-Wno-uninitialized")
+# (g++ 12 warns falsely inside its own AVX-512 headers, which use deliberately undefined values.)
 set_source_files_properties(packet_avx2.cpp PROPERTIES
   COMPILE_OPTIONS "-mavx2;-mfma;-mf16c")
-# (g++ 12 warns falsely inside its own AVX-512 headers, which use deliberately undefined values.)
 target_include_directories(rendasunder_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(rendasunder_core PRIVATE
   RENDASUNDER_FLIGHTPATH_DIR="${PROJECT_SOURCE_DIR}/flightpaths")

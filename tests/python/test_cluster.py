@@ -154,22 +154,21 @@ def test_transfer_functions_are_told_apart(cluster, tmp_path):
         assert max_difference(got, want) <= 1, tf
 
 
-def auto_bricks(meta):
+def auto_bricks(meta, tmp_path):
     """The bricks `auto` makes of a dataset on this machine (the edge follows its L2): their
     count and the bytes of the largest, with its ghost borders."""
     r = subprocess.run([str(BIN / "rendasunder-render"), "--meta", str(meta), "--size", "8x8",
-                        "--out", os.devnull + ".ppm"], capture_output=True, text=True, env=ENV)
+                        "--out", str(tmp_path / "edge.ppm")], capture_output=True, text=True, env=ENV)
     edge = int(re.search(r"auto chose edge (\d+)", r.stderr).group(1))
-    dims = json.loads(meta.read_text())["dims"]
-    count = math.prod(-(-d // edge) for d in dims)
-    return count, math.prod(min(edge, d) + 3 for d in dims)
+    cells = [d - 1 for d in json.loads(meta.read_text())["dims"]]
+    return math.prod(-(-c // edge) for c in cells), math.prod(min(edge, c) + 3 for c in cells)
 
 
 def test_memory_budgets_bound_the_caches(tmp_path):
     # The CT head in auto bricks (18 of at most 99^3 bytes where the L2 is 2 MiB). Three quarters
     # of a budget hold bricks: one for 1.5 copies of each brick over 3 workers turns R=3 into
     # 1.5, and the pictures stay right.
-    count, brick = auto_bricks(ct_head() / "meta.json")
+    count, brick = auto_bricks(ct_head() / "meta.json", tmp_path)
     slots = -(-count // 2)  # 3 workers x slots = 1.5 x count (count even)
     c = Cluster(tmp_path, replication=3, memory_budget=(slots * 4 // 3 + 1) * brick)
     try:
