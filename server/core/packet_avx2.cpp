@@ -36,10 +36,9 @@ V abs_ps(V v) { return _mm256_and_ps(v, _mm256_castsi256_ps(_mm256_set1_epi32(0x
 int lt(V a, V b) { return bits_of(_mm256_cmp_ps(a, b, _CMP_LT_OQ)); }
 V lerp(V w, V a, V b) { return _mm256_fmadd_ps(w, _mm256_sub_ps(b, a), a); }
 
-// Lanes h .. h + 7 of the packet.
+// Lanes h .. h + 7 of the packet. `first`: the first sample of any of its 16 lanes, which
+// positions and chunks count from (as in the AVX-512 kernel: the same roundings).
 template <int Bits, bool Skip, int G>
-// `first`: the first sample of any of the packet's 16 lanes, which positions and chunks count
-// from (as in the AVX-512 kernel: the same roundings).
 PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p, int h, int first) {
   const I k0 = _mm256_load_si256(reinterpret_cast<const I*>(p.k0 + h));
   const I k1 = _mm256_load_si256(reinterpret_cast<const I*>(p.k1 + h));
