@@ -274,7 +274,9 @@ TEST(ClusterFrame, ImageBandsBalanceTheEstimatedCost) {
   plan = plan_image_frame(fp, {0, 50, 100, 100}, history, 3);
   for (int w = 0; w < 3; ++w) {
     EXPECT_FALSE(plan.regions[w].empty()) << w;
-    if (w > 0) EXPECT_EQ(plan.regions[w].y0 % kBandRows, 0) << w;
+    if (w > 0) {
+      EXPECT_EQ(plan.regions[w].y0 % kBandRows, 0) << w;
+    }
   }
   EXPECT_EQ(plan.regions[0].y0, 50);
   EXPECT_EQ(plan.regions[2].y1, 100);

@@ -121,7 +121,9 @@ TEST(Tricubic, PartitionsAndBrickCountsAgree) {
       const Image8 trilinear = test::render8(b, cams[i], *tf, linear);
       int lit = 0;
       for (uint8_t c : trilinear.rgb) lit += c > 8;
-      if (lit > 100) EXPECT_GT(max_channel_difference(first, trilinear), 1) << "camera " << i;
+      if (lit > 100) {
+        EXPECT_GT(max_channel_difference(first, trilinear), 1) << "camera " << i;
+      }
     }
 }
 

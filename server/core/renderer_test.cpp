@@ -671,7 +671,9 @@ TEST(Renderer, WindowsOfTheImagePartitionAssembleIntoTheFrame) {
             ASSERT_EQ(st->row_cost_ns.size(), size_t(w.height()));
             const double rows = std::accumulate(st->row_cost_ns.begin(), st->row_cost_ns.end(), 0.0);
             const double busy = std::accumulate(st->thread_busy_ms.begin(), st->thread_busy_ms.end(), 0.0);
-            if (level == 0) EXPECT_NEAR(rows * 1e-6, busy, 1e-6 * busy + 1e-9);
+            if (level == 0) {
+              EXPECT_NEAR(rows * 1e-6, busy, 1e-6 * busy + 1e-9);
+            }
             for (int y = 0; y < w.height(); ++y)
               for (int x = 0; x < w.width(); ++x) frame.at(w.x0 + x, w.y0 + y) = part.at(x, y);
           }
