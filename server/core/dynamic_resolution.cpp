@@ -4,6 +4,8 @@
 #include <array>
 #include <cmath>
 
+#include <omp.h>
+
 namespace ra {
 
 namespace {
@@ -54,7 +56,7 @@ void build_ray_mask(int width, int height, int level, std::vector<uint8_t>& cast
 }
 
 void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast, int ox, int oy,
-              int frame_width, int frame_height) {
+              int frame_width, int frame_height, int threads) {
   if (level <= 0) return;
   const int w = frame_width > 0 ? frame_width : image.width;
   const int h = frame_height > 0 ? frame_height : image.height;
@@ -80,7 +82,7 @@ void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast, int
   const auto columns = lattices(ox, iw, w), rows = lattices(oy, ih, h);
   std::vector<uint8_t> band_x(static_cast<size_t>(iw));
   for (int x = 0; x < iw; ++x) band_x[size_t(x)] = uint8_t(band(ox + x, w));
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) num_threads(threads > 0 ? threads : omp_get_max_threads())
   for (int y = 0; y < ih; ++y) {
     const uint8_t* ray = &cast[size_t(oy + y) * w + ox];
     const int band_y = band(oy + y, h);

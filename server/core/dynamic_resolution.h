@@ -34,8 +34,8 @@ void build_ray_mask(int width, int height, int level, std::vector<uint8_t>& cast
 // rectangle at (x0, y0) of the frame `cast` is the mask of (all of it by default); a pixel whose
 // lattice points are not all in the rectangle stays as it is. (Grown by kMaxStride to the right
 // and below, and to a multiple of it to the left and above, a rectangle holds the lattice points
-// of all its original pixels.)
+// of all its original pixels.) On `threads` threads, 0: OpenMP's default (every core).
 void upsample(ImageRGBA& image, int level, const std::vector<uint8_t>& cast, int x0 = 0,
-              int y0 = 0, int frame_width = 0, int frame_height = 0);
+              int y0 = 0, int frame_width = 0, int frame_height = 0, int threads = 0);
 
 }  // namespace ra

@@ -452,7 +452,8 @@ PacketCount Renderer::march_region(const Frame& f, int b, PixelRect r, Rgba* acc
 // Which macrocells of a level the transfer function shows anything in; recomputed only when the
 // set of visible values or the level's ranges change. With skip_empty off every macrocell counts
 // as occupied.
-void Renderer::update_occupancy(int level, const SampleTable& table, bool skip_empty) {
+void Renderer::update_occupancy(int level, const SampleTable& table, bool skip_empty,
+                                int threads) {
   const BrickedVolume& v = volume_.level(level);
   LevelState& st = level_state_[level];
   std::vector<int> key = table.visible_prefix;
@@ -461,7 +462,7 @@ void Renderer::update_occupancy(int level, const SampleTable& table, bool skip_e
   const auto& ranges = v.macrocell_ranges();
   st.occupancy.assign(ranges.size() + 4, 1);  // the kernel's 32-bit gathers read 3 bytes past
   if (skip_empty) {
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) num_threads(threads)
     for (size_t i = 0; i < ranges.size(); ++i)
       st.occupancy[i] = table.visible(ranges[i].min, ranges[i].max) ? 1 : 0;
   }
@@ -786,9 +787,9 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
     if (packets) {
       half_table(f.table[l], level_state_[l].half_table);
       k.half_table = level_state_[l].half_table.data();
-      update_occupancy(l, f.table[l], s.skip_empty);
+      update_occupancy(l, f.table[l], s.skip_empty, f.threads);
     } else if (tf.is_labels() && s.skip_empty) {
-      update_occupancy(l, f.table[l], true);
+      update_occupancy(l, f.table[l], true, f.threads);
       k.occupancy = level_state_[l].occupancy.data();
     }
   }
@@ -862,9 +863,9 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
 
 // MIP colouring: the maximum value found along each ray, shown with the transfer function's
 // colour and opacity at that value. Then dynamic-resolution upsampling; `image` is the rectangle
-// `at` of the frame `cast` is the mask of (all of it by default).
+// `at` of the frame `cast` is the mask of (all of it by default), on `threads` threads.
 static void finish_image(Mode mode, const SampleTable& table, int level,
-                         const std::vector<uint8_t>& cast, ImageRGBA& image,
+                         const std::vector<uint8_t>& cast, ImageRGBA& image, int threads,
                          const RenderSettings* at = nullptr) {
   if (mode == Mode::mip) {
     const int n = int(table.raw.size());
@@ -874,8 +875,8 @@ static void finish_image(Mode mode, const SampleTable& table, int level,
       p = {c.r * c.a, c.g * c.a, c.b * c.a, c.a};
     }
   }
-  if (at) upsample(image, level, cast, at->window.x0, at->window.y0, at->width, at->height);
-  else upsample(image, level, cast);
+  if (at) upsample(image, level, cast, at->window.x0, at->window.y0, at->width, at->height, threads);
+  else upsample(image, level, cast, 0, 0, 0, 0, threads);
 }
 
 static void summarize(FrameStats& stats, double ms, int64_t rays, int bricks) {
@@ -924,7 +925,7 @@ Result<FrameStats> Renderer::render(const Camera& camera, const TransferFunction
       render_image_order<T, G, M>(f, image, stats);
     });
   }
-  finish_image(s.mode, f.table[0], s.resolution_level, cast_, image);
+  finish_image(s.mode, f.table[0], s.resolution_level, cast_, image, f.threads);
   summarize(stats, ns_since(start) * 1e-6, std::count(cast_.begin(), cast_.end(), uint8_t(1)),
             int(volume_.bricks().size()));
   return stats;
@@ -987,7 +988,7 @@ Result<FrameStats> Renderer::render_window(const Camera& camera, const TransferF
   f.cancel = cancel;
   with_kernel(f, [&]<class T, int G, Mode M>() { render_image_order<T, G, M>(f, out, stats); });
   if (f.cancelled()) return Status::error("the frame was cancelled");
-  finish_image(s.mode, f.table[0], s.resolution_level, cast_, out, &traced);
+  finish_image(s.mode, f.table[0], s.resolution_level, cast_, out, f.threads, &traced);
   if (grown) {
     image.reshape(want.width(), want.height());
     for (int y = want.y0; y < want.y1; ++y)
@@ -1065,7 +1066,7 @@ void Renderer::finish(const TransferFunction& tf, const RenderSettings& s, Image
   if (s.mode == Mode::mip)
     table = build_sample_table(tf, volume_.bits(), volume_.value_max(), s.step * voxel, voxel);
   make_ray_mask(s);
-  finish_image(s.mode, table, s.resolution_level, cast_, image);
+  finish_image(s.mode, table, s.resolution_level, cast_, image, s.threads);
 }
 
 }  // namespace ra

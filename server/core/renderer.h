@@ -210,7 +210,7 @@ class Renderer {
   std::vector<uint8_t> levels(const View& view, int count) const;
   void find_footprints(const Frame& f);
   void make_ray_mask(const RenderSettings& s);
-  void update_occupancy(int level, const SampleTable& table, bool skip_empty);
+  void update_occupancy(int level, const SampleTable& table, bool skip_empty, int threads);
   void sort_front_to_back(const Frame& f, std::vector<int>& order) const;
   void bisect(Rect r, int parts, std::vector<Rect>& out) const;
 
