@@ -566,12 +566,23 @@ def test_workers_survive_a_coordinator_restart(tmp_path):
             time.sleep(0.3)
         return False
 
+    def until_logged(text, count=1):
+        deadline = time.time() + 20
+        while c.logs().count(text) < count and time.time() < deadline:
+            time.sleep(0.1)
+        return c.logs().count(text) >= count
+
     try:
         assert until_ok("before.png")
+        # Every worker registered before the kill: a Registration still on its way would reach
+        # the new coordinator without the worker's reconnecting, and show nothing.
+        assert until_logged("worker joined", len(c.workers)), c.logs()
         c.kill_coordinator()
         c.start_coordinator()
         assert until_ok("after.png"), c.logs()
-        assert "reconnecting" in c.logs()
+        # The workers notice the silence within their liveness (1 s), whether or not a frame has
+        # already come through one of them.
+        assert until_logged("reconnecting", len(c.workers)), c.logs()
     finally:
         c.stop()
 
