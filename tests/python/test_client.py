@@ -78,11 +78,18 @@ class Page:
         self.page.wait_for_function(f"window.rendasunder && window.rendasunder.frames >= {n}",
                                     timeout=timeout * 1000)
 
-    def settle(self, timeout=20):
-        """Until the last frame is the refined one for a still camera."""
-        self.page.wait_for_function("window.rendasunder.last && window.rendasunder.last.refined",
-                                    timeout=timeout * 1000)
-        time.sleep(0.3)
+    def settle(self, timeout=20, quiet_s=0.4):
+        """Until the last frame is a refined one and no other has come for quiet_s: a change sent
+        as several messages (a drag on an editor) is answered by a refined frame for each, and the
+        first of them is not the picture the drag ends on."""
+        deadline = time.time() + timeout
+        while True:
+            self.page.wait_for_function("window.rendasunder.last && window.rendasunder.last.refined",
+                                        timeout=max(1, deadline - time.time()) * 1000)
+            n = self.frames()
+            time.sleep(quiet_s)
+            if self.frames() == n or time.time() > deadline:
+                return
 
     def camera(self) -> dict:
         return self.page.evaluate("window.rendasunder.camera")
