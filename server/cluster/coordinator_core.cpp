@@ -179,6 +179,16 @@ std::vector<std::string> CoordinatorCore::usable_workers(const DatasetState& d) 
   return out;
 }
 
+// What the object partition's tiles may take in each of `workers`: the smallest of their tile
+// budgets; 0 where none has a memory budget.
+int64_t CoordinatorCore::tile_bound(const std::vector<std::string>& workers) const {
+  int64_t bound = 0;
+  for (const std::string& id : workers)
+    if (const int64_t b = links_.at(id).memory_budget; b > 0)
+      bound = bound > 0 ? std::min(bound, tile_budget(b)) : tile_budget(b);
+  return bound;
+}
+
 // The caches afresh for `workers` (§6.2): R x B copies, round-robin with fair extra copies.
 // R is what the memory budgets allow: each worker has brick_slots(budget, largest brick)
 // slots and transit_slots of the same, the smallest budget for all. Not even one copy of every
@@ -230,7 +240,7 @@ bool CoordinatorCore::waits(const Pending& p) {
   if (!passes_ || p.pass >= 0) return false;
   std::string why;
   const DatasetState* d = dataset(p.request.dataset, why);
-  return d && passes_for(*d->data.volume, p.request) > 1;
+  return d && (p.strips > 1 || passes_for(*d->data.volume, p.request) > 1);
 }
 
 // Sessions take turns: the next frame is the oldest request of the session served longest ago
@@ -275,7 +285,8 @@ bool CoordinatorCore::start_next(double now) {
     return true;
   }
   if (p.pass < 0) {
-    const int n = strips_for(*d->data.volume, req.settings), frames = std::max(req.accumulate, 1);
+    const int n = std::max(strips_for(*d->data.volume, req.settings), p.strips),
+              frames = std::max(req.accumulate, 1);
     if (n > 1 && req.settings.resolution_level > 0) {
       // Dynamic resolution's upsampling reads across strips: such a frame goes in one piece.
       reply_error(p.client, req.request_id, ErrorCode::too_large,
@@ -335,7 +346,6 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
            "no connected worker's memory budget holds a brick of dataset '" + req.dataset + "'");
     return;
   }
-  f->frame_id = uint64_t(++counters_.frames);
   // A changed set of workers starts the caches afresh: round-robin, extra copies for R > 1.
   // Each worker is then told all it holds, and drops the rest.
   const bool placed = d.placed_on != f->workers;
@@ -372,8 +382,36 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
     f->run_cost.assign(size_t((size.second + kBandRows - 1) / kBandRows), 0);
   } else {
     f->settings.partition = Partition::object_blocked;
+    Holdings held = d.holdings;  // the plan changes them: kept for a plan that is not sent
+    BrickHistory history = d.history;
     f->plan = plan_frame(*fp, area, d.history, d.holdings, o_.lb_threshold);
+    if (const int64_t bound = tile_bound(f->workers); bound > 0) {
+      const std::vector<int64_t> bytes = tile_bytes(*fp, f->plan, area);
+      if (const int64_t most = *std::max_element(bytes.begin(), bytes.end()); most > bound) {
+        d.holdings = std::move(held);
+        d.history = std::move(history);
+        if (placed) d.placed_on = {};  // placed again, and the workers told, when it is sent
+        if (p.pass < 0 && req.settings.resolution_level == 0) {
+          // In strips, each within the bound with room for its own plan's shares.
+          // (Not a re-plan: it waits, as any request in passes does, while another frame is in
+          // passes.)
+          p.strips = std::max(2, tile_strips(*fp, f->plan, area, bound / 2));
+          p.attempts = 0;
+          queue_.push_front(std::move(p));
+          return;
+        }
+        char text[256];
+        std::snprintf(text, sizeof text,
+                      "the frame's tiles would take %.1f MiB in a worker, more than the %.1f MiB "
+                      "its memory budget leaves for them%s: ask for a smaller image",
+                      double(most) / (1 << 20), double(bound) / (1 << 20),
+                      req.settings.resolution_level > 0 ? " (a reduced frame goes in one piece)" : "");
+        refuse(ErrorCode::too_large, text);
+        return;
+      }
+    }
   }
+  f->frame_id = uint64_t(++counters_.frames);
   const Assignment& a = f->plan.assignment;
   for (int b : f->plan.front_to_back)
     if (a.worker[b] >= 0) f->cluster.footprints.push_back({b, a.worker[b], fp->rect[b]});

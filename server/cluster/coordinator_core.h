@@ -19,7 +19,10 @@
 //                (opened as for its frames), or the listing of the data directory
 // A frame may go in passes, one a turn: a costly one (frame_samples_bound above slice_samples,
 // or more than slice_pixels) in strips of rows, so that between its strips the other sessions'
-// frames are served and one large snapshot cannot hold a small one for long; one asked for with
+// frames are served and one large snapshot cannot hold a small one for long; one whose object
+// partition's tiles would take more of a worker than its memory budget leaves them
+// (tile_budget), found when it is planned, in strips each within it (the plan is dropped and the
+// request queued again, first); one asked for with
 // `accumulate` N as N jittered frames, averaged. One frame is in passes at a time (it holds its
 // image between turns); others wait their turn. A request past its timeout_ms is dropped,
 // whether queued, between passes or in flight.
@@ -145,6 +148,7 @@ class CoordinatorCore {
     int attempts = 0;     // times it was planned again
     double deadline_ms = 0;  // on the core's clock; 0: none
     int pass = -1;           // of a frame in passes: the next pass to render (passes_)
+    int strips = 1;  // at least this many: its object-partition tiles did not fit in one go
   };
   struct Passes {  // the frame rendered in passes, between their turns
     std::vector<PixelRect> windows;  // each pass's strip
@@ -192,6 +196,7 @@ class CoordinatorCore {
   void start_frame(Pending p, DatasetState& d, const TransferFunction& tf,
                    TransferFunctionCache::Key tf_key, double now);
   std::vector<std::string> usable_workers(const DatasetState& d);
+  int64_t tile_bound(const std::vector<std::string>& workers) const;
   Result<Holdings> placement(const DatasetState& d, const std::vector<std::string>& workers);
   void send_plans(const DatasetState& d, bool placed);
   DatasetState* dataset(const std::string& id, std::string& why);

@@ -140,6 +140,42 @@ std::vector<PixelRect> composition_regions(PixelRect a, int workers) {
   return r;
 }
 
+std::vector<int64_t> tile_bytes(const Renderer::Footprints& fp, const FramePlan& plan,
+                                PixelRect area) {
+  const int workers = int(plan.projects.size());
+  const std::vector<PixelRect> regions = composition_regions(area, workers);
+  auto pixels = [](const PixelRect& r) { return r.empty() ? 0 : int64_t(r.width()) * r.height(); };
+  std::vector<int64_t> bytes(size_t(workers), 0);
+  for (int w = 0; w < workers; ++w)
+    for (int b : plan.projects[w]) {
+      const PixelRect r = intersect(fp.rect[size_t(b)], area);
+      bytes[size_t(w)] += pixels(r) * int64_t(sizeof(Rgba));
+      for (int o = 0; o < workers; ++o)
+        if (o != w) bytes[size_t(o)] += pixels(intersect(r, regions[size_t(o)])) * int64_t(sizeof(Rgba));
+    }
+  return bytes;
+}
+
+int tile_strips(const Renderer::Footprints& fp, const FramePlan& plan, PixelRect area,
+                int64_t bound) {
+  const int rows = std::max(area.height(), 1);
+  auto fits = [&](int n) {
+    for (const PixelRect& strip : composition_regions(area, n))
+      for (int64_t b : tile_bytes(fp, plan, strip))
+        if (b > bound) return false;
+    return true;
+  };
+  if (bound <= 0 || fits(1)) return 1;
+  int lo = 1, hi = 2;  // lo does not fit; find the first n that does by doubling, then halving
+  while (hi < rows && !fits(hi)) lo = hi, hi = std::min(rows, 2 * hi);
+  if (hi >= rows) return rows;
+  while (hi - lo > 1) {
+    const int mid = (lo + hi) / 2;
+    (fits(mid) ? hi : lo) = mid;
+  }
+  return hi;
+}
+
 namespace {
 
 // What both partitions' plans start from: the visibility order, ranks and levels.

@@ -219,6 +219,34 @@ TEST(ClusterFrame, RunCostsResampleToAnotherSize) {
   EXPECT_TRUE(resample_runs({1, 2}, {100, 100}, {100, 50}).empty());
 }
 
+// A worker's tile bytes: its bricks' footprints within the area, and the parts of the others'
+// footprints in its composition region; strips that keep every worker within a bound.
+TEST(ClusterFrame, TileBytesCountTilesAndPiecesAndStripsKeepThemWithinABound) {
+  Renderer::Footprints fp;
+  fp.rect = {{0, 0, 100, 100}, {0, 0, 100, 50}, {0, 60, 10, 70}};
+  FramePlan plan;
+  plan.projects = {{0}, {1, 2}};  // two workers: regions rows 0..50 and 50..100
+  const int64_t px = sizeof(Rgba);
+  const PixelRect all{0, 0, 100, 100};
+  // Worker 0: brick 0 (100x100), and of worker 1's bricks the parts in rows 0..50 (brick 1).
+  // Worker 1: bricks 1 and 2 (5000 + 100), and brick 0's rows 50..100.
+  EXPECT_EQ(tile_bytes(fp, plan, all), (std::vector<int64_t>{(10000 + 5000) * px, (5100 + 5000) * px}));
+  // Within a strip (regions rows 50..75 and 75..100), only what falls in it: worker 0 brick 0's
+  // half and brick 2 in its region; worker 1 brick 2 and brick 0's rows 75..100.
+  EXPECT_EQ(tile_bytes(fp, plan, {0, 50, 100, 100}),
+            (std::vector<int64_t>{(5000 + 100) * px, (100 + 2500) * px}));
+  EXPECT_EQ(tile_strips(fp, plan, all, 15000 * px), 1);
+  EXPECT_EQ(tile_strips(fp, plan, all, 0), 1);  // no bound
+  for (int64_t bound : {12000 * px, 4000 * px, 700 * px}) {
+    const int n = tile_strips(fp, plan, all, bound);
+    EXPECT_GT(n, 1) << bound;
+    for (const PixelRect& strip : composition_regions(all, n))
+      for (int64_t b : tile_bytes(fp, plan, strip)) EXPECT_LE(b, bound) << n;
+  }
+  // A bound not even one row meets: a strip a row.
+  EXPECT_EQ(tile_strips(fp, plan, all, px), 100);
+}
+
 // The bands cover the area in order, cut at multiples of kBandRows rows where the estimated cost
 // reaches equal shares, each at least a run of them while they last; each worker loads the
 // bricks that meet its band. The image partition needs every full-resolution brick on every

@@ -26,7 +26,8 @@ struct Holdings {
 };
 
 // Brick cache slots a worker's memory budget gives: three quarters of it hold bricks, the rest is
-// the frame's working memory (rays, tiles, bricks in transit).
+// the frame's working memory: bricks in transit (an eighth), the object partition's tiles (an
+// eighth).
 inline int64_t brick_slots(int64_t budget_bytes, int64_t brick_bytes) {
   return budget_bytes / 4 * 3 / brick_bytes;
 }
@@ -36,6 +37,10 @@ inline int64_t brick_slots(int64_t budget_bytes, int64_t brick_bytes) {
 inline int64_t transit_slots(int64_t budget_bytes, int64_t brick_bytes) {
   return std::max<int64_t>(1, budget_bytes / 8 / brick_bytes);
 }
+
+// What the object partition's tiles (frame.h, tile_bytes) may take in a worker at once: the
+// working memory that brick_slots and transit_slots leave.
+inline int64_t tile_budget(int64_t budget_bytes) { return budget_bytes / 8; }
 
 // Initial placement: round-robin, then with replication factor R > 1 the caches are filled with
 // fairly assigned extra copies, R x B copies in all (slots per worker = ceil(R x B / N)).

@@ -208,10 +208,13 @@ def anonymous_resident(pid):
 @pytest.mark.skipif("asan" in os.environ.get("RENDASUNDER_BUILD", ""),
                     reason="AddressSanitizer keeps freed memory in quarantine")
 def test_workers_keep_their_budget_while_bricks_move(tmp_path):
-    # A 384^3 volume is 64 bricks of 99^3 bytes (edge 96, set: `auto` follows the L2); three
-    # workers of 32 MiB have 25 slots each (75 for 64 bricks: full caches, so moves are swaps)
-    # and 4 bricks of transit a frame. Close views at threshold 0.95 move bricks every frame; no
-    # worker's memory may grow by more than its budget, sampled all along, not only at the end.
+    # A 384^3 volume is 343 bricks of 59^3 bytes in edge 56 (set: `auto` follows the L2, and
+    # picks 56 for an L2 of 512 KiB); three workers of 32 MiB have 122 slots each (366 for 343
+    # bricks: full caches, so moves are swaps) and 20 bricks of transit a frame. Close views at
+    # threshold 0.95 move bricks every frame, and each of a worker's ~115 bricks covers much of
+    # the screen: its tiles would take 27-42 frames' worth (8-13 MiB at 160x120), past the 4 MiB
+    # its budget leaves them, so such frames go in strips. No worker's memory may grow by more
+    # than its budget, sampled all along, not only at the end; the pictures stay right.
     n, budget = 384, 32 << 20
     data = tmp_path / "data"
     (data / "vol").mkdir(parents=True)
@@ -222,7 +225,7 @@ def test_workers_keep_their_budget_while_bricks_move(tmp_path):
         {"name": "vol", "raw_file": "vol.raw", "dims": [n, n, n], "dtype": "uint8",
          "spacing_mm": [1, 1, 1]}))
     c = Cluster(tmp_path, workers=3, threshold=0.95, memory_budget=budget, renders=False,
-                extra=("--brick-edge", "96"))
+                extra=("--brick-edge", "56"))
     try:
         pids = c.worker_pids()
         assert len(pids) == 3
@@ -251,6 +254,14 @@ def test_workers_keep_their_budget_while_bricks_move(tmp_path):
             done.set()
             sampler.join()
         assert moved > 0, "no bricks moved: the test shows nothing"
+        for i, cam in list(enumerate(cameras(16, seed=9)))[::6]:
+            want = tmp_path / f"l{i}.ppm"
+            r = subprocess.run([str(BIN / "rendasunder-render"), "--meta", str(data / "vol" / "meta.json"),
+                                "--bricks", "56", "--tf", "grayscale", *ONE_PROCESS, "--size", "160x120",
+                                "--out", str(want), *map(str, cam)], capture_output=True, text=True,
+                               env=ENV, timeout=120)
+            assert r.returncode == 0, r.stderr
+            assert max_difference(tmp_path / f"m{i}.ppm", want) <= 1, i
         # Besides its bricks a worker holds a frame's working set, which the baseline (before the
         # first frame) leaves out: 160x120 rays and tiles, tables, under 1 MiB (seen: 0.5 MiB).
         working_set = 1 << 20
