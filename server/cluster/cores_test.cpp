@@ -465,6 +465,46 @@ TEST(ClusterCores, AReducedFrameTooLargeForOnePieceIsRefused) {
   EXPECT_NE(cluster.results[0].error->message.find("full density"), std::string::npos);
 }
 
+// The object partition's tiles stay within an eighth of each worker's memory budget: a frame
+// whose plan would take more goes in strips, its picture the single-process render; a reduced
+// frame, which goes in one piece, is refused TOO_LARGE. Without budgets, nothing changes.
+TEST(ClusterCores, TilesPastTheWorkersBudgetsGoInStrips) {
+  DataDir data("blobs:64");  // 64 bricks of edge 16, 19^3 bytes each with their borders
+  CoordinatorCoreOptions o;
+  o.replication = 1;
+  WorkerCoreOptions wo;
+  wo.memory_budget_bytes = 300000;  // 32 slots: the 64 bricks over 2 workers; tiles 37.5 KB
+  const Camera c = cameras(data.volume, 1)[0];
+  for (int64_t budget : {int64_t(0), wo.memory_budget_bytes}) {
+    wo.memory_budget_bytes = budget;
+    Cluster cluster(data, 2, o, wo);
+    int widest = 0;  // the tallest window a plan asked for
+    cluster.on_plan = [&](int, const WorkerPlan& p) {
+      const PixelRect w = p.settings.window;
+      widest = std::max(widest, w.empty() ? p.settings.height : w.height());
+    };
+    cluster.request(1, c, small());
+    cluster.run(1);
+    expect_right(cluster.result(1), data.volume, c, small());
+    EXPECT_EQ(cluster.results[0].cluster.partition, Partition::object_blocked);
+    if (budget == 0) {
+      EXPECT_EQ(cluster.coordinator.counters().frames, 1);
+      EXPECT_EQ(widest, 72);
+      continue;
+    }
+    EXPECT_GT(cluster.coordinator.counters().frames, 1);
+    EXPECT_LT(widest, 72);
+    RenderSettings reduced = small();
+    reduced.resolution_level = 2;
+    cluster.request(2, c, reduced);
+    cluster.run(2);
+    ASSERT_TRUE(cluster.result(2).error);
+    EXPECT_EQ(cluster.result(2).error->code, ErrorCode::too_large);
+    EXPECT_NE(cluster.result(2).error->message.find("tiles would take"), std::string::npos)
+        << cluster.result(2).error->message;
+  }
+}
+
 // A request past its timeout is dropped, DEADLINE_EXCEEDED, in flight, between its strips or
 // still queued; the next frame in strips is served whole.
 TEST(ClusterCores, RequestsPastTheirTimeoutAreDropped) {
