@@ -391,11 +391,11 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
         d.holdings = std::move(held);
         d.history = std::move(history);
         if (placed) d.placed_on = {};  // placed again, and the workers told, when it is sent
-        if (p.pass < 0 && req.settings.resolution_level == 0) {
-          // In strips, each within the bound with room for its own plan's shares.
-          // (Not a re-plan: it waits, as any request in passes does, while another frame is in
-          // passes.)
-          p.strips = std::max(2, tile_strips(*fp, f->plan, area, bound / 2));
+        // In strips, each within the bound with room for its own plan's shares. (Not a re-plan:
+        // it waits, as any request in passes does, while another frame is in passes.)
+        const int strips = tile_strips(*fp, f->plan, area, bound / 2);
+        if (p.pass < 0 && req.settings.resolution_level == 0 && strips > 0) {
+          p.strips = std::max(2, strips);
           p.attempts = 0;
           queue_.push_front(std::move(p));
           return;

@@ -473,7 +473,7 @@ TEST(ClusterCores, TilesPastTheWorkersBudgetsGoInStrips) {
   CoordinatorCoreOptions o;
   o.replication = 1;
   WorkerCoreOptions wo;
-  wo.memory_budget_bytes = 300000;  // 32 slots: the 64 bricks over 2 workers; tiles 37.5 KB
+  wo.memory_budget_bytes = 2000000;  // 218 slots; tiles 250 KB, of the ~0.9 MiB a worker's would take
   const Camera c = cameras(data.volume, 1)[0];
   for (int64_t budget : {int64_t(0), wo.memory_budget_bytes}) {
     wo.memory_budget_bytes = budget;

@@ -158,7 +158,7 @@ std::vector<int64_t> tile_bytes(const Renderer::Footprints& fp, const FramePlan&
 
 int tile_strips(const Renderer::Footprints& fp, const FramePlan& plan, PixelRect area,
                 int64_t bound) {
-  const int rows = std::max(area.height(), 1);
+  const int most = std::clamp(area.height(), 1, kMaxTileStrips);
   auto fits = [&](int n) {
     for (const PixelRect& strip : composition_regions(area, n))
       for (int64_t b : tile_bytes(fp, plan, strip))
@@ -167,8 +167,8 @@ int tile_strips(const Renderer::Footprints& fp, const FramePlan& plan, PixelRect
   };
   if (bound <= 0 || fits(1)) return 1;
   int lo = 1, hi = 2;  // lo does not fit; find the first n that does by doubling, then halving
-  while (hi < rows && !fits(hi)) lo = hi, hi = std::min(rows, 2 * hi);
-  if (hi >= rows) return rows;
+  while (hi < most && !fits(hi)) lo = hi, hi = std::min(most, 2 * hi);
+  if (hi == most && !fits(hi)) return 0;
   while (hi - lo > 1) {
     const int mid = (lo + hi) / 2;
     (fits(mid) ? hi : lo) = mid;

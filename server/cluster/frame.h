@@ -66,14 +66,16 @@ FramePlan plan_frame(const Renderer::Footprints& footprints, PixelRect area,
 // What the object partition's tiles take in each worker at once, in bytes (an RGBA pixel of 16):
 // the tiles of the bricks it projects, and the pieces of the others' tiles that fall in its
 // region, which it keeps until it composites. Both are the bricks' footprints within `area`, so
-// a close view (every brick covering much of the screen) takes many frames' worth: the CT-sized
-// 384^3 volume in bricks of edge 56 at 160x120, 27-42 frames in each of 3 workers.
+// a close view (every brick covering much of the screen) takes many frames' worth: a 384^3
+// volume in bricks of edge 56 at 160x120, 27-42 frames in each of 3 workers.
 std::vector<int64_t> tile_bytes(const Renderer::Footprints& footprints, const FramePlan& plan,
                                 PixelRect area);
 
-// The strips of `area`'s rows (as composition_regions cuts, at most its height) in which no
-// worker's tile_bytes, with the bricks assigned as in `plan`, exceed `bound`. A strip's own plan
-// may assign differently, so the caller keeps a margin in `bound`.
+// The fewest strips of `area`'s rows (as composition_regions cuts them), at most
+// kMaxTileStrips and its height, in which no worker's tile_bytes, with the bricks assigned as in
+// `plan`, exceed `bound`; 0 if no such number does. A strip's own plan may assign differently,
+// so the caller keeps a margin in `bound`.
+constexpr int kMaxTileStrips = 64;
 int tile_strips(const Renderer::Footprints& footprints, const FramePlan& plan, PixelRect area,
                 int64_t bound);
 

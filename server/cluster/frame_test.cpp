@@ -243,8 +243,9 @@ TEST(ClusterFrame, TileBytesCountTilesAndPiecesAndStripsKeepThemWithinABound) {
     for (const PixelRect& strip : composition_regions(all, n))
       for (int64_t b : tile_bytes(fp, plan, strip)) EXPECT_LE(b, bound) << n;
   }
-  // A bound not even one row meets: a strip a row.
-  EXPECT_EQ(tile_strips(fp, plan, all, px), 100);
+  // A bound not even kMaxTileStrips strips meet: none.
+  EXPECT_EQ(tile_strips(fp, plan, all, px), 0);
+  EXPECT_EQ(tile_strips(fp, plan, {0, 0, 100, 3}, 250 * px), 3);  // a strip a row
 }
 
 // The bands cover the area in order, cut at multiples of kBandRows rows where the estimated cost
