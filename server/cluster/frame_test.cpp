@@ -15,6 +15,13 @@
 namespace ra {
 namespace {
 
+// A history of these measured brick costs, and nothing else.
+BrickHistory measured(std::vector<double> cost) {
+  BrickHistory h;
+  h.cost = std::move(cost);
+  return h;
+}
+
 struct Cluster {
   const BrickedVolume& volume;
   Renderer coordinator;
@@ -258,7 +265,7 @@ TEST(ClusterFrame, ImageBandsBalanceTheEstimatedCost) {
   fp.rect = {{0, 0, 100, 40}, {0, 40, 100, 60}, {0, 60, 100, 80}, {0, 80, 100, 100}};
   fp.front_to_back = {0, 1, 2, 3};
   fp.level = {0, 0, 0, 0};
-  BrickHistory history{{9000, 1000, 1000, 1000}, {}, {}};
+  BrickHistory history = measured({9000, 1000, 1000, 1000});
   FramePlan plan = plan_image_frame(fp, {0, 0, 100, 100}, history, 2);
   EXPECT_EQ(plan.partition, Partition::image_tiled);
   ASSERT_EQ(plan.regions.size(), 2u);
@@ -294,7 +301,7 @@ TEST(ClusterFrame, ImageBandsBalanceTheEstimatedCost) {
   two.rect = {{0, 0, 100, 16}, {0, 16, 100, 32}};
   two.front_to_back = {0, 1};
   two.level = {0, 0};
-  BrickHistory even{{1000, 1000}, {}, {}};
+  BrickHistory even = measured({1000, 1000});
   FramePlan halves = plan_image_frame(two, {0, 0, 100, 32}, even, 2);
   EXPECT_EQ(halves.regions[0], (PixelRect{0, 0, 100, 16}));
   EXPECT_EQ(halves.projects[0], (std::vector<int>{0, 1}));
@@ -313,7 +320,7 @@ TEST(ClusterFrame, ImageBandsBalanceTheEstimatedCost) {
   fp.rect = {{0, 0, 100, 1}};
   fp.front_to_back = {0};
   fp.level = {0};
-  history = {{5000}, {}, {}};
+  history = measured({5000});
   plan = plan_image_frame(fp, {0, 0, 100, 3}, history, 3);
   EXPECT_EQ(plan.regions[0], (PixelRect{0, 0, 100, 3}));
   for (int w = 1; w < 3; ++w) EXPECT_TRUE(plan.regions[w].empty()) << w;
@@ -427,7 +434,7 @@ TEST(ClusterFrame, CostEstimatesFollowLevelsAndMeasuredTimePerPixel) {
   }
   ASSERT_GT(coarse, 0) << "the far view samples no coarser level";
   Holdings h = *initial_placement(int(volume.bricks().size()), 2, 1.0);
-  BrickHistory history{cost, {}, {}};
+  BrickHistory history = measured(cost);
   FramePlan plan = plan_frame(*fp, {0, 0, s.width, s.height}, history, h, 0.5);
   EXPECT_EQ(plan.level, fp->level);
   double work = plan.assignment.work[0] + plan.assignment.work[1];

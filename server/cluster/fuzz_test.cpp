@@ -52,14 +52,17 @@ std::map<Channel, std::vector<std::string>> capture(const DataDir& data) {
       s.resolution_level = int(id % 4);
       if (s.resolution_level > 0) s.width = 48, s.height = 36;  // not in strips
       if (id % 5 == 4) s.clip = {{0, 0, 1}, 0.1f};
-      cluster.request(++id, c, s, /*body=*/id == 1, "s" + std::to_string(id % 2));
+      ++id;
+      cluster.request(id, c, s, /*body=*/id == 1, "s" + std::to_string(id % 2));
       cluster.run(id);
     }
   cluster.request(++id, cams[0], small(), false, "s", /*timeout_ms=*/0);
   cluster.run(id);
   // A worker that lost its transfer functions answers with an error and the frame is re-planned.
-  cluster.workers[1] = std::make_unique<WorkerCore>(WorkerCoreOptions{data.dir.string(), "127.0.0.1", 1},
-                                                    Cluster::endpoint(1));
+  WorkerCoreOptions fresh;
+  fresh.data_dir = data.dir.string();
+  fresh.threads = 1;
+  cluster.workers[1] = std::make_unique<WorkerCore>(fresh, Cluster::endpoint(1));
   cluster.from_worker(1, cluster.workers[1]->on_connect(cluster.now));
   cluster.request(++id, cams[1], small(), false);
   cluster.run(id);
