@@ -382,14 +382,16 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
     f->run_cost.assign(size_t((size.second + kBandRows - 1) / kBandRows), 0);
   } else {
     f->settings.partition = Partition::object_blocked;
-    Holdings held = d.holdings;  // the plan changes them: kept for a plan that is not sent
-    BrickHistory history = d.history;
+    const int64_t bound = tile_bound(f->workers);
+    // The plan changes the holdings and the history: with a bound, kept for a plan not sent.
+    std::optional<std::pair<Holdings, BrickHistory>> before;
+    if (bound > 0) before.emplace(d.holdings, d.history);
     f->plan = plan_frame(*fp, area, d.history, d.holdings, o_.lb_threshold);
-    if (const int64_t bound = tile_bound(f->workers); bound > 0) {
+    if (bound > 0) {
       const std::vector<int64_t> bytes = tile_bytes(*fp, f->plan, area);
       if (const int64_t most = *std::max_element(bytes.begin(), bytes.end()); most > bound) {
-        d.holdings = std::move(held);
-        d.history = std::move(history);
+        d.holdings = std::move(before->first);
+        d.history = std::move(before->second);
         if (placed) d.placed_on = {};  // placed again, and the workers told, when it is sent
         // In strips, each within the bound with room for its own plan's shares. (Not a re-plan:
         // it waits, as any request in passes does, while another frame is in passes.)

@@ -145,14 +145,15 @@ std::vector<int64_t> tile_bytes(const Renderer::Footprints& fp, const FramePlan&
   const int workers = int(plan.projects.size());
   const std::vector<PixelRect> regions = composition_regions(area, workers);
   auto pixels = [](const PixelRect& r) { return r.empty() ? 0 : int64_t(r.width()) * r.height(); };
-  std::vector<int64_t> bytes(size_t(workers), 0);
+  std::vector<int64_t> bytes(size_t(workers), 0);  // pixels, until the end
   for (int w = 0; w < workers; ++w)
     for (int b : plan.projects[w]) {
       const PixelRect r = intersect(fp.rect[size_t(b)], area);
-      bytes[size_t(w)] += pixels(r) * int64_t(sizeof(Rgba));
+      bytes[size_t(w)] += pixels(r);
       for (int o = 0; o < workers; ++o)
-        if (o != w) bytes[size_t(o)] += pixels(intersect(r, regions[size_t(o)])) * int64_t(sizeof(Rgba));
+        if (o != w) bytes[size_t(o)] += pixels(intersect(r, regions[size_t(o)]));
     }
+  for (int64_t& b : bytes) b *= int64_t(sizeof(Rgba));
   return bytes;
 }
 
