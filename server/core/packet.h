@@ -43,6 +43,10 @@ bool packets_supported();
 // The sample table in half precision, four values per entry, as the packet kernels read it.
 void half_table(const SampleTable& table, std::vector<uint16_t>& out);
 
+// The first and last entries of a half table whose opacity is not zero, as KernelParams'
+// shown_first and shown_last; none: first > last.
+void shown_entries(const std::vector<uint16_t>& half_table, KernelParams& k);
+
 struct PacketCount {
   int64_t taken = 0;    // samples evaluated
   int64_t skipped = 0;  // samples in empty macrocells, known transparent without a look

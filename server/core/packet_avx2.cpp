@@ -259,6 +259,8 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p, int h
   }
   const V k1_f = _mm256_cvtepi32_ps(_mm256_sub_epi32(k1, first_i));
   const int* table = reinterpret_cast<const int*>(k.half_table);
+  const I shown_first = _mm256_set1_epi32(k.shown_first);
+  const I shown_end = _mm256_set1_epi32(k.shown_last == INT_MAX ? INT_MAX : k.shown_last + 1);
   for (int c = first; c < last && open; c += kChunk) {
     const V ends = _mm256_min_ps(k1_f, _mm256_set1_ps(float(c + kChunk - first)));
     const I chunk = _mm256_set1_epi32(c - first);
@@ -322,7 +324,6 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p, int h
       if (!active) continue;
       taken += std::popcount(unsigned(active));
       const V qx = now.qx, qy = now.qy, qz = now.qz;
-      const I loads = lanes_of(load);
       V value = now.value;
       [[maybe_unused]] Rows rows;
       if constexpr (kRows) {
@@ -332,10 +333,17 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p, int h
           value = blend(value, sample_at(qx, qy, qz, lanes_of(off)), off);
       }
       const I entry = _mm256_cvttps_epi32(_mm256_fmadd_ps(value, scale, half));
-      // Entries of four halves (r, g, b, a), 8 bytes: one 32-bit gather fetches (r, g), one
-      // (b, a); packing sorts out the channels, 8 halves each.
-      const I rg = _mm256_mask_i32gather_epi32(zero, table, entry, loads, 8);
-      const I ba = _mm256_mask_i32gather_epi32(zero, table + 1, entry, loads, 8);
+      // Only the lanes whose entries the table shows anything for look them up: a step in which
+      // no open lane does adds nothing. Entries of four halves (r, g, b, a), 8 bytes: one
+      // 32-bit gather fetches (r, g), one (b, a); packing sorts out the channels, 8 halves each.
+      // (The masks leave out `open`, which the compositing before sets, so that the gathers
+      // need not wait for it.)
+      const I looked = _mm256_andnot_si256(_mm256_cmpgt_epi32(shown_first, entry),
+                                           _mm256_and_si256(lanes_of(load),
+                                                            _mm256_cmpgt_epi32(shown_end, entry)));
+      if (!(bits_of(looked) & open)) continue;
+      const I rg = _mm256_mask_i32gather_epi32(zero, table, entry, looked, 8);
+      const I ba = _mm256_mask_i32gather_epi32(zero, table + 1, entry, looked, 8);
       auto halves = [](I a, I b) {  // a's 8 halves, then b's
         return _mm256_permute4x64_epi64(_mm256_packus_epi32(a, b), 0xD8);
       };

@@ -47,6 +47,8 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
   const __m512i mask_v = _mm512_set1_epi32(Bits == 8 ? 0xFF : 0xFFFF);
   const __m512i byte = _mm512_set1_epi32(0xFF);
   const uint16_t* table = k.half_table;
+  const __m512i shown_first = _mm512_set1_epi32(k.shown_first);
+  const __m512i shown_end = _mm512_set1_epi32(k.shown_last == INT_MAX ? INT_MAX : k.shown_last + 1);
   // Byte x of each 32-bit lane, zero-extended: one shuffle where a shift and a mask take two.
   auto byte_of = [&](__m512i v, int x) {
     if (x == 0) return _mm512_and_si512(v, byte);
@@ -342,11 +344,16 @@ PacketCount march(const PacketBrick& br, const KernelParams& k, Packet& p) {
         value = sample_at(qx, qy, qz, load);
       }
       __m512i entry = _mm512_cvttps_epi32(_mm512_fmadd_ps(value, scale, half));
-      // Half-precision entries of 8 bytes, (r, g, b, a): two 64-bit gathers of 8 lanes fetch
-      // them all, as many loads as one 32-bit gather of 16; two permutes sort out the channels.
-      __m512i lo = _mm512_mask_i32gather_epi64(zero, __mmask8(load),
+      // Only the lanes whose entries the table shows anything for look them up: a step in which
+      // no open lane does adds nothing. Half-precision entries of 8 bytes, (r, g, b, a): two
+      // 64-bit gathers of 8 lanes fetch them all, as many loads as one 32-bit gather of 16; two
+      // permutes sort out the channels.
+      const __mmask16 looks = _mm512_mask_cmpge_epi32_mask(load, entry, shown_first) &
+                              _mm512_cmplt_epi32_mask(entry, shown_end);
+      if (!(looks & open)) continue;
+      __m512i lo = _mm512_mask_i32gather_epi64(zero, __mmask8(looks),
                                                _mm512_castsi512_si256(entry), table, 8);
-      __m512i hi = _mm512_mask_i32gather_epi64(zero, __mmask8(load >> 8),
+      __m512i hi = _mm512_mask_i32gather_epi64(zero, __mmask8(looks >> 8),
                                                _mm512_extracti64x4_epi64(entry, 1), table, 8);
       __m512i ba = _mm512_permutex2var_epi16(lo, pick_ba, hi);
       __m512 sa = _mm512_cvtph_ps(_mm512_extracti64x4_epi64(ba, 1));

@@ -5,6 +5,7 @@
 // features_test, on whichever kernel the CPU runs.)
 #include <gtest/gtest.h>
 
+#include <climits>
 #include <cmath>
 #include <cstring>
 #include <random>
@@ -61,6 +62,7 @@ struct TestParams {
     half_table(table, halves);
     k.table = table.entries.data();
     k.half_table = halves.data();
+    shown_entries(halves, k);
     k.scale = table.scale;
     k.step = step;
     k.inv_step = 1 / step;
@@ -127,6 +129,58 @@ TEST(PacketKernels, TheAvx2KernelMatchesTheAvx512Kernel) {
             ASSERT_NEAR(a.g[l], b.g[l], 1e-5) << what << " lane " << l;
             ASSERT_NEAR(a.b[l], b.b[l], 1e-5) << what << " lane " << l;
             ASSERT_NEAR(a.a[l], b.a[l], 1e-5) << what << " lane " << l;
+          }
+        }
+    }
+}
+
+// A sample whose table entry is transparent adds nothing, so the kernels look up only the entries
+// shown_entries finds opaque: the same picture and counts as looking up every entry, and with no
+// entry shown, nothing is composited (the samples are still taken, as the scalar kernel's are).
+TEST(PacketKernels, OnlyTheEntriesTheTableShowsAreLookedUp) {
+  if (!packets_supported()) GTEST_SKIP() << "this CPU has no packet kernel";
+  for (int bits : {8, 16})
+    for (bool dense : {true, false}) {
+      TestBrick t = test_brick(bits, dense);
+      const float top = bits == 8 ? 255 : 4095;
+      TransferFunction tf;
+      tf.opacity = {{0, 0}, {0.4f * top, 0}, {0.5f * top, 0.6f}, {0.6f * top, 0}, {top, 0}};
+      tf.color = {{0, 1, 0.5f, 0}, {top, 0, 0.5f, 1}};
+      tf.gradient_opacity = {{0, 0.2f}, {40, 1}};
+      const float step = 0.5f;
+      const TestParams params(tf, bits, step, 0.95f);
+      const KernelParams& k = params.k;
+      const std::vector<uint16_t>& h = params.halves;
+      const std::string kind = std::to_string(bits) + " bits" + (dense ? " dense" : " sparse");
+      ASSERT_LT(0, k.shown_first) << kind;
+      ASSERT_LT(k.shown_first, k.shown_last) << kind;
+      ASSERT_LT(k.shown_last, int(params.table.entries.size()) - 1) << kind;
+      EXPECT_EQ(h[4 * size_t(k.shown_first - 1) + 3], 0) << kind;
+      EXPECT_NE(h[4 * size_t(k.shown_first) + 3], 0) << kind;
+      EXPECT_NE(h[4 * size_t(k.shown_last) + 3], 0) << kind;
+      EXPECT_EQ(h[4 * size_t(k.shown_last + 1) + 3], 0) << kind;
+      KernelParams every = k, none = k;
+      every.shown_first = 0, every.shown_last = INT_MAX;
+      none.shown_first = int(params.table.entries.size()), none.shown_last = -1;
+      std::mt19937 rng(5);
+      for (int use : {0, int(kShade), int(kGradientOpacity), int(kShade | kGradientOpacity)})
+        for (int n = 0; n < 50; ++n) {
+          const std::string what = kind + " use " + std::to_string(use) + " packet " + std::to_string(n);
+          const Packet start = test_packet(rng, step);
+          Packet a = start, b = start, c = start;
+          const PacketCount ca = march_packet_composite(t.brick, k, a, use);
+          const PacketCount cb = march_packet_composite(t.brick, every, b, use);
+          const PacketCount cc = march_packet_composite(t.brick, none, c, use);
+          ASSERT_EQ(ca.taken, cb.taken) << what;
+          ASSERT_EQ(ca.skipped, cb.skipped) << what;
+          ASSERT_GT(cc.taken, 0) << what;
+          for (int l = 0; l < kPacketWidth; ++l) {
+            ASSERT_EQ(a.r[l], b.r[l]) << what << " lane " << l;
+            ASSERT_EQ(a.g[l], b.g[l]) << what << " lane " << l;
+            ASSERT_EQ(a.b[l], b.b[l]) << what << " lane " << l;
+            ASSERT_EQ(a.a[l], b.a[l]) << what << " lane " << l;
+            ASSERT_EQ(c.a[l], start.a[l]) << what << " lane " << l;
+            ASSERT_EQ(c.r[l], start.r[l]) << what << " lane " << l;
           }
         }
     }

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <algorithm>
+#include <climits>
 #include <cmath>
 #include <limits>
 
@@ -282,6 +283,9 @@ struct BrickSampler {
 struct KernelParams {
   const Rgba* table = nullptr;
   const uint16_t* half_table = nullptr;  // the same in half precision, for the packet kernel
+  // The half table's opacity is zero outside entries [shown_first, shown_last] (shown_entries):
+  // the packet kernels look up no sample whose entry lies outside, as it adds nothing.
+  int shown_first = 0, shown_last = INT_MAX;
   float scale = 1;       // value -> table index
   float step = 1;        // world distance between samples
   float inv_step = 1;

@@ -248,13 +248,21 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
     int x1 = std::min((cell % cx) * ts + ts, std::min(W, w.x1));
     int y1 = std::min((cell / cx) * ts + ts, std::min(H, w.y1));
     if (use_packets) {
-      // The tile's rays, made here and kept in the thread's caches for all its bricks.
+      // The tile's rays, made here and kept in the thread's caches for all its bricks: only
+      // within the bounds of the bricks' footprints on it (elsewhere no ray meets a brick).
       thread_local std::vector<Rgba> acc;
       thread_local std::vector<Ray> rays;
       acc.assign(size_t(ts) * ts, Rgba{0, 0, 0, 0});
       rays.resize(size_t(ts) * ts);
-      for (int y = y0; y < y1; ++y)
-        for (int x = x0; x < x1; ++x)
+      PixelRect met{x1, y1, x0, y0};
+      for (int b : front_to_back) {
+        const PixelRect o = intersect(footprints_[b], {x0, y0, x1, y1});
+        if (!o.empty())
+          met = {std::min(met.x0, o.x0), std::min(met.y0, o.y0), std::max(met.x1, o.x1),
+                 std::max(met.y1, o.y1)};
+      }
+      for (int y = met.y0; y < met.y1; ++y)
+        for (int x = met.x0; x < met.x1; ++x)
           if (f.cast[size_t(y) * W + x]) rays[size_t(y - y0) * ts + (x - x0)] = f.ray(x, y);
       for (int b : front_to_back) {
         PixelRect o = intersect(footprints_[b], {x0, y0, x1, y1});
@@ -787,6 +795,7 @@ Status Renderer::begin(const Camera& camera, const TransferFunction& tf, const R
     if (packets) {
       half_table(f.table[l], level_state_[l].half_table);
       k.half_table = level_state_[l].half_table.data();
+      shown_entries(level_state_[l].half_table, k);
       update_occupancy(l, f.table[l], s.skip_empty, f.threads);
     } else if (tf.is_labels() && s.skip_empty) {
       update_occupancy(l, f.table[l], true, f.threads);
