@@ -6,6 +6,9 @@
 #include <cstdint>
 #include <string>
 #include <vector>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 #include "status.h"
 #include "transfer_function.h"
@@ -29,8 +32,17 @@ struct Image8 {
   std::vector<uint8_t> rgb;  // 3 bytes per pixel
 };
 
-// A component in [0, 1] (clamped) rounded to 8 bits: every 8-bit image here is made by it.
-inline uint8_t to_8bit(float v) { return uint8_t(std::clamp(v, 0.f, 1.f) * 255.f + 0.5f); }
+// A component in [0, 1] (clamped; NaN as 0) rounded to 8 bits: every 8-bit image here is made by
+// it. Clamped by SSE's min and max, without branches: std::clamp compiled to two, which the
+// volume's pixels among the background's mispredicted.
+inline uint8_t to_8bit(float v) {
+#if defined(__SSE__)
+  v = _mm_cvtss_f32(_mm_min_ss(_mm_max_ss(_mm_set_ss(v), _mm_setzero_ps()), _mm_set_ss(1.f)));
+#else
+  v = v > 0 ? std::min(v, 1.f) : 0.f;
+#endif
+  return uint8_t(v * 255.f + 0.5f);
+}
 
 // Composites over an opaque background colour (components in [0, 1]) and rounds to 8 bits.
 Image8 to_rgb8(const ImageRGBA& image, Vec3 background);

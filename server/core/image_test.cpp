@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <limits>
 
 namespace ra {
 namespace {
@@ -49,6 +50,20 @@ TEST(Image, JpegIsCloseAndSmall) {
   EXPECT_EQ((*jpeg)[0], 0xFF);
   EXPECT_EQ((*jpeg)[1], 0xD8);
   EXPECT_FALSE(encode_jpeg(im, 0).ok());
+}
+
+TEST(Image, ComponentsRoundToEightBitsClamped) {
+  EXPECT_EQ(to_8bit(0), 0);
+  EXPECT_EQ(to_8bit(1), 255);
+  EXPECT_EQ(to_8bit(0.5f), 128);                // 127.5 rounds up
+  EXPECT_EQ(to_8bit(127.49f / 255), 127);
+  EXPECT_EQ(to_8bit(-0.25f), 0);
+  EXPECT_EQ(to_8bit(-0.f), 0);
+  EXPECT_EQ(to_8bit(3), 255);
+  EXPECT_EQ(to_8bit(std::numeric_limits<float>::infinity()), 255);
+  EXPECT_EQ(to_8bit(-std::numeric_limits<float>::infinity()), 0);
+  EXPECT_EQ(to_8bit(std::numeric_limits<float>::quiet_NaN()), 0);
+  for (int i = 0; i <= 255; ++i) EXPECT_EQ(to_8bit(float(i) / 255), i) << i;
 }
 
 TEST(Image, BackgroundUnderPremultipliedColour) {
