@@ -353,6 +353,7 @@ void to_proto(const FrameRequest& r, pb::FrameRequest* out) {
   out->set_session(r.session);
   out->set_timeout_ms(r.timeout_ms);
   out->set_accumulate(r.accumulate);
+  out->set_yields(r.yields);
 }
 
 std::string encode(const FrameRequest& r) {
@@ -397,6 +398,7 @@ Result<FrameRequest> decode_frame_request(std::string_view bytes) {
                 std::to_string(kMaxAccumulate));
   if (r.accumulate > 1 && r.settings.resolution_level > 0)
     return fail("an accumulated frame is a still frame: resolution level 0");
+  r.yields = msg.yields();
   return r;
 }
 

@@ -269,6 +269,7 @@ TEST(Codec, PixelRectRoundTrip) {
 
 TEST(Codec, FrameRequestRoundTrip) {
   FrameRequest r = test_request();
+  r.yields = true;
   auto back = decode_frame_request(encode(r));
   ASSERT_TRUE(back.ok()) << back.message();
   EXPECT_EQ(back->request_id, r.request_id);
@@ -282,6 +283,7 @@ TEST(Codec, FrameRequestRoundTrip) {
   EXPECT_EQ(back->format, ImageFormat::png);
   EXPECT_EQ(back->jpeg_quality, 90);
   EXPECT_EQ(back->session, "tab-3");
+  EXPECT_TRUE(back->yields);
 }
 
 TEST(Codec, MinimalFrameRequestGetsDefaults) {
@@ -428,12 +430,15 @@ TEST(Codec, FrameRequestTimeoutJitterAndAccumulation) {
   auto r = decode_frame_request(with([](pb::FrameRequest& m) {
     m.set_timeout_ms(2500);
     m.set_accumulate(8);
+    m.set_yields(true);
     m.mutable_settings()->set_jitter(3);
     m.mutable_settings()->set_resolution_level(0);
   }));
   ASSERT_TRUE(r.ok()) << r.message();
   EXPECT_EQ(r->timeout_ms, 2500);
   EXPECT_EQ(r->accumulate, 8);
+  EXPECT_TRUE(r->yields);
+  EXPECT_FALSE(decode_frame_request(with([](pb::FrameRequest&) {}))->yields);
   EXPECT_EQ(r->settings.jitter, 3);
   EXPECT_EQ(decode_frame_request(with([](pb::FrameRequest&) {}))->accumulate, 1);
   expect_refused(with([](pb::FrameRequest& m) { m.set_accumulate(65); }), "accumulate");

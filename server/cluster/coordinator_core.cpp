@@ -243,6 +243,17 @@ bool CoordinatorCore::waits(const Pending& p) {
   return d && (p.strips > 1 || passes_for(*d->data.volume, p.request) > 1);
 }
 
+// A yielding accumulation between two of its jittered frames (all strips of each so far done)
+// while a newer request of its session is queued: it ends with the frames it has.
+bool CoordinatorCore::superseded(const Pending& p) const {
+  if (!p.request.yields || p.pass <= 0 || !passes_ || passes_->accumulate <= 1) return false;
+  const int strips = int(passes_->windows.size()) / passes_->accumulate;
+  if (p.pass % strips != 0 || p.pass >= int(passes_->windows.size())) return false;
+  return std::any_of(queue_.begin(), queue_.end(), [&](const Pending& q) {
+    return q.session == p.session && q.pass < 0;
+  });
+}
+
 // Sessions take turns: the next frame is the oldest request of the session served longest ago
 // (a frame's next strip goes to the back of the queue); a frame planned again goes first. What
 // it needs is resolved before it is planned. False: nothing can start now.
@@ -258,6 +269,10 @@ bool CoordinatorCore::start_next(double now) {
   }
   Pending p = std::move(*next);
   queue_.erase(next);
+  if (superseded(p)) {  // it waited its turn while its session asked for another frame
+    answer_passes(p, now_ms(), now);
+    return true;
+  }
   served_[p.session] = ++turns_;
   if (served_.size() > 4096) served_.clear();  // forget departed sessions now and then
   const FrameRequest& req = p.request;
@@ -631,12 +646,25 @@ void CoordinatorCore::finish(double now) {
   }
   Pending p = std::move(f.request);
   frame_.reset();
-  if (++p.pass < int(st.windows.size())) {
+  if (++p.pass < int(st.windows.size()) && !superseded(p)) {
     queue_.push_back(std::move(p));
     return;
   }
+  answer_passes(p, t0, now);
+}
+
+// The frame in passes answered: its strips, or the mean of the jittered frames rendered (all,
+// or those before its session asked for another).
+void CoordinatorCore::answer_passes(Pending& p, double t0, double now) {
+  Passes& st = *passes_;
   if (st.accumulate > 1) {
-    const float scale = 1.f / float(st.accumulate);
+    const int strips = int(st.windows.size()) / st.accumulate, frames = p.pass / strips;
+    if (frames < st.accumulate)
+      log(kName, "info", -1, -1,
+          "accumulation of session '" + p.request.session + "' ended after " +
+              std::to_string(frames) + " of " + std::to_string(st.accumulate) +
+              " frames: a newer frame of it is queued");
+    const float scale = 1.f / float(frames);
     for (Rgba& px : st.sum.pixels) px = {px.r * scale, px.g * scale, px.b * scale, px.a * scale};
     st.rgb = to_rgb8(st.sum, {0, 0, 0});
   }

@@ -25,7 +25,9 @@
 // request queued again, first); one asked for with
 // `accumulate` N as N jittered frames, averaged. One frame is in passes at a time (it holds its
 // image between turns); others wait their turn. A request past its timeout_ms is dropped,
-// whether queued, between passes or in flight.
+// whether queued, between passes or in flight. An accumulation that `yields` (a live view's) is
+// answered early, with the mean of the frames it has, once a newer request of its session is
+// queued at the end of one of its frames: the user has moved on.
 #pragma once
 
 #include <cstdint>
@@ -191,6 +193,8 @@ class CoordinatorCore {
   void replan();
   bool start_next(double now);
   bool waits(const Pending& p);
+  bool superseded(const Pending& p) const;
+  void answer_passes(Pending& p, double t0, double now);
   int strips_for(const BrickedVolume& volume, const RenderSettings& s) const;
   int passes_for(const BrickedVolume& volume, const FrameRequest& r) const;
   void start_frame(Pending p, DatasetState& d, const TransferFunction& tf,

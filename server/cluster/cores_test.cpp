@@ -644,6 +644,60 @@ TEST(ClusterCores, AnAccumulatedFrameIsTheMeanOfItsJitteredFrames) {
   }
 }
 
+// A live view's accumulation (yields) ends at the end of a jittered frame once its session asks
+// for another frame, answered with the mean of the frames it has, and the newer frame comes next;
+// a snapshot's (not yielding) renders all it asked for, the newer frame taking its turn between
+// them; another session's request ends no accumulation.
+TEST(ClusterCores, AYieldingAccumulationEndsWhenItsSessionAsksForAnother) {
+  DataDir data("blobs:64");
+  CoordinatorCoreOptions o;
+  o.replication = 2;  // the image partition
+  const Camera c = cameras(data.volume, 1)[0];
+  const RenderSettings s = small();
+  struct Case {
+    bool yields;
+    const char* other;  // the session of the frame asked for while the accumulation renders
+    int frames;         // rendered, the accumulation's and the other one
+    std::vector<uint64_t> order;
+    int averaged;  // frames in the accumulation's mean
+  };
+  for (const Case& k : {Case{true, "a", 2, {1, 2}, 1}, Case{false, "a", 5, {2, 1}, 4},
+                        Case{true, "b", 5, {2, 1}, 4}}) {
+    Cluster cluster(data, 2, o);
+    FrameRequest r;
+    r.request_id = 1;
+    r.dataset = "vol";
+    r.camera = c;
+    r.settings = s;
+    r.transfer_function = {"tf", 1, tf()};
+    r.format = ImageFormat::png;
+    r.session = "a";
+    r.accumulate = 4;
+    r.yields = k.yields;
+    cluster.from_coordinator(cluster.coordinator.on_request("client", r, cluster.now));
+    cluster.from_coordinator(cluster.coordinator.tick(cluster.now));  // its first frame starts
+    cluster.deliver();
+    cluster.request(2, c, s, true, k.other);
+    cluster.run(2);
+    const std::string what = std::string(k.yields ? "yielding" : "not yielding") + ", other " + k.other;
+    ASSERT_EQ(cluster.results.size(), 2u) << what;
+    std::vector<uint64_t> order;
+    for (const FrameResult& x : cluster.results) order.push_back(x.request_id);
+    EXPECT_EQ(order, k.order) << what;
+    EXPECT_EQ(cluster.coordinator.counters().frames, k.frames) << what;
+    const FrameResult& got = cluster.result(1);
+    ASSERT_FALSE(got.error) << what << ": " << got.error->message;
+    BrickedVolume b(data.volume, 16);
+    Renderer one(b);
+    ImageRGBA mean;  // of jittered frames 1..averaged
+    RenderSettings first = s;
+    first.jitter = 1;  // the first of them, alone
+    ASSERT_TRUE(one.render_accumulated(c, tf(), k.averaged > 1 ? s : first, k.averaged, mean).ok());
+    EXPECT_LE(max_channel_difference(to_rgb8(mean, {0, 0, 0}), picture(got)), 1) << what;
+    expect_right(cluster.result(2), data.volume, c, s);
+  }
+}
+
 // Gradient opacity (in the transfer function), a clip box and the tricubic filter (in the
 // settings) reach every worker: each frame equals the single-process render, and the box keeps
 // bricks out of the plans.

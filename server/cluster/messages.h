@@ -88,6 +88,7 @@ struct FrameRequest {
   std::string session;
   double timeout_ms = 0;  // how long the client waits, from arrival; 0: no limit
   int accumulate = 1;     // the mean of this many jittered frames (1..kMaxAccumulate; level 0)
+  bool yields = false;    // the accumulation ends early for a newer request of its session
 };
 
 // One worker's part of a cluster frame.

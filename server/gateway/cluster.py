@@ -103,8 +103,11 @@ class Cluster:
 
     async def render(self, dataset: str, camera: render.Camera, settings: render.RenderSettings,
                      tf: TransferFunction, *, png: bool = False, quality: int = 0,
-                     session: str = "", timeout_s: float | None = None, accumulate: int = 1) -> Frame:
-        """One frame from the cluster, or an ApiError (UNAVAILABLE when the cluster is down)."""
+                     session: str = "", timeout_s: float | None = None, accumulate: int = 1,
+                     yields: bool = False) -> Frame:
+        """One frame from the cluster, or an ApiError (UNAVAILABLE when the cluster is down).
+        `yields`: an accumulation that ends early, with the frames it has, once the same session
+        asks for another frame."""
         timeout_s = timeout_s or self.timeout_s
         for attempt in range(2):
             key = (tf.id, tf.version)
@@ -113,7 +116,7 @@ class Cluster:
                 request_id=self._new_id(), dataset=dataset, camera=camera, settings=settings,
                 format=render.IMAGE_FORMAT_PNG if png else render.IMAGE_FORMAT_JPEG,
                 jpeg_quality=quality, session=session, timeout_ms=timeout_s * 1e3,
-                accumulate=accumulate)
+                accumulate=accumulate, yields=yields)
             request.transfer_function.id = tf.id
             request.transfer_function.version = tf.version
             if key not in self._sent_tfs:

@@ -184,12 +184,12 @@ class Service:
 
     async def render(self, ds: Dataset, camera: Camera, settings: render.RenderSettings,
                      tf: TransferFunction, *, png=False, quality=0, session="", kind="snapshot",
-                     timeout_s=None, accumulate=1) -> Frame:
+                     timeout_s=None, accumulate=1, yields=False) -> Frame:
         t0 = time.perf_counter()
         try:
             frame = await self.cluster.render(ds.id, cameras.to_proto(camera), settings, tf, png=png,
                                               quality=quality, session=session, timeout_s=timeout_s,
-                                              accumulate=accumulate)
+                                              accumulate=accumulate, yields=yields)
         except ApiError as e:
             self.metrics.errors.labels(render.ErrorCode.Name(e.code)).inc()
             raise

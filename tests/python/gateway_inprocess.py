@@ -3,10 +3,12 @@ fake cluster in place of the coordinator connection, over small datasets written
 folder. (test_gateway.py runs the same gateway as a process over a real cluster.)"""
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import hashlib
 import json
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +35,8 @@ class FakeCluster:
         self.connected = False
         self.requests: list[dict] = []
         self.max_accumulate = 64  # beyond it a request is TOO_LARGE, as the cluster's sample limit
+        self.accumulations = threading.Event()  # cleared: accumulated frames wait until it is set
+        self.accumulations.set()
 
     async def start(self) -> None:
         self.connected = True
@@ -42,10 +46,13 @@ class FakeCluster:
 
     async def render(self, dataset: str, camera: render.Camera, settings: render.RenderSettings,
                      tf: TransferFunction, *, png: bool = False, quality: int = 0,
-                     session: str = "", timeout_s: float | None = None, accumulate: int = 1) -> Frame:
+                     session: str = "", timeout_s: float | None = None, accumulate: int = 1,
+                     yields: bool = False) -> Frame:
         self.requests.append({"dataset": dataset, "camera": camera, "settings": settings, "tf": tf,
                               "png": png, "quality": quality, "session": session,
-                              "accumulate": accumulate})
+                              "accumulate": accumulate, "yields": yields})
+        while accumulate > 1 and not self.accumulations.is_set():
+            await asyncio.sleep(0.005)
         if accumulate > self.max_accumulate:
             raise ApiError(render.ERROR_CODE_TOO_LARGE, f"{accumulate} frames would pass the sample limit")
         digest = hashlib.sha256(b"".join([dataset.encode(), camera.SerializeToString(),

@@ -381,6 +381,48 @@ def test_a_still_too_large_to_accumulate_averages_as_many_frames_as_fit(tmp_path
                     refined += next_message(ws, "frame").refined
 
 
+def test_a_camera_moving_again_is_rendered_while_the_accumulation_yields(tmp_path):
+    # Before: the session waited for its still scene's accumulation (4 full frames, a second at
+    # 1920x1080) before asking for the next moving frame. Now the moving frame is asked for at
+    # once, and the accumulation yields (the cluster ends it after its current jittered frame);
+    # a snapshot's accumulation does not.
+    from gateway_inprocess import gateway
+    from test_features import next_message
+    with gateway(tmp_path) as (client, cluster):
+        cluster.accumulations.clear()  # accumulated frames are held
+        with client.websocket_connect("/ws") as ws:
+            try:
+                hello = spb.Hello(dataset="ct", width=32, height=24)
+                ws.send_bytes(spb.ClientMessage(hello=hello).SerializeToString())
+                while not next_message(ws, "frame").refined:
+                    pass
+                deadline = time.time() + 10
+                while not any(r["accumulate"] > 1 for r in cluster.requests):
+                    assert time.time() < deadline, cluster.requests
+                    time.sleep(0.01)
+                held = [r for r in cluster.requests if r["accumulate"] > 1]
+                assert len(held) == 1 and held[0]["yields"]
+                mine = lambda: [r for r in cluster.requests if r["session"] == held[0]["session"]]  # noqa: E731
+                asked = len(mine())
+                moving = spb.CameraUpdate(camera=camera((40, 60, 30), (6, 5, 6), (0, 1, 0)),
+                                          sequence=9, moving=True)
+                ws.send_bytes(spb.ClientMessage(camera=moving).SerializeToString())
+                deadline = time.time() + 10
+                while len(mine()) == asked:  # asked for while the accumulation is held
+                    assert time.time() < deadline, "no moving frame asked for while accumulating"
+                    time.sleep(0.01)
+                assert [r["accumulate"] for r in mine()[asked:]] == [1]
+                frame = next_message(ws, "frame")
+                assert frame.camera_sequence == 9 and not frame.refined
+            finally:
+                cluster.accumulations.set()  # the held frame ends, and the session with it
+        r = client.post("/api/v1/datasets/ct/snapshot", json={
+            "camera": {"eye": [40, 60, 30], "center": [6, 5, 6], "up": [0, 1, 0]}, "accumulate": 2,
+            "width": 16, "height": 12})
+        assert r.status_code == 200, r.text
+    assert not cluster.requests[-1]["yields"] and cluster.requests[-1]["accumulate"] == 2
+
+
 def test_a_stop_teaches_the_session_what_its_moving_rung_looks_like(gw):
     # Before: a rung's quality was the MRIs' order, never what this dataset's stills said of it.
     live = Live(gw.ws_url)

@@ -48,6 +48,7 @@ class Session:
         self.stick: cameras.Stick | None = None
         self.playback: Playback | None = None
         self.in_flight = 0
+        self.accumulating = 0  # of the frames in flight, accumulations (they yield)
         self.sent_version = -1
         self.frame_sequence = 0
         self.sent_times: list[float] = []  # time.monotonic() of the frames sent in the last 2 s
@@ -165,11 +166,15 @@ class Session:
         while True:
             await self.wake.wait()
             self.wake = anyio.Event()
-            while self.in_flight < self.config.in_flight_per_session:
+            # An accumulation in flight leaves room for a moving frame: the cluster ends it at
+            # the end of its current jittered frame (yields) and renders the moving frame next,
+            # rather than the user waiting for all of it (1 s at 1920x1080).
+            while self.in_flight - self.accumulating < self.config.in_flight_per_session:
                 order = self.planner.next(self.in_flight, self.playback)
                 if order is None:
                     break
                 self.in_flight += 1
+                self.accumulating += order.accumulate > 1
                 self._tg.start_soon(self._render, order)
 
     # -- rendering ----------------------------------------------------------------------------
@@ -182,6 +187,7 @@ class Session:
             await self.error(ApiError(render.ERROR_CODE_INTERNAL, "internal error (logged)"))
         finally:
             self.in_flight -= 1
+            self.accumulating -= order.accumulate > 1
             self.wake.set()
 
     async def _render_order(self, order: FrameOrder) -> None:
@@ -193,7 +199,8 @@ class Session:
                 frame = await self.service.render(scene.dataset, order.camera, settings, scene.tf,
                                                   png=order.quality == 0, quality=order.quality,
                                                   session=self.id, kind="live",
-                                                  accumulate=order.accumulate)
+                                                  accumulate=order.accumulate,
+                                                  yields=order.accumulate > 1)
                 break
             except ApiError as e:
                 if e.code in UNAVAILABLE:
