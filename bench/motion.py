@@ -8,7 +8,9 @@ The service is `make run`'s shape on loopback, one per dataset: `rendasunder-clu
 ladder learning its costs) are left out. It keeps every frame that answers a camera (the frame
 echoes the update's client_time_ms) and reports fps, latency from update sent to frame received,
 the rungs used (image size and core level), the time from the camera stopping (a still update)
-to its refined frame (issue 18's "within 250 ms"), and the footprint PSNR (`footprint_psnr`) of
+to its refined frame (issue 18's "within 250 ms"), the time from moving again RESUME_AFTER_S
+after that refined frame (while the still scene's accumulation renders) to the first frame that
+answers a moving camera, and the footprint PSNR (`footprint_psnr`) of
 --samples frames against the REST snapshot of the frame's camera (same size and transfer
 function, PNG), the moving frame stretched to the viewport as the browser draws it (Catmull-Rom).
 
@@ -47,6 +49,7 @@ DATASETS = ("mricron_ch2better_t1", "nilearn_mni152_2009a_t1", "invesalius_crani
 UPDATES_PER_S = 60
 DEGREES_PER_UPDATE = 1.5
 SETTLE_S = 1.0
+RESUME_AFTER_S = 0.1  # after the refined frame: the user moves again while the mean renders
 STAGES = ("plan", "bricks_in", "project", "tile_exchange", "composite", "assemble", "encode",
           "rest", "cluster", "gateway", "wait")
 
@@ -83,9 +86,10 @@ def stage_times(f, latency_ms):
 async def drag(url, dataset, width, height, seconds, index):
     """One session dragging an orbit, then stopping: (the frames that answer a camera after the
     first second, frames a second over that time, the gateway's target fps, ms from the still
-    camera sent to its refined frame received)."""
+    camera sent to its refined frame received, ms from moving again to a frame of it)."""
     frames, errors = [], []
     still = {"sequence": 0, "refined_at": None}  # the still camera's, once sent
+    resumed = {"sequence": 0, "at": None}  # the first camera moving again, and its frame's time
     async with websockets.connect(url, max_size=64 << 20) as ws:
         await ws.send(spb.ClientMessage(hello=spb.Hello(dataset=dataset, width=width, height=height))
                       .SerializeToString())
@@ -103,6 +107,9 @@ async def drag(url, dataset, width, height, seconds, index):
                 kind = m.WhichOneof("body")
                 if kind == "error":
                     errors.append(m.error.message)
+                elif kind == "frame" and resumed["sequence"] and m.frame.camera_sequence >= resumed["sequence"]:
+                    if resumed["at"] is None:
+                        resumed["at"] = time.perf_counter()
                 elif kind == "frame" and still["sequence"] and m.frame.camera_sequence >= still["sequence"]:
                     if m.frame.refined and still["refined_at"] is None:
                         still["refined_at"] = time.perf_counter()
@@ -128,14 +135,26 @@ async def drag(url, dataset, width, height, seconds, index):
             sequence=seq + 1, client_time_ms=stopped * 1e3)).SerializeToString())
         while still["refined_at"] is None and time.perf_counter() < stopped + 10 and not receiver.done():
             await asyncio.sleep(0.005)
+        # The user moves on soon after: the first moving frame should not wait for the mean.
+        await asyncio.sleep(RESUME_AFTER_S)
+        resumed["sequence"] = seq = seq + 2
+        moved = time.perf_counter()
+        while resumed["at"] is None and time.perf_counter() < moved + 10 and not receiver.done():
+            await ws.send(spb.ClientMessage(camera=spb.CameraUpdate(
+                camera=orbit(start, index * 23 + seq * DEGREES_PER_UPDATE), moving=True,
+                sequence=seq, client_time_ms=time.perf_counter() * 1e3)).SerializeToString())
+            await asyncio.sleep(1 / UPDATES_PER_S)
+            seq += 1
         if receiver.done():  # the connection failed: say why
             receiver.result()
         receiver.cancel()
     refine_ms = math.nan if still["refined_at"] is None else (still["refined_at"] - stopped) * 1e3
+    resume_ms = math.nan if resumed["at"] is None else (resumed["at"] - moved) * 1e3
     if errors:
         print(f"  session {index}: {len(errors)} errors, e.g. {errors[0]}", flush=True)
     settled = [(f, lat) for at, f, lat in frames if at - t0 >= SETTLE_S]
-    return settled, len(settled) / (elapsed - SETTLE_S), info.session_info.target_fps, refine_ms
+    return (settled, len(settled) / (elapsed - SETTLE_S), info.session_info.target_fps, refine_ms,
+            resume_ms)
 
 
 def camera_json(c):
@@ -175,7 +194,7 @@ def run(gw, dataset, preset, width, height, sessions, a):
                                       for i in range(sessions)])
     results = asyncio.run(all_sessions())
     rows = []
-    for i, (frames, fps, target, refine_ms) in enumerate(results):
+    for i, (frames, fps, target, refine_ms, resume_ms) in enumerate(results):
         keep = OUT / "motion" / (f"{dataset}_{width}x{height}_worst" if sessions == 1 else
                                  f"{dataset}_{width}x{height}_session{i + 1}of{sessions}_worst")
         psnrs, still_ms = judge(gw, dataset, preset, frames, width, height,
@@ -190,7 +209,7 @@ def run(gw, dataset, preset, width, height, sessions, a):
                "psnr_median_db": statistics.median(psnrs) if psnrs else math.nan,
                "psnr_worst_db": min(psnrs, default=math.nan), "psnr_samples": len(psnrs),
                "still_ms_median": statistics.median(still_ms) if still_ms else math.nan,
-               "refine_ms": refine_ms}
+               "refine_ms": refine_ms, "resume_ms": resume_ms}
         for s in STAGES:
             row[f"{s}_ms"] = (math.nan if not times
                               else statistics.median(t[s] for t in times))
@@ -220,13 +239,14 @@ def browser(gw, dataset, size, seconds):
 
 def table(rows, client):
     print("\n| dataset, viewport | sessions | fps | latency p50 / p95 ms | rungs used (frames) | "
-          "footprint PSNR median (worst) dB | still ms | refined after stop ms |")
-    print("|---|---|---|---|---|---|---|---|")
+          "footprint PSNR median (worst) dB | still ms | refined after stop ms | moving again ms |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         who = f"{r['session'] + 1} of {r['sessions']}" if r["sessions"] > 1 else "1"
         print(f"| {r['dataset']}, {r['viewport']} | {who} | {r['fps']:.1f} | {r['latency_p50_ms']:.0f} / "
               f"{r['latency_p95_ms']:.0f} | {r['rungs']} | {r['psnr_median_db']:.1f} "
-              f"({r['psnr_worst_db']:.1f}) | {r['still_ms_median']:.0f} | {r['refine_ms']:.0f} |")
+              f"({r['psnr_worst_db']:.1f}) | {r['still_ms_median']:.0f} | {r['refine_ms']:.0f} | "
+              f"{r['resume_ms']:.0f} |")
     print("\nTime per moving frame by stage, medians in ms (project, bricks in and composite: the "
           "slowest worker's; rest: the cluster's time outside the reported stages):\n")
     print("| dataset, viewport | sessions | " + " | ".join(s.replace("_", " ") for s in STAGES) +
