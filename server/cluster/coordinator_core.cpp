@@ -417,11 +417,17 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
           queue_.push_front(std::move(p));
           return;
         }
+        auto size = [](int64_t bytes) {  // in MiB, or KiB below one
+          char s[32];
+          if (bytes >= 1 << 20) std::snprintf(s, sizeof s, "%.1f MiB", double(bytes) / (1 << 20));
+          else std::snprintf(s, sizeof s, "%.1f KiB", double(bytes) / 1024);
+          return std::string(s);
+        };
         char text[256];
         std::snprintf(text, sizeof text,
-                      "the frame's tiles would take %.1f MiB in a worker, more than the %.1f MiB "
-                      "its memory budget leaves for them%s: ask for a smaller image",
-                      double(most) / (1 << 20), double(bound) / (1 << 20),
+                      "the frame's tiles would take %s in a worker, more than the %s its memory "
+                      "budget leaves for them%s: ask for a smaller image",
+                      size(most).c_str(), size(bound).c_str(),
                       req.settings.resolution_level > 0 ? " (a reduced frame goes in one piece)" : "");
         refuse(ErrorCode::too_large, text);
         return;

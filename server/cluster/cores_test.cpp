@@ -502,6 +502,9 @@ TEST(ClusterCores, TilesPastTheWorkersBudgetsGoInStrips) {
     EXPECT_EQ(cluster.result(2).error->code, ErrorCode::too_large);
     EXPECT_NE(cluster.result(2).error->message.find("tiles would take"), std::string::npos)
         << cluster.result(2).error->message;
+    // The bound, an eighth of 2 000 000 bytes, in KiB: under a MiB, "0.2 MiB" said too little.
+    EXPECT_NE(cluster.result(2).error->message.find("more than the 244.1 KiB"), std::string::npos)
+        << cluster.result(2).error->message;
   }
 }
 
