@@ -117,22 +117,24 @@ async def drag(url, dataset, width, height, seconds, index):
                     now = time.perf_counter()
                     frames.append((now, m.frame, now * 1e3 - m.frame.client_time_ms))
 
+        async def send_camera(turn, sequence, moving):
+            """The orbit's camera at `turn` updates, as update `sequence`."""
+            await ws.send(spb.ClientMessage(camera=spb.CameraUpdate(
+                camera=orbit(start, index * 23 + turn * DEGREES_PER_UPDATE), moving=moving,
+                sequence=sequence, client_time_ms=time.perf_counter() * 1e3)).SerializeToString())
+
         receiver = asyncio.create_task(receive())
         t0 = time.perf_counter()
         seq = 0
-        while (now := time.perf_counter()) < t0 + seconds:
+        while time.perf_counter() < t0 + seconds:
             seq += 1
-            await ws.send(spb.ClientMessage(camera=spb.CameraUpdate(
-                camera=orbit(start, index * 23 + seq * DEGREES_PER_UPDATE), moving=True,
-                sequence=seq, client_time_ms=now * 1e3)).SerializeToString())
+            await send_camera(seq, seq, True)
             await asyncio.sleep(max(0.0, t0 + seq / UPDATES_PER_S - time.perf_counter()))
         elapsed = time.perf_counter() - t0
         # The user stops: the camera where it was, still; the refined frame should follow soon.
         still["sequence"] = seq + 1
         stopped = time.perf_counter()
-        await ws.send(spb.ClientMessage(camera=spb.CameraUpdate(
-            camera=orbit(start, index * 23 + seq * DEGREES_PER_UPDATE), moving=False,
-            sequence=seq + 1, client_time_ms=stopped * 1e3)).SerializeToString())
+        await send_camera(seq, seq + 1, False)
         while still["refined_at"] is None and time.perf_counter() < stopped + 10 and not receiver.done():
             await asyncio.sleep(0.005)
         # The user moves on soon after: the first moving frame should not wait for the mean.
@@ -140,9 +142,7 @@ async def drag(url, dataset, width, height, seconds, index):
         resumed["sequence"] = seq = seq + 2
         moved = time.perf_counter()
         while resumed["at"] is None and time.perf_counter() < moved + 10 and not receiver.done():
-            await ws.send(spb.ClientMessage(camera=spb.CameraUpdate(
-                camera=orbit(start, index * 23 + seq * DEGREES_PER_UPDATE), moving=True,
-                sequence=seq, client_time_ms=time.perf_counter() * 1e3)).SerializeToString())
+            await send_camera(seq, seq, True)
             await asyncio.sleep(1 / UPDATES_PER_S)
             seq += 1
         if receiver.done():  # the connection failed: say why

@@ -247,8 +247,7 @@ bool CoordinatorCore::waits(const Pending& p) {
 // while a newer request of its session is queued: it ends with the frames it has.
 bool CoordinatorCore::superseded(const Pending& p) const {
   if (!p.request.yields || p.pass <= 0 || !passes_ || passes_->accumulate <= 1) return false;
-  const int strips = int(passes_->windows.size()) / passes_->accumulate;
-  if (p.pass % strips != 0 || p.pass >= int(passes_->windows.size())) return false;
+  if (p.pass % passes_->strips != 0 || p.pass >= int(passes_->windows.size())) return false;
   return std::any_of(queue_.begin(), queue_.end(), [&](const Pending& q) {
     return q.session == p.session && q.pass < 0;
   });
@@ -312,6 +311,7 @@ bool CoordinatorCore::start_next(double now) {
       passes_ = std::make_unique<Passes>();
       passes_->started_ms = now;
       passes_->accumulate = frames;
+      passes_->strips = n;
       const int64_t H = req.settings.height;
       for (int a = 1; a <= frames; ++a)
         for (int i = 0; i < n; ++i) {
@@ -417,10 +417,10 @@ void CoordinatorCore::start_frame(Pending p, DatasetState& d, const TransferFunc
           queue_.push_front(std::move(p));
           return;
         }
-        auto size = [](int64_t bytes) {  // in MiB, or KiB below one
+        auto size = [](int64_t n) {  // in MiB, or KiB below one
           char s[32];
-          if (bytes >= 1 << 20) std::snprintf(s, sizeof s, "%.1f MiB", double(bytes) / (1 << 20));
-          else std::snprintf(s, sizeof s, "%.1f KiB", double(bytes) / 1024);
+          if (n >= 1 << 20) std::snprintf(s, sizeof s, "%.1f MiB", double(n) / (1 << 20));
+          else std::snprintf(s, sizeof s, "%.1f KiB", double(n) / 1024);
           return std::string(s);
         };
         char text[256];
@@ -664,7 +664,7 @@ void CoordinatorCore::finish(double now) {
 void CoordinatorCore::answer_passes(Pending& p, double t0, double now) {
   Passes& st = *passes_;
   if (st.accumulate > 1) {
-    const int strips = int(st.windows.size()) / st.accumulate, frames = p.pass / strips;
+    const int frames = p.pass / st.strips;
     if (frames < st.accumulate)
       log(kName, "info", -1, -1,
           "accumulation of session '" + p.request.session + "' ended after " +

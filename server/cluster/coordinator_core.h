@@ -154,6 +154,7 @@ class CoordinatorCore {
   };
   struct Passes {  // the frame rendered in passes, between their turns
     std::vector<PixelRect> windows;  // each pass's strip
+    int strips = 1;                  // passes per jittered frame: k's are [k strips, (k+1) strips)
     std::vector<int> jitter;         // and its jitter
     int accumulate = 1;              // frames averaged
     Image8 rgb;     // one frame: its strips, as they come

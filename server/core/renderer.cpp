@@ -252,21 +252,22 @@ void Renderer::render_image_order(const Frame& f, ImageRGBA& image, FrameStats& 
       // within the bounds of the bricks' footprints on it (elsewhere no ray meets a brick).
       thread_local std::vector<Rgba> acc;
       thread_local std::vector<Ray> rays;
+      thread_local std::vector<std::pair<int, PixelRect>> met_by;  // its bricks, front to back
       acc.assign(size_t(ts) * ts, Rgba{0, 0, 0, 0});
       rays.resize(size_t(ts) * ts);
+      met_by.clear();
       PixelRect met{x1, y1, x0, y0};
       for (int b : front_to_back) {
         const PixelRect o = intersect(footprints_[b], {x0, y0, x1, y1});
-        if (!o.empty())
-          met = {std::min(met.x0, o.x0), std::min(met.y0, o.y0), std::max(met.x1, o.x1),
-                 std::max(met.y1, o.y1)};
+        if (o.empty()) continue;
+        met_by.emplace_back(b, o);
+        met = {std::min(met.x0, o.x0), std::min(met.y0, o.y0), std::max(met.x1, o.x1),
+               std::max(met.y1, o.y1)};
       }
       for (int y = met.y0; y < met.y1; ++y)
         for (int x = met.x0; x < met.x1; ++x)
           if (f.cast[size_t(y) * W + x]) rays[size_t(y - y0) * ts + (x - x0)] = f.ray(x, y);
-      for (int b : front_to_back) {
-        PixelRect o = intersect(footprints_[b], {x0, y0, x1, y1});
-        if (o.empty()) continue;
+      for (const auto& [b, o] : met_by) {
         const size_t at = size_t(o.y0 - y0) * ts + (o.x0 - x0);
         PacketCount n = march_region<T>(f, b, o, &acc[at], ts, &rays[at], ts);
         t.samples += n.taken;
